@@ -1,0 +1,109 @@
+"""The chromosome layout of the paper's Table I, as data, and genome <-> joint-vector helpers.
+
+A genome is ``f32[22]`` in radians: right arm (5), left arm (5), right leg (6), left leg (6),
+each block in Table I's order. Helpers are written with ``numpy``-style indexing that works on
+``numpy`` and ``jax.numpy`` arrays alike, for one genome or a batch (leading axes).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from nao_mjx import nao
+
+# Table I (block order of §V-B: right arm, left arm, right leg, left leg; in-block order as in
+# Table I, which lists HipRoll last).
+BLOCKS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("RArm", ("RShoulderRoll", "RShoulderPitch", "RElbowYaw", "RWristYaw", "RElbowRoll")),
+    ("LArm", ("LShoulderRoll", "LShoulderPitch", "LElbowYaw", "LWristYaw", "LElbowRoll")),
+    ("RLeg", ("RHipYawPitch", "RHipPitch", "RKneePitch", "RAnklePitch", "RAnkleRoll",
+              "RHipRoll")),
+    ("LLeg", ("LHipYawPitch", "LHipPitch", "LKneePitch", "LAnklePitch", "LAnkleRoll",
+              "LHipRoll")),
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class Gene:
+    """One gene: the joint it drives, its block, and the joint's limits (rad)."""
+
+    index: int
+    joint: str
+    block: str
+    lower: float
+    upper: float
+
+
+GENES: tuple[Gene, ...] = tuple(
+    Gene(i, joint, block, *nao.joint_limits_rad(joint))
+    for i, (block, joint) in enumerate(
+        (block, joint) for block, joints in BLOCKS for joint in joints)
+)
+NUM_GENES = len(GENES)  # 22
+GENE_NAMES: tuple[str, ...] = tuple(g.joint for g in GENES)
+BLOCK_NAMES: tuple[str, ...] = tuple(name for name, _ in BLOCKS)
+NUM_BLOCKS = len(BLOCKS)
+# block id of each gene, i32[22]; and (start, stop) slices per block.
+BLOCK_OF_GENE = np.array([BLOCK_NAMES.index(g.block) for g in GENES], dtype=np.int32)
+BLOCK_SLICES: tuple[tuple[int, int], ...] = tuple(
+    (int(np.flatnonzero(BLOCK_OF_GENE == b)[0]), int(np.flatnonzero(BLOCK_OF_GENE == b)[-1]) + 1)
+    for b in range(NUM_BLOCKS))
+LOWER = np.array([g.lower for g in GENES], dtype=np.float32)  # rad, f32[22]
+UPPER = np.array([g.upper for g in GENES], dtype=np.float32)  # rad, f32[22]
+
+# Where each gene lands in the model's 24-hinge joint vector (nao.JOINT_NAMES order).
+GENE_TO_JOINT = np.array([nao.JOINT_NAMES.index(n) for n in GENE_NAMES], dtype=np.int32)
+# The two hinges the genome does not hold (HeadYaw, HeadPitch): fixed at the rest values.
+FIXED_JOINTS: tuple[str, ...] = tuple(n for n in nao.JOINT_NAMES if n not in GENE_NAMES)
+FIXED_TO_JOINT = np.array([nao.JOINT_NAMES.index(n) for n in FIXED_JOINTS], dtype=np.int32)
+GENE_INDEX = {name: i for i, name in enumerate(GENE_NAMES)}
+L_HIP_YAW_PITCH = GENE_INDEX[nao.COUPLED_MASTER]
+R_HIP_YAW_PITCH = GENE_INDEX[nao.COUPLED_JOINT]
+
+
+def genome_to_joints(genome, fixed=None, xp=np):
+    """Genome(s) -> the model's hinge vector.
+
+    Args:
+      genome: ``[..., 22]`` radians, Table I order.
+      fixed: ``[2]`` radians for (HeadYaw, HeadPitch); zeros when None.
+      xp: ``numpy`` or ``jax.numpy``.
+    Returns:
+      ``[..., 24]`` radians in ``nao.JOINT_NAMES`` (= qpos) order.
+    """
+    genome = xp.asarray(genome)
+    fixed = xp.zeros(len(FIXED_JOINTS), genome.dtype) if fixed is None else xp.asarray(fixed)
+    out = xp.zeros(genome.shape[:-1] + (nao.NUM_JOINTS,), genome.dtype)
+    fixed = xp.broadcast_to(fixed, genome.shape[:-1] + fixed.shape[-1:]).astype(genome.dtype)
+    if xp is np:
+        out[..., GENE_TO_JOINT] = genome
+        out[..., FIXED_TO_JOINT] = fixed
+        return out
+    return out.at[..., GENE_TO_JOINT].set(genome).at[..., FIXED_TO_JOINT].set(fixed)
+
+
+def joints_to_genome(joints, xp=np):
+    """The model's hinge vector ``[..., 24]`` -> genome(s) ``[..., 22]`` (Table I order)."""
+    return xp.asarray(joints)[..., GENE_TO_JOINT]
+
+
+def posture_genome(posture: str) -> np.ndarray:
+    """A NAOqi posture (e.g. ``"Crouch"``) as a genome ``f32[22]`` in radians."""
+    angles = nao.posture_rad(posture)
+    return np.array([angles[n] for n in GENE_NAMES], dtype=np.float32)
+
+
+def genome_from_degrees(values_deg) -> np.ndarray:
+    """Genome from degrees in Table I order, e.g. a row of the paper's Table II."""
+    values = np.asarray(values_deg, dtype=np.float32)
+    if values.shape[-1] != NUM_GENES:
+        raise ValueError(f"a genome has {NUM_GENES} genes, got {values.shape[-1]}")
+    return np.deg2rad(values).astype(np.float32)
+
+
+def as_named(genome) -> dict[str, float]:
+    """One genome -> {NAOqi joint name: radians}."""
+    genome = np.asarray(genome, dtype=float)
+    return {name: float(genome[i]) for i, name in enumerate(GENE_NAMES)}

@@ -1,0 +1,302 @@
+"""Host side: floor + NAO + object (box or ball) at a height -> compiled MuJoCo model, cached ids.
+
+The object's top is at ``height_cm`` above the floor and its centre at the world origin. The box
+is a static block; the ball (diameter = height) is a free body that can roll. Every contact is an
+explicit ``<pair>``: robot-floor, robot-object and (ball only) object-floor; no self-collision.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import mujoco
+import numpy as np
+
+from nao_mjx import genome as genome_lib
+from nao_mjx import nao
+from nao_mjx.config import PhysicsConfig, SceneConfig
+
+OBJECTS = ("box", "ball")
+# Accepted object heights [cm]. Below 8 cm NAO's knees (max 121 deg) cannot lower the hips onto
+# the object from standing; above 20 cm the hips (24.8 cm above the soles when standing) would
+# barely flex, so no pose would count as sitting.
+HEIGHT_RANGE_CM = (8.0, 20.0)
+
+
+class SceneError(ValueError):
+    """Bad scene request (unknown object, height out of range)."""
+
+
+def check_object(name) -> str:
+    """Validate an object name; returns it."""
+    if name not in OBJECTS:
+        raise SceneError(f"unknown object {name!r}; choose one of: {', '.join(OBJECTS)}")
+    return name
+
+
+def check_height_cm(height_cm) -> float:
+    """Validate an object height in cm; returns it as float."""
+    try:
+        value = float(height_cm)
+    except (TypeError, ValueError):
+        raise SceneError(f"height must be a number of centimetres, got {height_cm!r}") from None
+    lo, hi = HEIGHT_RANGE_CM
+    if not np.isfinite(value) or not lo <= value <= hi:
+        raise SceneError(f"height {height_cm} cm is outside the accepted range {lo:g}..{hi:g} cm")
+    return value
+
+
+@dataclasses.dataclass(frozen=True)
+class SceneIds:
+    """Indices resolved once at build time (all numpy, usable as static data on device)."""
+
+    base_qpos: int  # qpos address of the robot's free joint (7 values: xyz, quat wxyz)
+    base_dof: int  # dof address of the robot's free joint (6 values)
+    joint_qpos: np.ndarray  # i32[24] qpos address of each hinge, nao.JOINT_NAMES order
+    joint_dof: np.ndarray  # i32[24] dof address of each hinge
+    actuator_joint: np.ndarray  # i32[23] index into nao.JOINT_NAMES for each actuator
+    torso_body: int
+    object_body: int  # -1 when the object is static (box) or absent
+    object_qpos: int  # qpos address of the ball's free joint, -1 otherwise
+    object_dof: int
+    object_geom: int  # -1 when absent
+    floor_geom: int
+    robot_geoms: np.ndarray  # i32[k] collision geoms of the robot
+    seat_geoms: np.ndarray  # i32[3] pelvis and thighs: what rests on the object when seated
+    sites: dict  # name -> site id
+
+
+@dataclasses.dataclass(frozen=True)
+class Scene:
+    """A compiled scene. ``object`` is None for the floor-only scene used in tests."""
+
+    object: str | None
+    height_cm: float
+    xml: str
+    mj_model: mujoco.MjModel
+    ids: SceneIds
+    physics: PhysicsConfig
+    config: SceneConfig
+
+    @property
+    def height_m(self) -> float:
+        return self.height_cm / 100.0
+
+    @functools.cached_property
+    def mjx_model(self):
+        """The MJX model (device side), built once per scene."""
+        from mujoco import mjx  # device side stays an import away from model building
+        return mjx.put_model(self.mj_model, impl=self.physics.impl)
+
+    def joints_to_ctrl(self, joints, xp=np):
+        """Hinge vector ``[..., 24]`` -> servo targets ``[..., 23]``."""
+        return xp.asarray(joints)[..., self.ids.actuator_joint]
+
+    def genome_to_qpos(self, genome, qpos0=None):
+        """One genome -> full qpos (numpy), base and object from ``qpos0`` (model default)."""
+        qpos = np.array(self.mj_model.qpos0 if qpos0 is None else qpos0, dtype=float)
+        qpos[self.ids.joint_qpos] = genome_lib.genome_to_joints(genome)
+        return qpos
+
+
+def _scene_xml(obj: str | None, height_m: float, physics: PhysicsConfig,
+               cfg: SceneConfig) -> str:
+    f_floor, f_obj = cfg.floor_friction, cfg.object_friction
+    pairs = []
+    for g in nao.collision_geoms():
+        pairs.append(f'<pair geom1="{g}" geom2="floor" condim="3" '
+                     f'friction="{f_floor} {f_floor} 0.005 0.0001 0.0001"/>')
+        if obj is not None:
+            pairs.append(f'<pair geom1="{g}" geom2="object" condim="3" '
+                         f'friction="{f_obj} {f_obj} 0.005 0.0001 0.0001"/>')
+    if obj == "box":
+        hx, hy, hz = cfg.box_depth_m / 2, cfg.box_width_m / 2, height_m / 2
+        object_xml = (f'<geom name="object" type="box" pos="0 0 {hz:.9g}" '
+                      f'size="{hx:.9g} {hy:.9g} {hz:.9g}" material="wood" '
+                      'contype="0" conaffinity="0"/>')
+    elif obj == "ball":
+        r = height_m / 2
+        object_xml = (f'<body name="ball" pos="0 0 {r:.9g}">'
+                      f'<joint name="ball_free" type="free" damping="{cfg.ball_damping:.9g}"/>'
+                      f'<geom name="object" type="sphere" size="{r:.9g}" '
+                      f'mass="{cfg.ball_mass_kg:.9g}" material="ball" '
+                      'contype="0" conaffinity="0"/></body>')
+        pairs.append(f'<pair geom1="object" geom2="floor" condim="3" '
+                     f'friction="{f_floor} {f_floor} 0.005 0.0001 0.0001"/>')
+    else:
+        object_xml = ""
+    name = f"nao_{obj}_{height_m * 100:.1f}cm" if obj else "nao_floor"
+    return f"""<mujoco model="{name}">
+<compiler angle="radian" autolimits="true"/>
+<option timestep="{physics.timestep_s:.9g}" integrator="{physics.integrator}"
+        solver="{physics.solver}" iterations="{physics.iterations}"
+        ls_iterations="{physics.ls_iterations}" cone="{physics.cone}" jacobian="dense"/>
+<visual>
+  <global offwidth="1280" offheight="960" azimuth="150" elevation="-15"/>
+  <quality shadowsize="4096"/>
+  <headlight ambient="0.35 0.35 0.35" diffuse="0.5 0.5 0.5" specular="0.1 0.1 0.1"/>
+</visual>
+<asset>
+  <texture name="sky" type="skybox" builtin="gradient" rgb1="0.55 0.70 0.85" rgb2="0.95 0.97 1.0"
+           width="256" height="256"/>
+  <texture name="grid" type="2d" builtin="checker" rgb1="0.82 0.84 0.86" rgb2="0.72 0.74 0.77"
+           width="512" height="512"/>
+  <material name="grid" texture="grid" texrepeat="8 8" reflectance="0.05"/>
+  <texture name="wood" type="cube" builtin="flat" rgb1="0.62 0.45 0.30" rgb2="0.55 0.40 0.26"
+           width="64" height="64" mark="random" random="0.05" markrgb="0.5 0.35 0.22"/>
+  <material name="wood" texture="wood" rgba="1 1 1 1"/>
+  <texture name="ball" type="cube" builtin="checker" rgb1="0.85 0.15 0.15" rgb2="0.95 0.9 0.2"
+           width="64" height="64"/>
+  <material name="ball" texture="ball"/>
+</asset>
+<worldbody>
+  <light name="key" pos="1 -1 2.5" dir="-0.4 0.4 -1" diffuse="0.6 0.6 0.6" castshadow="true"/>
+  <geom name="floor" type="plane" size="0 0 0.05" material="grid" contype="0" conaffinity="0"/>
+  {object_xml}
+  {nao.robot_body_xml()}
+  <camera name="side" pos="0.2 -1.1 0.45" xyaxes="1 0.18 0 0 0.1 1" mode="fixed"/>
+</worldbody>
+<contact>
+  {chr(10).join('  ' + p for p in pairs)}
+</contact>
+{nao.robot_equality_xml()}
+{nao.robot_actuator_xml()}
+</mujoco>
+"""
+
+
+def _ids(m: mujoco.MjModel, obj: str | None) -> SceneIds:
+    def jid(name):
+        return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
+
+    joint_ids = [jid(n) for n in nao.JOINT_NAMES]
+    if min(joint_ids) < 0:
+        raise RuntimeError("model lacks a NAO joint")
+    base = jid("base")
+    actuator_joint = np.array([nao.JOINT_NAMES.index(
+        mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, m.actuator_trnid[a, 0]))
+        for a in range(m.nu)], dtype=np.int32)
+    ball = jid("ball_free") if obj == "ball" else -1
+    geom = functools.partial(mujoco.mj_name2id, m, mujoco.mjtObj.mjOBJ_GEOM)
+    return SceneIds(
+        base_qpos=int(m.jnt_qposadr[base]), base_dof=int(m.jnt_dofadr[base]),
+        joint_qpos=np.array([m.jnt_qposadr[j] for j in joint_ids], dtype=np.int32),
+        joint_dof=np.array([m.jnt_dofadr[j] for j in joint_ids], dtype=np.int32),
+        actuator_joint=actuator_joint,
+        torso_body=mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, nao.ROOT_BODY),
+        object_body=mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "ball") if ball >= 0 else -1,
+        object_qpos=int(m.jnt_qposadr[ball]) if ball >= 0 else -1,
+        object_dof=int(m.jnt_dofadr[ball]) if ball >= 0 else -1,
+        object_geom=geom("object") if obj is not None else -1,
+        floor_geom=geom("floor"),
+        robot_geoms=np.array([geom(g) for g in nao.collision_geoms()], dtype=np.int32),
+        seat_geoms=np.array([geom(g) for g in nao.SEAT_GEOMS], dtype=np.int32),
+        sites={name: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, name)
+               for name in nao.sites()},
+    )
+
+
+def build_scene(obj: str | None, height_cm: float = 15.0, *,
+                physics: PhysicsConfig = PhysicsConfig(),
+                config: SceneConfig = SceneConfig()) -> Scene:
+    """Compile floor + NAO + object.
+
+    Args:
+      obj: ``"box"``, ``"ball"``, or None for the floor alone.
+      height_cm: the object's top above the floor [cm], inside ``HEIGHT_RANGE_CM``.
+      physics, config: solver and scene settings.
+    Returns:
+      A ``Scene`` with the compiled ``mj_model`` and resolved ids.
+    Raises:
+      SceneError: unknown object or height out of range.
+    """
+    if obj is not None:
+        check_object(obj)
+        height_cm = check_height_cm(height_cm)
+    xml = _scene_xml(obj, height_cm / 100.0, physics, config)
+    mj_model = mujoco.MjModel.from_xml_string(xml)
+    return Scene(obj, float(height_cm), xml, mj_model, _ids(mj_model, obj), physics, config)
+
+
+# ---------------------------------------------------------------------------------------------
+# Host-side placement helpers (plain MuJoCo).
+# ---------------------------------------------------------------------------------------------
+
+def _yaw_quat(yaw: float) -> np.ndarray:
+    return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+
+
+def lowest_robot_point(scene: Scene, data: mujoco.MjData, geoms=None) -> float:
+    """Lowest z [m] of the robot's collision geoms (capsules and spheres) after kinematics.
+
+    Args:
+      geoms: geom ids to consider; all robot collision geoms when None.
+    """
+    m = scene.mj_model
+    low = np.inf
+    for g in scene.ids.robot_geoms if geoms is None else geoms:
+        r = m.geom_size[g, 0]
+        centre = data.geom_xpos[g]
+        if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE:
+            axis = data.geom_xmat[g].reshape(3, 3)[:, 2] * m.geom_size[g, 1]
+            z = min(centre[2] + axis[2], centre[2] - axis[2]) - r
+        else:
+            z = centre[2] - r
+        low = min(low, z)
+    return float(low)
+
+
+def standing_qpos(scene: Scene, posture: str = "Stand", xy=(-0.5, 0.0), yaw: float = 0.0,
+                  clearance_m: float = 0.001) -> np.ndarray:
+    """qpos with the robot in a NAOqi posture, soles ``clearance_m`` above the floor.
+
+    Args:
+      posture: a posture name of the reference sheet (``Stand``, ``StandInit``, ...).
+      xy: torso position on the floor [m]; yaw: heading [rad] (0 = facing +x).
+    """
+    m = scene.mj_model
+    d = mujoco.MjData(m)
+    qpos = m.qpos0.copy()
+    angles = nao.posture_rad(posture)
+    qpos[scene.ids.joint_qpos] = [angles[n] for n in nao.JOINT_NAMES]
+    b = scene.ids.base_qpos
+    qpos[b:b + 3] = (xy[0], xy[1], 1.0)
+    qpos[b + 3:b + 7] = _yaw_quat(yaw)
+    d.qpos[:] = qpos
+    mujoco.mj_kinematics(m, d)
+    qpos[b + 2] -= lowest_robot_point(scene, d) - clearance_m
+    return qpos
+
+
+def posture_ctrl(scene: Scene, qpos: np.ndarray) -> np.ndarray:
+    """Servo targets that hold the joint angles of ``qpos``."""
+    return scene.joints_to_ctrl(qpos[scene.ids.joint_qpos])
+
+
+def seated_qpos(scene: Scene, joints, clearance_m: float = 0.002) -> np.ndarray:
+    """qpos with the hips centred over the object, the lowest seat geom just above its top.
+
+    Seat geoms are the pelvis and thigh capsules (``nao.SEAT_GEOMS``); other limbs may hang
+    below the top (in front of a box, beside a ball).
+
+    Host-side twin of the device placement (used for pictures and the MuJoCo C cross-check).
+
+    Args:
+      joints: ``[24]`` hinge angles [rad] (``nao.JOINT_NAMES`` order).
+      clearance_m: gap left between the lowest robot geom and the object's top [m].
+    """
+    m = scene.mj_model
+    d = mujoco.MjData(m)
+    qpos = m.qpos0.copy()
+    qpos[scene.ids.joint_qpos] = joints
+    b = scene.ids.base_qpos
+    qpos[b:b + 3] = (0.0, 0.0, 1.0)
+    qpos[b + 3:b + 7] = (1.0, 0.0, 0.0, 0.0)
+    d.qpos[:] = qpos
+    mujoco.mj_kinematics(m, d)
+    hips = d.site_xpos[scene.ids.sites["hips"]]
+    qpos[b:b + 2] -= hips[:2]
+    qpos[b + 2] += scene.height_m + clearance_m - lowest_robot_point(scene, d,
+                                                                      scene.ids.seat_geoms)
+    return qpos

@@ -1,0 +1,73 @@
+"""Scenes: object geometry at the requested height, clear errors, MJX compatibility."""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+from mujoco import mjx
+
+from nao_mjx import scene as scene_lib
+from nao_mjx.config import SceneConfig
+
+LO, HI = scene_lib.HEIGHT_RANGE_CM
+
+
+@pytest.mark.parametrize("obj", scene_lib.OBJECTS)
+@pytest.mark.parametrize("height_cm", [LO, (LO + HI) / 2, HI])
+def test_object_top_at_height(obj, height_cm):
+    scene = scene_lib.build_scene(obj, height_cm)
+    m = scene.mj_model
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    g = scene.ids.object_geom
+    if obj == "box":
+        top = d.geom_xpos[g, 2] + m.geom_size[g, 2]
+        assert m.geom_bodyid[g] == 0  # static block in the world body
+        np.testing.assert_allclose(m.geom_size[g, :2], np.array(
+            [SceneConfig().box_depth_m, SceneConfig().box_width_m]) / 2)
+    else:
+        top = d.geom_xpos[g, 2] + m.geom_size[g, 0]
+        bottom = d.geom_xpos[g, 2] - m.geom_size[g, 0]
+        assert bottom == pytest.approx(0.0, abs=1e-9)  # resting on the floor
+        assert m.jnt_type[m.body_jntadr[m.geom_bodyid[g]]] == mujoco.mjtJoint.mjJNT_FREE
+    assert top == pytest.approx(height_cm / 100, abs=1e-9)
+
+
+@pytest.mark.parametrize("obj,height,message", [
+    ("chair", 15, "unknown object 'chair'"),
+    ("box", LO - 0.5, "outside the accepted range"),
+    ("ball", HI + 0.1, "outside the accepted range"),
+    ("box", "tall", "must be a number"),
+    ("box", float("nan"), "outside the accepted range"),
+])
+def test_bad_requests_raise_clear_errors(obj, height, message):
+    with pytest.raises(scene_lib.SceneError, match=message):
+        scene_lib.build_scene(obj, height)
+
+
+def test_ball_rolls_free(ball_scene):
+    m = ball_scene.mj_model
+    assert ball_scene.ids.object_qpos >= 0
+    d = mujoco.MjData(m)
+    d.qpos[:] = scene_lib.standing_qpos(ball_scene, xy=(-0.6, 0.0))
+    d.qvel[ball_scene.ids.object_dof] = 0.3  # push the ball along +x
+    for _ in range(100):
+        mujoco.mj_step(m, d)
+    assert d.qpos[ball_scene.ids.object_qpos] > 0.02
+
+
+@pytest.mark.parametrize("name", ["box_scene", "ball_scene"])
+def test_mjx_batched_step_runs(name, request):
+    scene = request.getfixturevalue(name)
+    mx = scene.mjx_model
+    qpos = scene_lib.standing_qpos(scene, xy=(-0.5, 0.0))
+    data = mjx.make_data(scene.mj_model).replace(
+        qpos=jnp.asarray(qpos, jnp.float32),
+        ctrl=jnp.asarray(scene_lib.posture_ctrl(scene, qpos), jnp.float32))
+    batch = jax.tree.map(lambda x: jnp.stack([x, x]), data)
+    step = jax.jit(jax.vmap(mjx.step, in_axes=(None, 0)))
+    out = step(mx, step(mx, batch))
+    assert out.qpos.shape == (2, scene.mj_model.nq)
+    assert bool(jnp.all(jnp.isfinite(out.qpos)))
+    np.testing.assert_allclose(out.time, 2 * scene.mj_model.opt.timestep, rtol=1e-6)
