@@ -55,16 +55,62 @@ class SceneConfig:
 
     box_depth_m: float = 0.12  # along the robot's forward axis when seated
     box_width_m: float = 0.30
+    box_mass_kg: float = 20.0  # heavy against the robot (5.36 kg): the table sets the motion
+    box_drive_kp: float = 1.0e5  # N/m shake-table stiffness: 11 Hz bandwidth for a 2 Hz shake
     ball_mass_kg: float = 1.0
     ball_damping: float = 0.01  # N s/m and N m s/rad on the ball's free joint: rolling loss
     floor_friction: float = 1.0
     object_friction: float = 0.8
 
     def __post_init__(self):
-        _check_positive(self, ("box_depth_m", "box_width_m", "ball_mass_kg", "floor_friction",
+        _check_positive(self, ("box_depth_m", "box_width_m", "box_mass_kg", "box_drive_kp", "ball_mass_kg", "floor_friction",
                                "object_friction"))
         if self.ball_damping < 0:
             raise ConfigError("scene.ball_damping must be >= 0")
+
+
+@dataclasses.dataclass(frozen=True)
+class FitnessConfig:
+    """The seated placement, the six-level shake ladder and the survival test.
+
+    Reasons for each number are in NOTES.md ("Fitness"). Level l of ``num_levels`` shakes with
+    l / (num_levels - 1) of the maximum amplitude (level 0: no shake).
+    """
+
+    num_levels: int = 6
+    settle_s: float = 0.4  # servos hold the pose, the robot lands on the seat
+    shake_s: float = 1.2  # the shake, then what is left of it, all checked
+    # Box: lateral (robot y) sinusoid of the shake table, both sides.
+    box_amplitude_max_m: float = 0.06
+    box_frequency_hz: float = 2.0
+    box_ramp_s: float = 0.25  # smooth start: no velocity step at shake onset
+    # Ball: a half-sine push along the robot's forward axis, toward the hips (-x).
+    ball_force_max_n: float = 10.0
+    ball_push_s: float = 0.5
+    # Survival thresholds, checked at every step.
+    head_min_m: float = 0.25  # gamma: head top above the floor
+    hip_object_max_m: float = 0.06  # hips (mid hip joints) to the object's surface
+    hip_floor_min_m: float = 0.05  # hips above the floor
+    sitting_delta_deg: float = 45.0  # delta: both hip pitches flexed past -delta
+    # Placement.
+    clearance_m: float = 0.002  # gap under the lowest seat geom
+    max_lift_m: float = 0.03  # lift out of floor/object penetration up to this, else unplaceable
+    max_penetration_m: float = 0.005  # residual penetration after the lift: else unplaceable
+    placement_jitter_m: float = 0.0  # uniform +- xy offset of the hips (uses the key)
+    seat_offset_x_m: float = 0.0  # hips ahead (+) / behind (-) the object's centre
+    head_yaw_rad: float = 0.0
+    head_pitch_rad: float = 0.0
+
+    def __post_init__(self):
+        if self.num_levels < 2:
+            raise ConfigError("fitness.num_levels must be >= 2")
+        _check_positive(self, ("settle_s", "shake_s", "box_frequency_hz", "ball_push_s",
+                               "head_min_m", "hip_object_max_m", "sitting_delta_deg"))
+        for name in ("box_amplitude_max_m", "ball_force_max_n", "box_ramp_s", "clearance_m",
+                     "max_lift_m", "max_penetration_m", "placement_jitter_m",
+                     "hip_floor_min_m"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"fitness.{name} must be >= 0")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -73,6 +119,7 @@ class Config:
 
     physics: PhysicsConfig = dataclasses.field(default_factory=PhysicsConfig)
     scene: SceneConfig = dataclasses.field(default_factory=SceneConfig)
+    fitness: FitnessConfig = dataclasses.field(default_factory=FitnessConfig)
 
 
 def _coerce(value, hint, where: str):

@@ -26,7 +26,7 @@ def main(argv=None) -> int:
         return 2
     m = scene.mj_model
     print(f"scene: NAO + {scene.object} with its top at {scene.height_cm:g} cm "
-          f"({m.nbody} bodies, {m.nv} dofs, {m.nu} servos, {m.npair} contact pairs)")
+          f"({m.nbody} bodies, {m.nv} dofs, {m.nu} actuators, {m.npair} contact pairs)")
     print("not yet: the fitness, height discovery and GA land with issues 3-6")
     return 0
 

@@ -59,6 +59,12 @@ GENE_TO_JOINT = np.array([nao.JOINT_NAMES.index(n) for n in GENE_NAMES], dtype=n
 FIXED_JOINTS: tuple[str, ...] = tuple(n for n in nao.JOINT_NAMES if n not in GENE_NAMES)
 FIXED_TO_JOINT = np.array([nao.JOINT_NAMES.index(n) for n in FIXED_JOINTS], dtype=np.int32)
 GENE_INDEX = {name: i for i, name in enumerate(GENE_NAMES)}
+# A hand-made seated pose (Table I order, degrees) for pictures and tests: thighs level to the
+# front, shins hanging, arms forward for balance.
+SEATED_DEMO_DEG = (-10, 40, 60, 0, 40,  # right arm
+                   10, 40, -60, 0, -40,  # left arm
+                   0, -80, 75, 5, 0, 0,  # right leg
+                   0, -80, 75, 5, 0, 0)  # left leg
 L_HIP_YAW_PITCH = GENE_INDEX[nao.COUPLED_MASTER]
 R_HIP_YAW_PITCH = GENE_INDEX[nao.COUPLED_JOINT]
 

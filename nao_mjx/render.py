@@ -51,16 +51,9 @@ def _pose_qpos(scene, pose: str):
 
     if pose == "stand":
         return scene_lib.standing_qpos(scene, "Stand", xy=(-0.25, 0.0))
-    joints = genome_lib.genome_to_joints(genome_lib.genome_from_degrees(SEATED_DEMO_DEG))
+    joints = genome_lib.genome_to_joints(genome_lib.genome_from_degrees(
+        genome_lib.SEATED_DEMO_DEG))
     return scene_lib.seated_qpos(scene, joints)
-
-
-# A hand-made seated pose (Table I order, degrees) used for the README pictures: thighs sloping
-# level to the front, shins hanging, arms forward for balance.
-SEATED_DEMO_DEG = (-10, 40, 60, 0, 40,  # right arm
-                   10, 40, -60, 0, -40,  # left arm
-                   0, -80, 75, 5, 0, 0,  # right leg
-                   0, -80, 75, 5, 0, 0)  # left leg
 
 
 def main(argv=None) -> int:

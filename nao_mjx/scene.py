@@ -1,7 +1,8 @@
 """Host side: floor + NAO + object (box or ball) at a height -> compiled MuJoCo model, cached ids.
 
 The object's top is at ``height_cm`` above the floor and its centre at the world origin. The box
-is a static block; the ball (diameter = height) is a free body that can roll. Every contact is an
+is a block on a lateral slide joint (the shake drives it); the ball (diameter = height) is a free
+body that can roll. Every contact is an
 explicit ``<pair>``: robot-floor, robot-object and (ball only) object-floor; no self-collision.
 """
 
@@ -55,10 +56,11 @@ class SceneIds:
     base_dof: int  # dof address of the robot's free joint (6 values)
     joint_qpos: np.ndarray  # i32[24] qpos address of each hinge, nao.JOINT_NAMES order
     joint_dof: np.ndarray  # i32[24] dof address of each hinge
-    actuator_joint: np.ndarray  # i32[23] index into nao.JOINT_NAMES for each actuator
+    actuator_joint: np.ndarray  # i32[23] index into nao.JOINT_NAMES for each robot servo
+    table_actuator: int  # the box's shake-table servo (the last actuator), -1 otherwise
     torso_body: int
-    object_body: int  # -1 when the object is static (box) or absent
-    object_qpos: int  # qpos address of the ball's free joint, -1 otherwise
+    object_body: int  # -1 when absent
+    object_qpos: int  # qpos address of the ball's free joint / the box's slide, -1 when absent
     object_dof: int
     object_geom: int  # -1 when absent
     floor_geom: int
@@ -111,10 +113,20 @@ def _scene_xml(obj: str | None, height_m: float, physics: PhysicsConfig,
             pairs.append(f'<pair geom1="{g}" geom2="object" condim="3" '
                          f'friction="{f_obj} {f_obj} 0.005 0.0001 0.0001"/>')
     if obj == "box":
+        # A heavy block on a lateral (y) slide joint, driven by a stiff PD "shake table" servo
+        # (ctrl = target position): real dynamics, so contact velocities are consistent and the
+        # seat drags the robot by friction, and MuJoCo C's rollout can drive it through ctrl.
+        # No floor contact: the joint holds it on the floor.
         hx, hy, hz = cfg.box_depth_m / 2, cfg.box_width_m / 2, height_m / 2
-        object_xml = (f'<geom name="object" type="box" pos="0 0 {hz:.9g}" '
-                      f'size="{hx:.9g} {hy:.9g} {hz:.9g}" material="wood" '
-                      'contype="0" conaffinity="0"/>')
+        object_xml = (f'<body name="box" pos="0 0 {hz:.9g}">'
+                      '<joint name="box_slide" type="slide" axis="0 1 0"/>'
+                      f'<geom name="object" type="box" size="{hx:.9g} {hy:.9g} {hz:.9g}" '
+                      f'mass="{cfg.box_mass_kg:.9g}" material="wood" '
+                      'contype="0" conaffinity="0"/></body>')
+        kp = cfg.box_drive_kp
+        kv = 2.0 * np.sqrt(kp * cfg.box_mass_kg)  # critically damped table
+        table_xml = (f'<position name="box_drive" joint="box_slide" kp="{kp:.9g}" '
+                     f'kv="{kv:.9g}"/>')
     elif obj == "ball":
         r = height_m / 2
         object_xml = (f'<body name="ball" pos="0 0 {r:.9g}">'
@@ -126,6 +138,8 @@ def _scene_xml(obj: str | None, height_m: float, physics: PhysicsConfig,
                      f'friction="{f_floor} {f_floor} 0.005 0.0001 0.0001"/>')
     else:
         object_xml = ""
+    if obj != "box":
+        table_xml = ""
     name = f"nao_{obj}_{height_m * 100:.1f}cm" if obj else "nao_floor"
     return f"""<mujoco model="{name}">
 <compiler angle="radian" autolimits="true"/>
@@ -161,7 +175,7 @@ def _scene_xml(obj: str | None, height_m: float, physics: PhysicsConfig,
   {chr(10).join('  ' + p for p in pairs)}
 </contact>
 {nao.robot_equality_xml()}
-{nao.robot_actuator_xml()}
+{nao.robot_actuator_xml().replace("</actuator>", table_xml + "</actuator>")}
 </mujoco>
 """
 
@@ -176,18 +190,21 @@ def _ids(m: mujoco.MjModel, obj: str | None) -> SceneIds:
     base = jid("base")
     actuator_joint = np.array([nao.JOINT_NAMES.index(
         mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, m.actuator_trnid[a, 0]))
-        for a in range(m.nu)], dtype=np.int32)
-    ball = jid("ball_free") if obj == "ball" else -1
+        for a in range(len(nao.ACTUATED_JOINTS))], dtype=np.int32)
+    table = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, "box_drive")
+    obj_joint = {"ball": "ball_free", "box": "box_slide"}.get(obj)
+    obj_jid = jid(obj_joint) if obj_joint else -1
     geom = functools.partial(mujoco.mj_name2id, m, mujoco.mjtObj.mjOBJ_GEOM)
     return SceneIds(
         base_qpos=int(m.jnt_qposadr[base]), base_dof=int(m.jnt_dofadr[base]),
         joint_qpos=np.array([m.jnt_qposadr[j] for j in joint_ids], dtype=np.int32),
         joint_dof=np.array([m.jnt_dofadr[j] for j in joint_ids], dtype=np.int32),
         actuator_joint=actuator_joint,
+        table_actuator=int(table),
         torso_body=mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, nao.ROOT_BODY),
-        object_body=mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "ball") if ball >= 0 else -1,
-        object_qpos=int(m.jnt_qposadr[ball]) if ball >= 0 else -1,
-        object_dof=int(m.jnt_dofadr[ball]) if ball >= 0 else -1,
+        object_body=int(m.jnt_bodyid[obj_jid]) if obj_jid >= 0 else -1,
+        object_qpos=int(m.jnt_qposadr[obj_jid]) if obj_jid >= 0 else -1,
+        object_dof=int(m.jnt_dofadr[obj_jid]) if obj_jid >= 0 else -1,
         object_geom=geom("object") if obj is not None else -1,
         floor_geom=geom("floor"),
         robot_geoms=np.array([geom(g) for g in nao.collision_geoms()], dtype=np.int32),
@@ -270,8 +287,13 @@ def standing_qpos(scene: Scene, posture: str = "Stand", xy=(-0.5, 0.0), yaw: flo
 
 
 def posture_ctrl(scene: Scene, qpos: np.ndarray) -> np.ndarray:
-    """Servo targets that hold the joint angles of ``qpos``."""
-    return scene.joints_to_ctrl(qpos[scene.ids.joint_qpos])
+    """All actuator targets ``[nu]``: the servos hold the joint angles of ``qpos``; the shake
+    table (box scenes) holds the box where it is."""
+    ctrl = np.zeros(scene.mj_model.nu)
+    ctrl[:len(nao.ACTUATED_JOINTS)] = scene.joints_to_ctrl(qpos[scene.ids.joint_qpos])
+    if scene.ids.table_actuator >= 0:
+        ctrl[scene.ids.table_actuator] = qpos[scene.ids.object_qpos]
+    return ctrl
 
 
 def seated_qpos(scene: Scene, joints, clearance_m: float = 0.002) -> np.ndarray:

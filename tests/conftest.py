@@ -3,10 +3,13 @@
 import os
 from pathlib import Path
 
-# Headless GL must be chosen before mujoco is first imported (EGL through Mesa needs no GPU).
-os.environ.setdefault("MUJOCO_GL", "egl")
+from nao_mjx import runtime
 
-import jax  # noqa: E402
+# Process settings before jax or mujoco start: headless GL (EGL through Mesa needs no GPU), and
+# the XLA:CPU flags that keep large vmapped MJX graphs from wedging the thread pool.
+os.environ.setdefault("MUJOCO_GL", "egl")
+runtime.prepare_xla_env()
+
 import pytest  # noqa: E402
 
 from nao_mjx import scene as scene_lib  # noqa: E402
@@ -17,10 +20,7 @@ CACHE_DIR = Path(os.environ.get("NAO_MJX_JAX_CACHE",
 
 def pytest_configure(config):
     # Persistent cache: a second test session reuses the MJX rollouts compiled by the first.
-    CACHE_DIR.mkdir(parents=True, exist_ok=True)
-    jax.config.update("jax_compilation_cache_dir", str(CACHE_DIR))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    runtime.enable_compilation_cache(CACHE_DIR)
 
 
 @pytest.fixture(scope="session")

@@ -42,7 +42,7 @@ def test_link_mass_com_inertia(box_scene, solid):
 
 def test_joint_order_axes_limits_offsets(box_scene):
     m = box_scene.mj_model
-    assert m.njnt == 1 + nao.NUM_JOINTS + 0  # free base + 24 hinges (box scene: static object)
+    assert m.njnt == 1 + nao.NUM_JOINTS + 1  # free base + 24 hinges + the box's slide joint
     qpos_order = sorted(nao.JOINT_NAMES, key=lambda n: m.jnt_qposadr[_joint(m, n)])
     assert tuple(qpos_order) == nao.JOINT_NAMES
     offsets = {link["to"]: link for link in FACTS["links_mm"]["offsets"]}
@@ -77,9 +77,10 @@ def test_coupling_equality(box_scene):
 
 def test_servos_match_motor_limits(box_scene):
     m = box_scene.mj_model
-    assert m.nu == len(nao.ACTUATED_JOINTS) == 23
+    assert m.nu == len(nao.ACTUATED_JOINTS) + 1 == 24  # 23 robot servos + the shake table
+    assert box_scene.ids.table_actuator == 23
     motors = FACTS["motors"]["per_joint"]
-    for a in range(m.nu):
+    for a in range(len(nao.ACTUATED_JOINTS)):
         joint = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, m.actuator_trnid[a, 0])
         effort = motors[joint]["naoqi_urdf_max_torque_Nm"]
         np.testing.assert_allclose(m.actuator_forcerange[a], [-effort, effort])

@@ -8,7 +8,6 @@ import pytest
 from mujoco import mjx
 
 from nao_mjx import genome as genome_lib
-from nao_mjx import render
 from nao_mjx import scene as scene_lib
 
 STAND_S = 3.0
@@ -70,7 +69,7 @@ def test_standing_posture_stays_upright_in_c_and_mjx(floor_scene):
 def test_dropped_onto_box_lands_on_it(box_scene):
     m = box_scene.mj_model
     d = mujoco.MjData(m)
-    joints = genome_lib.genome_to_joints(genome_lib.genome_from_degrees(render.SEATED_DEMO_DEG))
+    joints = genome_lib.genome_to_joints(genome_lib.genome_from_degrees(genome_lib.SEATED_DEMO_DEG))
     d.qpos[:] = scene_lib.seated_qpos(box_scene, joints, clearance_m=0.05)  # 5 cm drop
     d.ctrl[:] = scene_lib.posture_ctrl(box_scene, d.qpos)
     ids = box_scene.ids

@@ -23,7 +23,10 @@ def test_object_top_at_height(obj, height_cm):
     g = scene.ids.object_geom
     if obj == "box":
         top = d.geom_xpos[g, 2] + m.geom_size[g, 2]
-        assert m.geom_bodyid[g] == 0  # static block in the world body
+        body = m.geom_bodyid[g]  # a block on one lateral slide joint (the shake drives it)
+        assert m.body_jntnum[body] == 1
+        assert m.jnt_type[m.body_jntadr[body]] == mujoco.mjtJoint.mjJNT_SLIDE
+        np.testing.assert_allclose(m.jnt_axis[m.body_jntadr[body]], [0, 1, 0])
         np.testing.assert_allclose(m.geom_size[g, :2], np.array(
             [SceneConfig().box_depth_m, SceneConfig().box_width_m]) / 2)
     else:

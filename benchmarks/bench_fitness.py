@@ -1,0 +1,135 @@
+"""Throughput of the batched fitness against bare batched ``mjx.step`` on the same scene/batch.
+
+For each population size P the fitness rolls out P x L worlds for ``n_steps`` steps (placement +
+shake ladder + survival measurements). The baseline scans the same number of bare ``mjx.step``
+calls over the same P x L worlds (standing pose, servos holding), so the ratio shows the cost
+of placement + ladder + measurements. Compile time is reported apart from steady state.
+
+  python benchmarks/bench_fitness.py --object box --height 15 --pops 256 1024 4096 16384 \
+      --csv fitness.csv
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import platform
+import time
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+from nao_mjx import operators, runtime
+from nao_mjx import scene as scene_lib
+from nao_mjx.config import FitnessConfig
+from nao_mjx.fitness import make_fitness_fn
+
+
+def _timed(fn, *args, repeats=2):
+    """(first-call seconds incl. compile, best steady-state seconds) of a jitted call."""
+    t0 = time.perf_counter()
+    jax.block_until_ready(fn(*args))
+    first = time.perf_counter() - t0
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        best = min(best, time.perf_counter() - t0)
+    return first, best
+
+
+def _bare_step_fn(scene, n_steps):
+    mx = scene.mjx_model
+
+    @jax.jit
+    def run(data):
+        def body(d, _):
+            return jax.vmap(mjx.step, in_axes=(None, 0))(mx, d), None
+        return jax.lax.scan(body, data, None, length=n_steps)[0].qpos
+
+    return run
+
+
+def _bare_batch(scene, worlds):
+    qpos = scene_lib.standing_qpos(scene, xy=(-0.5, 0.0))
+    d = mjx.make_data(scene.mj_model).replace(
+        qpos=jnp.asarray(qpos, jnp.float32),
+        ctrl=jnp.asarray(scene_lib.posture_ctrl(scene, qpos), jnp.float32))
+    return jax.tree.map(lambda x: jnp.broadcast_to(x, (worlds,) + x.shape), d)
+
+
+def device_info() -> dict:
+    dev = jax.devices()[0]
+    return {"device": f"{dev.platform}:{getattr(dev, 'device_kind', '?')}",
+            "jax": jax.__version__, "mujoco": mujoco.__version__,
+            "python": platform.python_version()}
+
+
+def run_benchmark(obj="box", height_cm=15.0, pops=(8,), repeats=2, bare=True,
+                  cfg: FitnessConfig | None = None, seed=0) -> list[dict]:
+    """One row per population size: compile s, steady s, poses/s, steps/s, bare steps/s."""
+    cfg = cfg or FitnessConfig()
+    scene = scene_lib.build_scene(obj, height_cm)
+    fitness_fn = make_fitness_fn(scene, cfg)
+    n_steps = int(round(cfg.settle_s / scene.physics.timestep_s)) + int(
+        round(cfg.shake_s / scene.physics.timestep_s))
+    levels = cfg.num_levels
+    info = device_info()
+    rows = []
+    for pop in pops:
+        genomes = operators.random_sitting_poses(jax.random.PRNGKey(seed), pop,
+                                                 np.deg2rad(cfg.sitting_delta_deg))
+        first, steady = _timed(fitness_fn, genomes, jax.random.PRNGKey(1), repeats=repeats)
+        worlds = pop * levels
+        row = {**info, "object": obj, "height_cm": height_cm, "pop": pop, "worlds": worlds,
+               "n_steps": n_steps, "compile_s": round(first - steady, 2),
+               "steady_s": round(steady, 4), "poses_per_s": round(pop / steady, 1),
+               "steps_per_s": round(worlds * n_steps / steady)}
+        if bare:
+            bare_fn = _bare_step_fn(scene, n_steps)
+            b_first, b_steady = _timed(bare_fn, _bare_batch(scene, worlds), repeats=repeats)
+            row.update({"bare_compile_s": round(b_first - b_steady, 2),
+                        "bare_steps_per_s": round(worlds * n_steps / b_steady),
+                        "fitness_over_bare": round(b_steady / steady, 3)})
+        rows.append(row)
+        print(row, flush=True)
+    return rows
+
+
+def print_table(rows):
+    keys = ["device", "pop", "worlds", "compile_s", "steady_s", "poses_per_s", "steps_per_s",
+            "bare_steps_per_s", "fitness_over_bare"]
+    keys = [k for k in keys if k in rows[0]]
+    print("\n| " + " | ".join(keys) + " |")
+    print("|" + "---|" * len(keys))
+    for r in rows:
+        print("| " + " | ".join(str(r[k]) for k in keys) + " |")
+
+
+def main(argv=None):
+    runtime.prepare_xla_env()
+    runtime.enable_compilation_cache()
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--object", default="box")
+    ap.add_argument("--height", type=float, default=15.0)
+    ap.add_argument("--pops", type=int, nargs="+", default=[8, 32])
+    ap.add_argument("--repeats", type=int, default=2)
+    ap.add_argument("--no-bare", action="store_true")
+    ap.add_argument("--csv", default=None)
+    args = ap.parse_args(argv)
+    rows = run_benchmark(args.object, args.height, tuple(args.pops), args.repeats,
+                         not args.no_bare)
+    if args.csv:
+        with open(args.csv, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(rows[-1]))
+            w.writeheader()
+            w.writerows(rows)
+    print_table(rows)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,120 @@
+"""The fitness F(p) (paper §V-A) as a jitted, batched MJX function. F is maximised.
+
+``make_fitness_fn(scene, config)`` returns ``fitness_fn(genomes f32[pop, 22], key) ->
+(fitness f32[pop], metrics)``: every (genome, level) pair of the population is its own world of
+one batched simulation (pop x num_levels worlds), with no host round trip.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+
+from nao_mjx import protocol
+from nao_mjx.config import Config, FitnessConfig
+from nao_mjx.rollout import LadderParams, SeatedLadder, params_from_config
+from nao_mjx.scene import Scene
+
+FitnessFn = Callable[[jax.Array, jax.Array], tuple[jax.Array, dict]]
+
+METRIC_DOC = {
+    "levels_passed": "i32[pop] levels survived in a row from level 0 (F = (n-1)/(L-1))",
+    "survived": "bool[pop, L] each level's rollout survived",
+    "min_head_height_m": "f32[pop, L] lowest head-top height over the rollout",
+    "max_hip_object_m": "f32[pop, L] largest hips-to-object-surface distance",
+    "min_hip_floor_m": "f32[pop, L] lowest hips height above the floor",
+    "is_sitting": "bool[pop] both hip pitches flexed past delta",
+    "placed": "bool[pop] placement needed no excess lift or penetration",
+    "lift_m": "f32[pop] lift applied to keep the feet out of the floor",
+    "penetration_m": "f32[pop] deepest limb penetration into the object at placement",
+    "unstable": "bool[pop] some level's rollout went non-finite (scored 0)",
+}
+
+
+def _fitness_config(config: Config | FitnessConfig | None) -> FitnessConfig:
+    if config is None:
+        return FitnessConfig()
+    return config.fitness if isinstance(config, Config) else config
+
+
+def _world_map(batching: str):
+    """How worlds are batched: ``vmap`` (GPU) or ``lax.map`` (CPU, see NOTES.md).
+
+    On XLA:CPU (jaxlib 0.10.2, 2 cores) a vmapped MJX step can deadlock: MJX's implicit
+    integrator and Newton solver each call a batched LAPACK Cholesky, XLA runs the two
+    concurrently, and each parks one of the pool's two threads waiting for its own sub-tasks.
+    Unbatched Cholesky runs inline, so on the CPU worlds go one after another under lax.map.
+    """
+    if batching == "auto":
+        batching = "map" if jax.default_backend() == "cpu" else "vmap"
+    if batching == "vmap":
+        return lambda fn, params, xs: jax.vmap(fn, in_axes=(None, 0, 0))(params, *xs)
+    if batching == "map":
+        return lambda fn, params, xs: jax.lax.map(lambda x: fn(params, *x), xs)
+    raise ValueError(f"batching must be auto, vmap or map; got {batching!r}")
+
+
+def make_evaluate(scene: Scene, config: Config | FitnessConfig | None = None,
+                  batching: str = "auto"):
+    """The un-jitted evaluator and its default parameters, for sweeps over ``LadderParams``.
+
+    Args:
+      batching: ``auto`` (vmap on accelerators, lax.map on the CPU), ``vmap`` or ``map``.
+    Returns:
+      (``evaluate(params, genomes, key) -> (fitness, metrics)``, default ``LadderParams``).
+    """
+    cfg = _fitness_config(config)
+    ladder = SeatedLadder(scene, cfg)
+    num_levels = cfg.num_levels
+    world_map = _world_map(batching)
+
+    def evaluate(params: LadderParams, genomes: jax.Array, key: jax.Array):
+        pop = genomes.shape[0]
+        keys = jax.random.split(key, pop)
+        data, info = world_map(ladder.place, params, (genomes, keys))
+        # (genome, level) worlds: genome-major, so reshape(pop, L) recovers the table.
+        worlds = jax.tree.map(lambda x: jnp.repeat(x, num_levels, axis=0), data)
+        amplitudes = jnp.tile(params.amplitudes, pop)
+        stats = world_map(ladder.rollout, params, (worlds, amplitudes))
+        stats = jax.tree.map(lambda x: x.reshape(pop, num_levels), stats)
+        survived = ladder.survived(params, stats)
+        unstable = ~jnp.all(stats["finite"], axis=-1)
+        valid = info["is_sitting"] & info["placed"] & ~unstable
+        fitness, run = protocol.fitness_from_levels(survived, valid, jnp)
+        metrics = {"levels_passed": run, "survived": survived,
+                   "min_head_height_m": stats["min_head_height_m"],
+                   "max_hip_object_m": stats["max_hip_object_m"],
+                   "min_hip_floor_m": stats["min_hip_floor_m"], "unstable": unstable, **info}
+        return fitness, metrics
+
+    return evaluate, params_from_config(scene, cfg)
+
+
+def make_fitness_fn(scene: Scene, config: Config | FitnessConfig | None = None,
+                    batching: str = "auto") -> FitnessFn:
+    """Build the jitted fitness for a scene (maximised; F in {0, 1/(L-1), ..., 1}).
+
+    Args:
+      scene: a box or ball ``Scene`` (its ``height_cm`` places the poses: pass the discovered
+        height's scene).
+      config: a ``Config`` or its ``FitnessConfig`` section; defaults when None.
+      batching: ``auto`` (vmap on accelerators, lax.map on the CPU), ``vmap`` or ``map``.
+    Returns:
+      ``fitness_fn(genomes f32[pop, 22] rad, key) -> (fitness f32[pop], metrics)``; metric
+      names and shapes in ``METRIC_DOC``. Each new ``pop`` compiles once. The protocol numbers
+      are a traced argument of the jitted ``fitness_fn.evaluate(params, genomes, key)``, so
+      ``fitness_fn.evaluate`` with other ``LadderParams`` (``fitness_fn.params._replace(...)``)
+      reuses the same executable. Inside another ``jax.jit`` (the GA step) it simply inlines.
+    """
+    evaluate, params = make_evaluate(scene, config, batching)
+    evaluate_jit = jax.jit(evaluate)
+
+    def fitness_fn(genomes: jax.Array, key: jax.Array):
+        return evaluate_jit(params, genomes, key)
+
+    fitness_fn.evaluate = evaluate_jit
+    fitness_fn.params = params
+    fitness_fn.num_levels = params.amplitudes.shape[0]
+    return fitness_fn
