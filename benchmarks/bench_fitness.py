@@ -25,7 +25,7 @@ from mujoco import mjx
 from nao_mjx import operators, runtime
 from nao_mjx import scene as scene_lib
 from nao_mjx.config import FitnessConfig
-from nao_mjx.fitness import make_fitness_fn
+from nao_mjx.fitness import make_fitness_fn, world_map_fn
 
 
 def _timed(fn, *args, repeats=2):
@@ -41,14 +41,18 @@ def _timed(fn, *args, repeats=2):
     return first, best
 
 
-def _bare_step_fn(scene, n_steps):
+def _bare_step_fn(scene, n_steps, batching="auto"):
+    """n_steps of bare mjx.step per world, worlds batched as the fitness batches them."""
     mx = scene.mjx_model
+    world_map = world_map_fn(batching)
+
+    def one_world(_, d, __):
+        return jax.lax.scan(lambda x, _: (mjx.step(mx, x), None), d, None,
+                            length=n_steps)[0].qpos
 
     @jax.jit
     def run(data):
-        def body(d, _):
-            return jax.vmap(mjx.step, in_axes=(None, 0))(mx, d), None
-        return jax.lax.scan(body, data, None, length=n_steps)[0].qpos
+        return world_map(one_world, None, (data, jnp.zeros(data.qpos.shape[0])))
 
     return run
 
@@ -63,7 +67,8 @@ def _bare_batch(scene, worlds):
 
 def device_info() -> dict:
     dev = jax.devices()[0]
-    return {"device": f"{dev.platform}:{getattr(dev, 'device_kind', '?')}",
+    batching = "lax.map" if jax.default_backend() == "cpu" else "vmap"
+    return {"device": f"{dev.platform}:{getattr(dev, 'device_kind', '?')}", "batching": batching,
             "jax": jax.__version__, "mujoco": mujoco.__version__,
             "python": platform.python_version()}
 
@@ -88,6 +93,7 @@ def run_benchmark(obj="box", height_cm=15.0, pops=(8,), repeats=2, bare=True,
                "n_steps": n_steps, "compile_s": round(first - steady, 2),
                "steady_s": round(steady, 4), "poses_per_s": round(pop / steady, 1),
                "steps_per_s": round(worlds * n_steps / steady)}
+        print(row, flush=True)
         if bare:
             bare_fn = _bare_step_fn(scene, n_steps)
             b_first, b_steady = _timed(bare_fn, _bare_batch(scene, worlds), repeats=repeats)

@@ -39,8 +39,9 @@ def _fitness_config(config: Config | FitnessConfig | None) -> FitnessConfig:
     return config.fitness if isinstance(config, Config) else config
 
 
-def _world_map(batching: str):
-    """How worlds are batched: ``vmap`` (GPU) or ``lax.map`` (CPU, see NOTES.md).
+def world_map_fn(batching: str = "auto"):
+    """``map_fn(fn, params, xs)``: apply ``fn(params, *x)`` to every world ``x`` of ``xs`` by
+    ``vmap`` (accelerators) or ``lax.map`` (CPU; see NOTES.md, "XLA:CPU deadlock").
 
     On XLA:CPU (jaxlib 0.10.2, 2 cores) a vmapped MJX step can deadlock: MJX's implicit
     integrator and Newton solver each call a batched LAPACK Cholesky, XLA runs the two
@@ -68,7 +69,7 @@ def make_evaluate(scene: Scene, config: Config | FitnessConfig | None = None,
     cfg = _fitness_config(config)
     ladder = SeatedLadder(scene, cfg)
     num_levels = cfg.num_levels
-    world_map = _world_map(batching)
+    world_map = world_map_fn(batching)
 
     def evaluate(params: LadderParams, genomes: jax.Array, key: jax.Array):
         pop = genomes.shape[0]

@@ -39,3 +39,11 @@ def test_bad_config_raises(tmp_path, text, message):
 def test_missing_file():
     with pytest.raises(config_lib.ConfigError, match="not found"):
         config_lib.load_toml("/nonexistent/x.toml")
+
+
+def test_lazy_import_surface():
+    import nao_mjx
+    from nao_mjx.fitness import make_fitness_fn
+
+    assert nao_mjx.make_fitness_fn is make_fitness_fn
+    assert "make_fitness_fn" in nao_mjx.__all__

@@ -9,6 +9,7 @@ from mujoco import mjx
 
 from nao_mjx import scene as scene_lib
 from nao_mjx.config import SceneConfig
+from nao_mjx.fitness import world_map_fn
 
 LO, HI = scene_lib.HEIGHT_RANGE_CM
 
@@ -69,8 +70,12 @@ def test_mjx_batched_step_runs(name, request):
         qpos=jnp.asarray(qpos, jnp.float32),
         ctrl=jnp.asarray(scene_lib.posture_ctrl(scene, qpos), jnp.float32))
     batch = jax.tree.map(lambda x: jnp.stack([x, x]), data)
-    step = jax.jit(jax.vmap(mjx.step, in_axes=(None, 0)))
-    out = step(mx, step(mx, batch))
+    # Batched the way the fitness batches worlds: vmap on accelerators, lax.map on the CPU,
+    # where a vmapped MJX step can deadlock XLA:CPU's pool (NOTES.md, "XLA:CPU deadlock").
+    world_map = world_map_fn()
+    step = jax.jit(lambda d: world_map(lambda _, x, __: mjx.step(mx, x), None,
+                                       (d, jnp.zeros(2))))
+    out = step(step(batch))
     assert out.qpos.shape == (2, scene.mj_model.nq)
     assert bool(jnp.all(jnp.isfinite(out.qpos)))
     np.testing.assert_allclose(out.time, 2 * scene.mj_model.opt.timestep, rtol=1e-6)
