@@ -7,6 +7,8 @@ time on one core.
 
 from __future__ import annotations
 
+import copy
+
 import mujoco
 import numpy as np
 
@@ -102,10 +104,9 @@ def evaluate(scene: Scene, genomes, config: Config | FitnessConfig | None = None
     amplitudes = protocol.level_amplitudes(peak, cfg.num_levels)
     rows = []
     for genome in np.asarray(genomes, np.float64):
-        stats, info = [], None
-        for amplitude in amplitudes:
-            d, info = place(scene, cfg, genome)
-            stats.append(rollout(scene, cfg, d, float(amplitude)))
+        placed, info = place(scene, cfg, genome)
+        stats = [rollout(scene, cfg, copy.copy(placed), float(amplitude))
+                 for amplitude in amplitudes]
         table = {k: np.array([s[k] for s in stats]) for k in stats[0]}
         survived = (table["finite"] & (table["min_head_height_m"] > cfg.head_min_m)
                     & (table["max_hip_object_m"] < cfg.hip_object_max_m)

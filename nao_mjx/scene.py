@@ -14,7 +14,6 @@ import functools
 import mujoco
 import numpy as np
 
-from nao_mjx import genome as genome_lib
 from nao_mjx import nao
 from nao_mjx.config import PhysicsConfig, SceneConfig
 
@@ -94,12 +93,6 @@ class Scene:
     def joints_to_ctrl(self, joints, xp=np):
         """Hinge vector ``[..., 24]`` -> servo targets ``[..., 23]``."""
         return xp.asarray(joints)[..., self.ids.actuator_joint]
-
-    def genome_to_qpos(self, genome, qpos0=None):
-        """One genome -> full qpos (numpy), base and object from ``qpos0`` (model default)."""
-        qpos = np.array(self.mj_model.qpos0 if qpos0 is None else qpos0, dtype=float)
-        qpos[self.ids.joint_qpos] = genome_lib.genome_to_joints(genome)
-        return qpos
 
 
 def _scene_xml(obj: str | None, height_m: float, physics: PhysicsConfig,
