@@ -114,12 +114,44 @@ class FitnessConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class GAConfig:
+    """Algorithm 1 of the paper; the defaults are the ``paper`` preset (|I| = 12)."""
+
+    population_size: int = 12  # |G|, kept constant
+    sample_factor: int = 4  # children per generation = sample_factor x |G| (paper: 4)
+    elite_fraction: float = 0.2  # E
+    cross_rate: float = 0.9
+    mut_rate: float = 0.6
+    mutation_max_deg: float = 5.0  # |beta| <= 5 deg
+    generations: int = 50  # generation limit
+    target_fitness: float = 1.0  # stop when the best reaches it
+
+    def __post_init__(self):
+        _check_positive(self, ("population_size", "sample_factor", "generations",
+                               "mutation_max_deg"))
+        for name in ("elite_fraction", "cross_rate", "mut_rate"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ConfigError(f"ga.{name} must be in [0, 1]")
+        if self.num_elites >= self.population_size:
+            raise ConfigError("ga.elite_fraction leaves no room for resampled children")
+
+    @property
+    def num_elites(self) -> int:
+        return int(round(self.elite_fraction * self.population_size))
+
+    @property
+    def num_children(self) -> int:
+        return self.sample_factor * self.population_size
+
+
+@dataclasses.dataclass(frozen=True)
 class Config:
     """Everything a run needs; one section per concept."""
 
     physics: PhysicsConfig = dataclasses.field(default_factory=PhysicsConfig)
     scene: SceneConfig = dataclasses.field(default_factory=SceneConfig)
     fitness: FitnessConfig = dataclasses.field(default_factory=FitnessConfig)
+    ga: GAConfig = dataclasses.field(default_factory=GAConfig)
 
 
 def _coerce(value, hint, where: str):

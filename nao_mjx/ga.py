@@ -1,0 +1,94 @@
+"""The GA of Algorithm 1 on the device: a scan-able generation step over an immutable state.
+
+``make_ga(fitness_fn, cfg)`` closes over the (static) sizes and rates and returns jitted
+``init(key) -> GAState``, ``step(state) -> (state, stats)`` and ``run(state, num) -> (state,
+stats[num])``; ``run`` is ``lax.scan`` over ``step``, and a finished run (best >= target or the
+generation limit) passes through later steps unchanged, so chunks never leave the device.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from nao_mjx import operators as ops
+from nao_mjx.config import GAConfig
+
+FitnessFn = Callable[[jax.Array, jax.Array], tuple[jax.Array, dict]]
+
+
+class GAState(NamedTuple):
+    """Evolving data (a pytree; every field on the device)."""
+
+    population: jax.Array  # f32[N, 22] G_t, radians
+    fitness: jax.Array  # f32[N]
+    best_genome: jax.Array  # f32[22] best ever
+    best_fitness: jax.Array  # f32[]
+    generation: jax.Array  # i32[] t (1 = the initial set)
+    evaluations: jax.Array  # i32[] fitness evaluations so far
+    done: jax.Array  # bool[] stop rule met
+    key: jax.Array  # PRNG key for the next generation
+
+
+STAT_NAMES = ("generation", "best", "mean", "min", "diversity", "evaluations")
+
+
+def _stats(state: GAState) -> jax.Array:
+    """f32[6]: generation, best, mean, min fitness, diversity (mean gene std, rad), evals."""
+    diversity = jnp.mean(jnp.std(state.population, axis=0))
+    return jnp.stack([state.generation.astype(jnp.float32), jnp.max(state.fitness),
+                      jnp.mean(state.fitness), jnp.min(state.fitness), diversity,
+                      state.evaluations.astype(jnp.float32)])
+
+
+def make_ga(fitness_fn: FitnessFn, cfg: GAConfig, sitting_delta_rad: float):
+    """Jitted ``init``, ``step`` and ``run`` for one fitness function and GA config."""
+    n, m, e = cfg.population_size, cfg.num_children, cfg.num_elites
+    max_delta = float(np.deg2rad(cfg.mutation_max_deg))
+
+    def finish(state: GAState) -> GAState:
+        done = (state.best_fitness >= cfg.target_fitness) | (state.generation >= cfg.generations)
+        return state._replace(done=done)
+
+    def init(key: jax.Array) -> GAState:
+        key_init, key_eval, key_next = jax.random.split(key, 3)
+        population = ops.random_sitting_poses(key_init, n, sitting_delta_rad)
+        fitness, _ = fitness_fn(population, key_eval)
+        best = jnp.argmax(fitness)
+        return finish(GAState(population, fitness, population[best], fitness[best],
+                              jnp.int32(1), jnp.int32(n), jnp.bool_(False), key_next))
+
+    def breed(state: GAState) -> GAState:
+        key, key_sel, key_cross, key_mut, key_eval, key_res = jax.random.split(state.key, 6)
+        parents = jax.vmap(ops.tournament, in_axes=(0, None))(
+            jax.random.split(key_sel, 2 * m), state.fitness).reshape(m, 2)
+        children = jax.vmap(ops.block_crossover, in_axes=(0, 0, 0, None))(
+            jax.random.split(key_cross, m), state.population[parents[:, 0]],
+            state.population[parents[:, 1]], cfg.cross_rate)
+        children = jax.vmap(ops.mutate, in_axes=(0, 0, None, None))(
+            jax.random.split(key_mut, m), children, cfg.mut_rate, max_delta)
+        children = jax.vmap(ops.repair)(children)
+        child_fitness, _ = fitness_fn(children, key_eval)
+        keep = ops.elites(state.fitness, e)
+        chosen = ops.residual_resample(key_res, child_fitness, n - e)
+        population = jnp.concatenate([state.population[keep], children[chosen]])
+        fitness = jnp.concatenate([state.fitness[keep], child_fitness[chosen]])
+        best = jnp.argmax(child_fitness)
+        better = child_fitness[best] > state.best_fitness
+        return finish(GAState(
+            population, fitness,
+            jnp.where(better, children[best], state.best_genome),
+            jnp.where(better, child_fitness[best], state.best_fitness),
+            state.generation + 1, state.evaluations + m, state.done, key))
+
+    def step(state: GAState):
+        new = jax.lax.cond(state.done, lambda s: s, breed, state)
+        return new, _stats(new)
+
+    def run(state: GAState, num_generations: int):
+        return jax.lax.scan(lambda s, _: step(s), state, None, length=num_generations)
+
+    return jax.jit(init), jax.jit(step), jax.jit(run, static_argnums=1)
