@@ -16,19 +16,13 @@ from nao_mjx import genome as genome_lib
 from nao_mjx import nao, protocol
 from nao_mjx.config import Config, FitnessConfig
 from nao_mjx.rollout import PLACEMENT_ITERS
-from nao_mjx.scene import Scene
+from nao_mjx.scene import Scene, lowest_robot_point
 
 
 def _penetration(scene: Scene, d: mujoco.MjData) -> float:
     robot = set(scene.ids.robot_geoms.tolist())
     dists = [c.dist for c in d.contact[:d.ncon] if c.geom1 in robot or c.geom2 in robot]
     return max(0.0, -min(dists)) if dists else 0.0
-
-
-def _lowest(m, d, ids):
-    return protocol.lowest_point_z(d.geom_xpos[ids], d.geom_xmat[ids].reshape(-1, 3, 3),
-                                   m.geom_size[ids, 0], m.geom_size[ids, 1],
-                                   m.geom_type[ids] == mujoco.mjtGeom.mjGEOM_CAPSULE)
 
 
 def place(scene: Scene, cfg: FitnessConfig, genome) -> tuple[mujoco.MjData, dict]:
@@ -43,7 +37,8 @@ def place(scene: Scene, cfg: FitnessConfig, genome) -> tuple[mujoco.MjData, dict
     mujoco.mj_kinematics(m, d)
     hips = d.site_xpos[ids.sites["hips"]].copy()
     d.qpos[b:b + 2] += np.array([cfg.seat_offset_x_m, 0.0]) - hips[:2]
-    d.qpos[b + 2] += scene.height_m + cfg.clearance_m - _lowest(m, d, ids.seat_geoms)
+    seat_low = lowest_robot_point(scene, d, ids.seat_geoms)
+    d.qpos[b + 2] += scene.height_m + cfg.clearance_m - seat_low
     lift = 0.0
     for _ in range(PLACEMENT_ITERS):
         mujoco.mj_kinematics(m, d)
@@ -69,9 +64,7 @@ def rollout(scene: Scene, cfg: FitnessConfig, d: mujoco.MjData, amplitude: float
     n_settle = int(round(cfg.settle_s / dt))
     n_steps = n_settle + int(round(cfg.shake_s / dt))
     half = m.geom_size[ids.object_geom]
-    if scene.object == "box":
-        a = ids.table_actuator
-        kv_over_kp = -m.actuator_biasprm[a, 2] / m.actuator_gainprm[a, 0]
+    kv_over_kp = scene.table_kv_over_kp if scene.object == "box" else 0.0
     head_min, hip_obj_max, hip_floor_min = np.inf, -np.inf, np.inf
     for k in range(n_steps):
         tau = (k - n_settle) * dt

@@ -96,13 +96,11 @@ class SeatedLadder:
         self.n_settle = int(round(cfg.settle_s / self.dt))
         self.n_steps = self.n_settle + int(round(cfg.shake_s / self.dt))
         self.seat = GeomSet.of(m, scene.ids.seat_geoms)
-        self.robot = GeomSet.of(m, scene.ids.robot_geoms)
         self.top_m = float(scene.height_m)
         g = scene.ids.object_geom
         self.object_half = m.geom_size[g].astype(np.float32)  # box half sizes / ball radius
         if scene.object == "box":
-            a = scene.ids.table_actuator
-            self.table_kv_over_kp = float(-m.actuator_biasprm[a, 2] / m.actuator_gainprm[a, 0])
+            self.table_kv_over_kp = scene.table_kv_over_kp
         self.hip_pitch = np.array([genome_lib.GENE_INDEX["LHipPitch"],
                                    genome_lib.GENE_INDEX["RHipPitch"]])
         self.data0 = mjx.make_data(m)

@@ -14,7 +14,7 @@ import functools
 import mujoco
 import numpy as np
 
-from nao_mjx import nao
+from nao_mjx import nao, protocol
 from nao_mjx.config import PhysicsConfig, SceneConfig
 
 OBJECTS = ("box", "ball")
@@ -89,6 +89,12 @@ class Scene:
         """The MJX model (device side), built once per scene."""
         from mujoco import mjx  # device side stays an import away from model building
         return mjx.put_model(self.mj_model, impl=self.physics.impl)
+
+    @property
+    def table_kv_over_kp(self) -> float:
+        """kv/kp [s] of the box's shake-table servo (its velocity feed-forward gain)."""
+        a = self.ids.table_actuator
+        return float(-self.mj_model.actuator_biasprm[a, 2] / self.mj_model.actuator_gainprm[a, 0])
 
     def joints_to_ctrl(self, joints, xp=np):
         """Hinge vector ``[..., 24]`` -> servo targets ``[..., 23]``."""
@@ -244,17 +250,10 @@ def lowest_robot_point(scene: Scene, data: mujoco.MjData, geoms=None) -> float:
       geoms: geom ids to consider; all robot collision geoms when None.
     """
     m = scene.mj_model
-    low = np.inf
-    for g in scene.ids.robot_geoms if geoms is None else geoms:
-        r = m.geom_size[g, 0]
-        centre = data.geom_xpos[g]
-        if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE:
-            axis = data.geom_xmat[g].reshape(3, 3)[:, 2] * m.geom_size[g, 1]
-            z = min(centre[2] + axis[2], centre[2] - axis[2]) - r
-        else:
-            z = centre[2] - r
-        low = min(low, z)
-    return float(low)
+    ids = scene.ids.robot_geoms if geoms is None else np.asarray(geoms)
+    return float(protocol.lowest_point_z(
+        data.geom_xpos[ids], data.geom_xmat[ids].reshape(-1, 3, 3), m.geom_size[ids, 0],
+        m.geom_size[ids, 1], m.geom_type[ids] == mujoco.mjtGeom.mjGEOM_CAPSULE))
 
 
 def standing_qpos(scene: Scene, posture: str = "Stand", xy=(-0.5, 0.0), yaw: float = 0.0,
