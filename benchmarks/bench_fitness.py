@@ -2,8 +2,10 @@
 
 For each population size P the fitness rolls out P x L worlds for ``n_steps`` steps (placement +
 shake ladder + survival measurements). The baseline scans the same number of bare ``mjx.step``
-calls over the same P x L worlds (standing pose, servos holding), so the ratio shows the cost
-of placement + ladder + measurements. Compile time is reported apart from steady state.
+calls over the same P x L worlds starting from the same placed, seated states (``--bare-state
+seated``, the default; ``standing``: the robot standing on the floor, few contacts), so the
+ratio shows the cost of placement + ladder + measurements. Compile time is reported apart from
+steady state.
 
   python benchmarks/bench_fitness.py --object box --height 15 --pops 256 1024 4096 16384 \
       --csv fitness.csv
@@ -26,6 +28,7 @@ from nao_mjx import operators, runtime
 from nao_mjx import scene as scene_lib
 from nao_mjx.config import FitnessConfig
 from nao_mjx.fitness import make_fitness_fn, world_map_fn
+from nao_mjx.rollout import SeatedLadder, params_from_config
 
 
 def _timed(fn, *args, repeats=2):
@@ -57,6 +60,16 @@ def _bare_step_fn(scene, n_steps, batching="auto"):
     return run
 
 
+def _seated_batch(scene, cfg, genomes, levels, batching="auto"):
+    """The placed (seated) worlds the fitness starts from, each repeated ``levels`` times."""
+    ladder = SeatedLadder(scene, cfg)
+    params = params_from_config(scene, cfg)
+    world_map = world_map_fn(batching)
+    keys = jax.random.split(jax.random.PRNGKey(1), genomes.shape[0])
+    data, _ = jax.jit(lambda g, k: world_map(ladder.place, params, (g, k)))(genomes, keys)
+    return jax.tree.map(lambda x: jnp.repeat(x, levels, axis=0), data)
+
+
 def _bare_batch(scene, worlds):
     qpos = scene_lib.standing_qpos(scene, xy=(-0.5, 0.0))
     d = mjx.make_data(scene.mj_model).replace(
@@ -74,8 +87,13 @@ def device_info() -> dict:
 
 
 def run_benchmark(obj="box", height_cm=15.0, pops=(8,), repeats=2, bare=True,
-                  cfg: FitnessConfig | None = None, seed=0) -> list[dict]:
-    """One row per population size: compile s, steady s, poses/s, steps/s, bare steps/s."""
+                  cfg: FitnessConfig | None = None, seed=0,
+                  bare_state="seated") -> list[dict]:
+    """One row per population size: compile s, steady s, poses/s, steps/s, bare steps/s.
+
+    Args:
+      bare_state: ``seated`` (the fitness's own placed worlds) or ``standing``.
+    """
     cfg = cfg or FitnessConfig()
     scene = scene_lib.build_scene(obj, height_cm)
     fitness_fn = make_fitness_fn(scene, cfg)
@@ -96,8 +114,10 @@ def run_benchmark(obj="box", height_cm=15.0, pops=(8,), repeats=2, bare=True,
         print(row, flush=True)
         if bare:
             bare_fn = _bare_step_fn(scene, n_steps)
-            b_first, b_steady = _timed(bare_fn, _bare_batch(scene, worlds), repeats=repeats)
-            row.update({"bare_compile_s": round(b_first - b_steady, 2),
+            batch = (_seated_batch(scene, cfg, genomes, levels) if bare_state == "seated"
+                     else _bare_batch(scene, worlds))
+            b_first, b_steady = _timed(bare_fn, batch, repeats=repeats)
+            row.update({"bare_state": bare_state, "bare_compile_s": round(b_first - b_steady, 2),
                         "bare_steps_per_s": round(worlds * n_steps / b_steady),
                         "fitness_over_bare": round(b_steady / steady, 3)})
         rows.append(row)
@@ -107,7 +127,7 @@ def run_benchmark(obj="box", height_cm=15.0, pops=(8,), repeats=2, bare=True,
 
 def print_table(rows):
     keys = ["device", "pop", "worlds", "compile_s", "steady_s", "poses_per_s", "steps_per_s",
-            "bare_steps_per_s", "fitness_over_bare"]
+            "bare_state", "bare_steps_per_s", "fitness_over_bare"]
     keys = [k for k in keys if k in rows[0]]
     print("\n| " + " | ".join(keys) + " |")
     print("|" + "---|" * len(keys))
@@ -125,10 +145,11 @@ def main(argv=None):
     ap.add_argument("--pops", type=int, nargs="+", default=[8, 32])
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--no-bare", action="store_true")
+    ap.add_argument("--bare-state", choices=("seated", "standing"), default="seated")
     ap.add_argument("--csv", default=None)
     args = ap.parse_args(argv)
     rows = run_benchmark(args.object, args.height, tuple(args.pops), args.repeats,
-                         not args.no_bare)
+                         not args.no_bare, bare_state=args.bare_state)
     if args.csv:
         with open(args.csv, "w", newline="") as f:
             w = csv.DictWriter(f, fieldnames=list(rows[-1]))

@@ -58,10 +58,12 @@ def world_map_fn(batching: str = "auto"):
 
 
 def make_evaluate(scene: Scene, config: Config | FitnessConfig | None = None,
-                  batching: str = "auto"):
+                  batching: str = "auto", seat_height_cm: float | None = None):
     """The un-jitted evaluator and its default parameters, for sweeps over ``LadderParams``.
 
     Args:
+      seat_height_cm: the discovered height that places the poses (the scene's true height
+        when None).
       batching: ``auto`` (vmap on accelerators, lax.map on the CPU), ``vmap`` or ``map``.
     Returns:
       (``evaluate(params, genomes, key) -> (fitness, metrics)``, default ``LadderParams``).
@@ -90,31 +92,46 @@ def make_evaluate(scene: Scene, config: Config | FitnessConfig | None = None,
                    "min_hip_floor_m": stats["min_hip_floor_m"], "unstable": unstable, **info}
         return fitness, metrics
 
-    return evaluate, params_from_config(scene, cfg)
+    def placeable(params: LadderParams, genomes: jax.Array, key: jax.Array):
+        """bool[pop]: sitting and placeable (placement only, no rollout)."""
+        keys = jax.random.split(key, genomes.shape[0])
+        _, info = world_map(ladder.place, params, (genomes, keys))
+        return info["is_sitting"] & info["placed"]
+
+    evaluate.placeable = placeable
+    return evaluate, params_from_config(scene, cfg, seat_height_cm)
 
 
 def make_fitness_fn(scene: Scene, config: Config | FitnessConfig | None = None,
-                    batching: str = "auto") -> FitnessFn:
+                    batching: str = "auto", seat_height_cm: float | None = None) -> FitnessFn:
     """Build the jitted fitness for a scene (maximised; F in {0, 1/(L-1), ..., 1}).
 
     Args:
-      scene: a box or ball ``Scene`` (its ``height_cm`` places the poses: pass the discovered
-        height's scene).
+      scene: a box or ball ``Scene`` (the physical world, with the object's true height).
       config: a ``Config`` or its ``FitnessConfig`` section; defaults when None.
       batching: ``auto`` (vmap on accelerators, lax.map on the CPU), ``vmap`` or ``map``.
+      seat_height_cm: where placement puts the object's top: the height found by
+        ``nao_mjx.discover`` (the scene's true height when None).
     Returns:
       ``fitness_fn(genomes f32[pop, 22] rad, key) -> (fitness f32[pop], metrics)``; metric
       names and shapes in ``METRIC_DOC``. Each new ``pop`` compiles once. The protocol numbers
       are a traced argument of the jitted ``fitness_fn.evaluate(params, genomes, key)``, so
       ``fitness_fn.evaluate`` with other ``LadderParams`` (``fitness_fn.params._replace(...)``)
       reuses the same executable. Inside another ``jax.jit`` (the GA step) it simply inlines.
+      ``fitness_fn.placeable(genomes, key) -> bool[pop]`` runs the placement alone (sitting
+      and placeable), for the GA's initial set.
     """
-    evaluate, params = make_evaluate(scene, config, batching)
+    evaluate, params = make_evaluate(scene, config, batching, seat_height_cm)
     evaluate_jit = jax.jit(evaluate)
+    placeable_jit = jax.jit(evaluate.placeable)
 
     def fitness_fn(genomes: jax.Array, key: jax.Array):
         return evaluate_jit(params, genomes, key)
 
+    def placeable(genomes: jax.Array, key: jax.Array):
+        return placeable_jit(params, genomes, key)
+
+    fitness_fn.placeable = placeable
     fitness_fn.evaluate = evaluate_jit
     fitness_fn.params = params
     fitness_fn.num_levels = params.amplitudes.shape[0]

@@ -25,8 +25,10 @@ def _penetration(scene: Scene, d: mujoco.MjData) -> float:
     return max(0.0, -min(dists)) if dists else 0.0
 
 
-def place(scene: Scene, cfg: FitnessConfig, genome) -> tuple[mujoco.MjData, dict]:
-    """Seated placement of one genome (no jitter), as ``SeatedLadder.place``."""
+def place(scene: Scene, cfg: FitnessConfig, genome,
+          seat_height_cm: float | None = None) -> tuple[mujoco.MjData, dict]:
+    """Seated placement of one genome (no jitter), as ``SeatedLadder.place``; the top at
+    ``seat_height_cm`` (discovered; the scene's true height when None)."""
     m, ids, b = scene.mj_model, scene.ids, scene.ids.base_qpos
     d = mujoco.MjData(m)
     joints = genome_lib.genome_to_joints(np.asarray(genome, np.float64),
@@ -38,7 +40,8 @@ def place(scene: Scene, cfg: FitnessConfig, genome) -> tuple[mujoco.MjData, dict
     hips = d.site_xpos[ids.sites["hips"]].copy()
     d.qpos[b:b + 2] += np.array([cfg.seat_offset_x_m, 0.0]) - hips[:2]
     seat_low = lowest_robot_point(scene, d, ids.seat_geoms)
-    d.qpos[b + 2] += scene.height_m + cfg.clearance_m - seat_low
+    top_m = scene.height_m if seat_height_cm is None else seat_height_cm / 100.0
+    d.qpos[b + 2] += top_m + cfg.clearance_m - seat_low
     lift = 0.0
     for _ in range(PLACEMENT_ITERS):
         mujoco.mj_kinematics(m, d)
@@ -90,14 +93,16 @@ def rollout(scene: Scene, cfg: FitnessConfig, d: mujoco.MjData, amplitude: float
             "min_hip_floor_m": hip_floor_min, "finite": finite}
 
 
-def evaluate(scene: Scene, genomes, config: Config | FitnessConfig | None = None):
-    """F and metrics for ``genomes [n, 22]`` in MuJoCo C (same names as the MJX metrics)."""
+def evaluate(scene: Scene, genomes, config: Config | FitnessConfig | None = None,
+             seat_height_cm: float | None = None):
+    """F and metrics for ``genomes [n, 22]`` in MuJoCo C (same names as the MJX metrics);
+    ``seat_height_cm`` as in ``nao_mjx.fitness.make_fitness_fn``."""
     cfg = (config.fitness if isinstance(config, Config) else config) or FitnessConfig()
     peak = cfg.box_amplitude_max_m if scene.object == "box" else cfg.ball_force_max_n
     amplitudes = protocol.level_amplitudes(peak, cfg.num_levels)
     rows = []
     for genome in np.asarray(genomes, np.float64):
-        placed, info = place(scene, cfg, genome)
+        placed, info = place(scene, cfg, genome, seat_height_cm)
         stats = [rollout(scene, cfg, copy.copy(placed), float(amplitude))
                  for amplitude in amplitudes]
         table = {k: np.array([s[k] for s in stats]) for k in stats[0]}

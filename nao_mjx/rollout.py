@@ -43,10 +43,18 @@ class LadderParams(NamedTuple):
     jitter_m: jax.Array
     seat_offset_m: jax.Array  # f32[2]: hips' xy offset from the object's centre
     head_rad: jax.Array  # f32[2]: HeadYaw, HeadPitch held fixed
+    seat_height_m: jax.Array  # where placement believes the object's top is (discovered)
 
 
-def params_from_config(scene: Scene, cfg: FitnessConfig) -> LadderParams:
-    """``LadderParams`` for a scene's object from a ``FitnessConfig``."""
+def params_from_config(scene: Scene, cfg: FitnessConfig,
+                       seat_height_cm: float | None = None) -> LadderParams:
+    """``LadderParams`` for a scene's object from a ``FitnessConfig``.
+
+    Args:
+      seat_height_cm: the object's top as discovered (``nao_mjx.discover``); the scene's true
+        height when None (tests, benchmarks).
+    """
+    seat = scene.height_cm if seat_height_cm is None else float(seat_height_cm)
     peak = cfg.box_amplitude_max_m if scene.object == "box" else cfg.ball_force_max_n
     f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
     return LadderParams(
@@ -58,7 +66,8 @@ def params_from_config(scene: Scene, cfg: FitnessConfig) -> LadderParams:
         clearance_m=f32(cfg.clearance_m), max_lift_m=f32(cfg.max_lift_m),
         max_penetration_m=f32(cfg.max_penetration_m), jitter_m=f32(cfg.placement_jitter_m),
         seat_offset_m=jnp.asarray([cfg.seat_offset_x_m, 0.0], jnp.float32),
-        head_rad=jnp.asarray([cfg.head_yaw_rad, cfg.head_pitch_rad], jnp.float32))
+        head_rad=jnp.asarray([cfg.head_yaw_rad, cfg.head_pitch_rad], jnp.float32),
+        seat_height_m=f32(seat / 100.0))
 
 
 class GeomSet(NamedTuple):
@@ -96,7 +105,6 @@ class SeatedLadder:
         self.n_settle = int(round(cfg.settle_s / self.dt))
         self.n_steps = self.n_settle + int(round(cfg.shake_s / self.dt))
         self.seat = GeomSet.of(m, scene.ids.seat_geoms)
-        self.top_m = float(scene.height_m)
         g = scene.ids.object_geom
         self.object_half = m.geom_size[g].astype(np.float32)  # box half sizes / ball radius
         if scene.object == "box":
@@ -117,7 +125,8 @@ class SeatedLadder:
         """One genome ``f32[22]`` -> (placed, forwarded ``mjx.Data``, info dict of scalars).
 
         The torso is upright, the hips (mid hip joints) are centred over the object (plus the
-        optional jitter) and the lowest seat geom is ``clearance_m`` above the top. Limbs that
+        optional jitter) and the lowest seat geom is ``clearance_m`` above the top where
+        ``params.seat_height_m`` (the discovered height) puts it. Limbs that
         would then be inside the floor or the object lift the whole robot out
         (``PLACEMENT_ITERS`` rounds on MJX's own contact distances); a pose that needs more
         than ``max_lift_m``, or still penetrates by more than ``max_penetration_m``, is
@@ -129,7 +138,7 @@ class SeatedLadder:
         qpos = qpos.at[b:b + 7].set(jnp.array([0, 0, 1, 1, 0, 0, 0], jnp.float32))
         d = mjx.kinematics(self.mjx_model, self.data0.replace(qpos=qpos))
         hips = d.site_xpos[ids.sites["hips"]]
-        dz = self.top_m + params.clearance_m - self.seat.lowest_z(d.geom_xpos, d.geom_xmat)
+        dz = params.seat_height_m + params.clearance_m - self.seat.lowest_z(d.geom_xpos, d.geom_xmat)
         jitter = jax.random.uniform(key, (2,), minval=-1.0, maxval=1.0) * params.jitter_m
         offset = jitter + params.seat_offset_m
         qpos = qpos.at[b:b + 2].add(offset - hips[:2]).at[b + 2].add(dz)

@@ -18,10 +18,11 @@ from nao_mjx import nao, protocol
 from nao_mjx.config import PhysicsConfig, SceneConfig
 
 OBJECTS = ("box", "ball")
-# Accepted object heights [cm]. Below 8 cm NAO's knees (max 121 deg) cannot lower the hips onto
-# the object from standing; above 20 cm the hips (24.8 cm above the soles when standing) would
-# barely flex, so no pose would count as sitting.
-HEIGHT_RANGE_CM = (8.0, 20.0)
+# Accepted object heights [cm]. The height-discovery crouch (feet flat, CoM over them) reaches
+# a box down to 9 cm and a ball down to 10 cm (NOTES.md, "Height discovery"): NAO's knees
+# (121 deg) and hips (-88 deg) stop it there; 12 cm keeps a margin. Above 20 cm the hips (24.8 cm
+# above the soles when standing) would barely flex, so no pose would count as sitting.
+HEIGHT_RANGE_CM = (12.0, 20.0)
 
 
 class SceneError(ValueError):

@@ -110,6 +110,19 @@ def test_torso_behind_the_seat_scores_lower(box_fitness, box_result):
 
 
 @pytest.mark.slow
+def test_placement_uses_the_discovered_height(box_fitness, box_result):
+    _, metrics = box_result
+    assert float(box_fitness.params.seat_height_m) == pytest.approx(0.15)
+    # A discovered height 2 cm under the true top puts the seat 1.8 cm inside the box:
+    # placement has to lift the robot out (it lifts nothing at the true height). Three lift
+    # rounds on MJX's capsule-box depths recover 1.35 cm of the 1.8 cm (measured).
+    params = box_fitness.params._replace(seat_height_m=jnp.float32(0.13))
+    _, low = box_fitness.evaluate(params, jnp.asarray(POSES), jax.random.PRNGKey(0))
+    assert float(metrics["lift_m"][0]) < 0.002
+    assert 0.010 < float(low["lift_m"][0]) < 0.025
+
+
+@pytest.mark.slow
 def test_nan_genome_scores_zero_and_stays_contained(box_fitness, box_result):
     fitness, _ = box_result
     poisoned = POSES.copy()
