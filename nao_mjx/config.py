@@ -114,6 +114,30 @@ class FitnessConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class DiscoveryConfig:
+    """The predefined lowering motion that discovers the object's height (paper §IV)."""
+
+    duration_s: float = 4.0  # standing -> deepest crouch, cosine-eased (quasi-static for NAO)
+    hold_s: float = 0.6  # physics after the motion stops: the robot must stay up
+    knee_max_deg: float = 120.0  # deepest knee flexion of the path (limit 121.04 deg)
+    ankle_share: float = 0.2  # ankle dorsiflexion = share x knee flexion (feet stay flat)
+    com_end_x_m: float = -0.012  # CoM target at the deepest crouch, ahead (+) of the ankles
+    path_points: int = 41  # samples of the precomputed path (linear between them)
+    heel_gap_m: float = 0.02  # start: heels this far in front of the object's near surface
+    head_min_m: float = 0.25  # fallen if the head top comes lower than this
+
+    def __post_init__(self):
+        _check_positive(self, ("duration_s", "hold_s", "knee_max_deg", "path_points",
+                               "head_min_m"))
+        if not 0.0 <= self.ankle_share <= 1.0:
+            raise ConfigError("discovery.ankle_share must be in [0, 1]")
+        if self.heel_gap_m < 0:
+            raise ConfigError("discovery.heel_gap_m must be >= 0")
+        if self.path_points < 2:
+            raise ConfigError("discovery.path_points must be >= 2")
+
+
+@dataclasses.dataclass(frozen=True)
 class GAConfig:
     """Algorithm 1 of the paper; the defaults are the ``paper`` preset (|I| = 12)."""
 
@@ -125,10 +149,13 @@ class GAConfig:
     mutation_max_deg: float = 5.0  # |beta| <= 5 deg
     generations: int = 50  # generation limit
     target_fitness: float = 1.0  # stop when the best reaches it
+    # G1 from init_oversample x |G| random sitting poses, placeable ones first (1 = the paper's
+    # plain random set; most uniform poses cannot rest on the object: NOTES.md, "GA").
+    init_oversample: int = 8
 
     def __post_init__(self):
         _check_positive(self, ("population_size", "sample_factor", "generations",
-                               "mutation_max_deg"))
+                               "mutation_max_deg", "init_oversample"))
         for name in ("elite_fraction", "cross_rate", "mut_rate"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ConfigError(f"ga.{name} must be in [0, 1]")
@@ -151,6 +178,7 @@ class Config:
     physics: PhysicsConfig = dataclasses.field(default_factory=PhysicsConfig)
     scene: SceneConfig = dataclasses.field(default_factory=SceneConfig)
     fitness: FitnessConfig = dataclasses.field(default_factory=FitnessConfig)
+    discovery: DiscoveryConfig = dataclasses.field(default_factory=DiscoveryConfig)
     ga: GAConfig = dataclasses.field(default_factory=GAConfig)
 
 
@@ -218,3 +246,21 @@ def load_toml(path: str | Path, base: Config | None = None) -> Config:
 def to_dict(config) -> dict:
     """Plain nested dict (for writing the resolved config next to results)."""
     return dataclasses.asdict(config)
+
+
+# Named presets: TOML files in the repository's configs/ folder, applied over the defaults.
+CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
+PRESETS = ("paper", "cpu", "gpu")
+
+
+def load_preset(name: str, base: Config | None = None) -> Config:
+    """``configs/<name>.toml`` over ``base`` (defaults when None)."""
+    if name not in PRESETS:
+        raise ConfigError(f"unknown preset {name!r}; choose one of: {', '.join(PRESETS)}")
+    return load_toml(CONFIG_DIR / f"{name}.toml", base)
+
+
+def default_preset(backend: str) -> str:
+    """The preset a run without ``--preset`` uses on a JAX backend (cpu, gpu, tpu...)."""
+    return "cpu" if backend == "cpu" else "gpu"
+

@@ -31,6 +31,7 @@ class GAState(NamedTuple):
     evaluations: jax.Array  # i32[] fitness evaluations so far
     done: jax.Array  # bool[] stop rule met
     key: jax.Array  # PRNG key for the next generation
+    history: jax.Array  # f32[generations, 6] STAT_NAMES per generation (row t-1), NaN ahead
 
 
 STAT_NAMES = ("generation", "best", "mean", "min", "diversity", "evaluations")
@@ -44,22 +45,49 @@ def _stats(state: GAState) -> jax.Array:
                       state.evaluations.astype(jnp.float32)])
 
 
-def make_ga(fitness_fn: FitnessFn, cfg: GAConfig, sitting_delta_rad: float):
-    """Jitted ``init``, ``step`` and ``run`` for one fitness function and GA config."""
+ValidFn = Callable[[jax.Array, jax.Array], jax.Array]
+
+
+def make_ga(fitness_fn: FitnessFn, cfg: GAConfig, sitting_delta_rad: float,
+            valid_fn: ValidFn | None = None):
+    """Jitted ``init``, ``step`` and ``run`` for one fitness function and GA config.
+
+    Args:
+      fitness_fn: ``(genomes f32[k, 22], key) -> (fitness f32[k], metrics)``, maximised.
+      cfg: sizes, rates and the stop rule.
+      sitting_delta_rad: delta; initial poses have both hip pitches flexed past it.
+      valid_fn: optional ``(genomes, key) -> bool[k]`` used by ``init`` when
+        ``cfg.init_oversample > 1``: of ``init_oversample x N`` random sitting poses, the first
+        N that pass it form G1 (the fitness's ``placeable``: poses whose hips can rest on the
+        object). With None, or an oversample of 1, G1 is N plain random sitting poses.
+    """
     n, m, e = cfg.population_size, cfg.num_children, cfg.num_elites
     max_delta = float(np.deg2rad(cfg.mutation_max_deg))
+    oversample = cfg.init_oversample if valid_fn is not None else 1
 
     def finish(state: GAState) -> GAState:
         done = (state.best_fitness >= cfg.target_fitness) | (state.generation >= cfg.generations)
-        return state._replace(done=done)
+        state = state._replace(done=done)
+        row = jnp.clip(state.generation - 1, 0, cfg.generations - 1)
+        return state._replace(history=state.history.at[row].set(_stats(state)))
+
+    def initial_set(key: jax.Array) -> jax.Array:
+        key_draw, key_valid = jax.random.split(key)
+        candidates = ops.random_sitting_poses(key_draw, n * oversample, sitting_delta_rad)
+        if oversample == 1:
+            return candidates
+        ok = valid_fn(candidates, key_valid)
+        # Valid candidates first, in draw order (stable); invalid ones fill any shortfall.
+        return candidates[jnp.argsort(~ok, stable=True)[:n]]
 
     def init(key: jax.Array) -> GAState:
         key_init, key_eval, key_next = jax.random.split(key, 3)
-        population = ops.random_sitting_poses(key_init, n, sitting_delta_rad)
+        population = initial_set(key_init)
         fitness, _ = fitness_fn(population, key_eval)
         best = jnp.argmax(fitness)
+        history = jnp.full((cfg.generations, len(STAT_NAMES)), jnp.nan, jnp.float32)
         return finish(GAState(population, fitness, population[best], fitness[best],
-                              jnp.int32(1), jnp.int32(n), jnp.bool_(False), key_next))
+                              jnp.int32(1), jnp.int32(n), jnp.bool_(False), key_next, history))
 
     def breed(state: GAState) -> GAState:
         key, key_sel, key_cross, key_mut, key_eval, key_res = jax.random.split(state.key, 6)
@@ -82,11 +110,11 @@ def make_ga(fitness_fn: FitnessFn, cfg: GAConfig, sitting_delta_rad: float):
             population, fitness,
             jnp.where(better, children[best], state.best_genome),
             jnp.where(better, child_fitness[best], state.best_fitness),
-            state.generation + 1, state.evaluations + m, state.done, key))
+            state.generation + 1, state.evaluations + m, state.done, key, state.history))
 
     def step(state: GAState):
         new = jax.lax.cond(state.done, lambda s: s, breed, state)
-        return new, _stats(new)
+        return new, new.history[jnp.clip(new.generation - 1, 0, cfg.generations - 1)]
 
     def run(state: GAState, num_generations: int):
         return jax.lax.scan(lambda s, _: step(s), state, None, length=num_generations)

@@ -47,3 +47,16 @@ def test_lazy_import_surface():
 
     assert nao_mjx.make_fitness_fn is make_fitness_fn
     assert "make_fitness_fn" in nao_mjx.__all__
+
+
+def test_presets_load_and_differ_in_sizes():
+    paper = config_lib.load_preset("paper")
+    assert (paper.ga.population_size, paper.ga.num_children, paper.ga.num_elites) == (12, 48, 2)
+    gpu = config_lib.load_preset("gpu")
+    assert gpu.ga.population_size >= 1024 and gpu.ga.num_children == 4 * gpu.ga.population_size
+    cpu = config_lib.load_preset("cpu")
+    assert cpu.ga.num_children < paper.ga.num_children
+    assert config_lib.default_preset("cpu") == "cpu"
+    assert config_lib.default_preset("gpu") == "gpu"
+    with pytest.raises(config_lib.ConfigError, match="unknown preset"):
+        config_lib.load_preset("huge")

@@ -80,3 +80,30 @@ def test_bad_ga_config():
         GAConfig(cross_rate=1.5)
     with pytest.raises(ConfigError):
         GAConfig(population_size=4, elite_fraction=1.0)
+
+
+def test_history_holds_each_generations_stats(ga):
+    init, _, run = ga
+    state, stats = run(init(jax.random.PRNGKey(4)), 6)
+    history = np.asarray(state.history)
+    assert history.shape == (CFG.generations, 6)
+    np.testing.assert_array_equal(history[1:7], np.asarray(stats))  # rows for t = 2..7
+    assert history[0, 0] == 1.0 and history[0, 5] == CFG.population_size
+    assert np.all(np.isnan(history[7:]))
+
+
+def test_initial_set_prefers_valid_poses():
+    """With a validity filter, G1 is the first N valid of init_oversample x N random poses."""
+    cfg = GAConfig(population_size=16, generations=3, init_oversample=8)
+
+    def valid(genomes, key):
+        del key
+        return genomes[:, 0] > -0.2  # RShoulderRoll: about 1 in 3 random poses
+
+    init, _, _ = make_ga(analytic_fitness, cfg, DELTA, valid_fn=valid)
+    state = init(jax.random.PRNGKey(0))
+    assert np.all(np.asarray(state.population)[:, 0] > -0.2)
+    plain, _, _ = make_ga(analytic_fitness,
+                          GAConfig(population_size=16, generations=3, init_oversample=1),
+                          DELTA, valid_fn=valid)
+    assert not np.all(np.asarray(plain(jax.random.PRNGKey(0)).population)[:, 0] > -0.2)

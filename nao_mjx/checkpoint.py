@@ -1,0 +1,117 @@
+"""GA checkpoints with orbax-checkpoint: the whole ``GAState`` plus the run's identity.
+
+Each checkpoint holds the state (population, fitness, best, generation, key, history) as host
+numpy arrays, so one written on a GPU restores on a CPU, and a JSON ``meta`` item (object,
+heights, seed, resolved config). ``restore`` refuses a checkpoint whose meta differs from the
+run asking for it, and turns unreadable ones into a ``CheckpointError``: never a silent fresh
+start.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from nao_mjx.ga import GAState
+
+
+class CheckpointError(RuntimeError):
+    """No usable checkpoint: damaged, or written by a different run."""
+
+
+def _manager(directory: Path, max_to_keep: int = 2):
+    import orbax.checkpoint as ocp
+
+    options = ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, create=True)
+    return ocp.CheckpointManager(directory.resolve(), options=options,
+                                 item_names=("state", "meta"))
+
+
+def _diff(saved: dict, wanted: dict, prefix: str = "") -> list[str]:
+    out = []
+    for k in sorted(set(saved) | set(wanted)):
+        a, b = saved.get(k), wanted.get(k)
+        if isinstance(a, dict) and isinstance(b, dict):
+            out += _diff(a, b, f"{prefix}{k}.")
+        elif a != b:
+            out.append(f"{prefix}{k}: checkpoint {a!r}, this run {b!r}")
+    return out
+
+
+class Checkpointer:
+    """Save / find / restore the GA state of one run folder (``DIR/checkpoints``)."""
+
+    def __init__(self, directory: str | Path, meta: dict):
+        self.directory = Path(directory).resolve()
+        self.meta = json.loads(json.dumps(meta))  # JSON-normalised, as it will read back
+        self._mgr = None
+
+    @property
+    def mgr(self):
+        if self._mgr is None:
+            self._mgr = _manager(self.directory)
+        return self._mgr
+
+    def exists(self) -> bool:
+        return self.directory.is_dir() and any(self.directory.iterdir())
+
+    def save(self, state: GAState) -> int:
+        """Write ``state`` under its generation number (blocking until it is on disk)."""
+        import orbax.checkpoint as ocp
+
+        host = jax.tree.map(np.asarray, jax.device_get(state))
+        step = int(host.generation)
+        if self.mgr.latest_step() == step:  # already on disk (a finished run's last save)
+            return step
+        self.mgr.save(step, args=ocp.args.Composite(
+            state=ocp.args.StandardSave(host._asdict()), meta=ocp.args.JsonSave(self.meta)),
+            force=True)
+        self.mgr.wait_until_finished()
+        return step
+
+    def restore(self, template: GAState) -> GAState:
+        """The latest checkpoint's state, checked against this run's meta and shapes."""
+        import orbax.checkpoint as ocp
+
+        try:
+            step = self.mgr.latest_step()
+        except Exception as err:  # noqa: BLE001 - orbax raises many kinds on bad folders
+            raise CheckpointError(f"cannot read checkpoints in {self.directory}: {err}") from None
+        if step is None:
+            raise CheckpointError(f"no checkpoint to resume in {self.directory}")
+        try:
+            saved = self.mgr.restore(step, args=ocp.args.Composite(
+                meta=ocp.args.JsonRestore()))["meta"]
+        except Exception as err:  # noqa: BLE001
+            raise CheckpointError(f"checkpoint {step} in {self.directory} is damaged "
+                                  f"(meta unreadable: {type(err).__name__})") from None
+        differences = _diff(saved, self.meta)
+        if differences:
+            raise CheckpointError("checkpoint was written by another run: "
+                                  + "; ".join(differences[:4]))
+        host_template = jax.tree.map(np.asarray, jax.device_get(template))._asdict()
+        try:
+            restored = self.mgr.restore(step, args=ocp.args.Composite(
+                state=ocp.args.StandardRestore(host_template)))["state"]
+        except Exception as err:  # noqa: BLE001
+            raise CheckpointError(f"checkpoint {step} in {self.directory} is damaged "
+                                  f"(state unreadable: {type(err).__name__})") from None
+        state = GAState(**{k: np.asarray(restored[k]) for k in GAState._fields})
+        for name, a, b in zip(GAState._fields, state, template):
+            if np.shape(a) != np.shape(b) or np.asarray(a).dtype != np.asarray(b).dtype:
+                raise CheckpointError(f"checkpoint {step} in {self.directory} is damaged "
+                                      f"({name} has shape {np.shape(a)}, expected "
+                                      f"{np.shape(b)})")
+            if np.issubdtype(np.asarray(a).dtype, np.floating) and name != "history" and \
+                    not np.all(np.isfinite(a)):
+                raise CheckpointError(f"checkpoint {step} in {self.directory} is damaged "
+                                      f"({name} is not finite)")
+        return jax.tree.map(jax.numpy.asarray, state)
+
+    def close(self):
+        if self._mgr is not None:
+            self._mgr.close()
+            self._mgr = None

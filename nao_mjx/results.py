@@ -1,0 +1,138 @@
+"""Host side: a finished run's files (JSON, CSV, TOML, PNG). No JAX in here.
+
+``write_results`` writes into a temporary folder beside ``out`` and moves each file into place
+only when all of them exist, so a crash while writing never leaves half a result set.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from nao_mjx import genome as genome_lib
+from nao_mjx import nao
+
+HISTORY_COLUMNS = ("generation", "best", "mean", "min", "diversity", "evaluations")
+# NAOqi takes RHipYawPitch from LHipYawPitch (one motor): it is left out of the motion command.
+NAOQI_JOINTS = tuple(n for n in nao.JOINT_NAMES if n != nao.COUPLED_JOINT)
+
+
+def pose_table(joints: np.ndarray) -> dict:
+    """{joint name: {"rad": .., "deg": ..}} for the 24 hinges (NAOqi names)."""
+    return {name: {"rad": round(float(q), 6), "deg": round(float(np.rad2deg(q)), 3)}
+            for name, q in zip(nao.JOINT_NAMES, joints)}
+
+
+def naoqi_pose(joints: np.ndarray, seconds: float = 3.0) -> dict:
+    """Arguments for ``ALMotion.angleInterpolation(names, angleLists, timeLists, True)``."""
+    index = {n: i for i, n in enumerate(nao.JOINT_NAMES)}
+    return {"names": list(NAOQI_JOINTS),
+            "angleLists": [round(float(joints[index[n]]), 6) for n in NAOQI_JOINTS],
+            "timeLists": [seconds] * len(NAOQI_JOINTS), "isAbsolute": True,
+            "note": "ALMotion.angleInterpolation(names, angleLists, timeLists, isAbsolute); "
+                    "radians, seconds; RHipYawPitch follows LHipYawPitch on the robot"}
+
+
+def history_rows(history: np.ndarray) -> list[dict]:
+    """Rows of the filled part of a ``GAState.history`` (NaN rows are generations not run)."""
+    rows = []
+    for r in np.asarray(history, np.float64):
+        if not np.isfinite(r[0]):
+            break
+        rows.append({"generation": int(r[0]), "best": float(r[1]), "mean": float(r[2]),
+                     "min": float(r[3]), "diversity": float(r[4]), "evaluations": int(r[5])})
+    return rows
+
+
+def toml_text(config: dict) -> str:
+    """A resolved config (nested dict of scalars) as TOML."""
+    def value(v):
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return json.dumps(v)
+        if isinstance(v, float):
+            return repr(v) if math.isfinite(v) else ("nan" if math.isnan(v) else
+                                                     ("inf" if v > 0 else "-inf"))
+        return str(v)
+
+    lines = []
+    for section, fields in config.items():
+        lines.append(f"[{section}]")
+        lines += [f"{k} = {value(v)}" for k, v in fields.items()]
+        lines.append("")
+    return "\n".join(lines)
+
+
+def plot_fitness(rows: list[dict], path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    gens = [r["generation"] for r in rows]
+    fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=100)
+    ax.plot(gens, [r["best"] for r in rows], "o-", label="best of G_t", color="tab:blue")
+    ax.plot(gens, [r["mean"] for r in rows], "s-", label="mean of G_t", color="tab:orange")
+    ax.plot(gens, [r["min"] for r in rows], ":", label="min of G_t", color="tab:gray")
+    ax.set_xlabel("generation")
+    ax.set_ylabel("fitness F (levels survived / 5)")
+    ax.set_ylim(-0.05, 1.05)
+    ax.set_yticks([0, 0.2, 0.4, 0.6, 0.8, 1.0])
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower right")
+    ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def write_results(out: Path, result: dict, rows: list[dict], config: dict, joints: np.ndarray,
+                  render=None) -> list[str]:
+    """Write every output file of a run into ``out`` (all or nothing). Returns the names.
+
+    Args:
+      result: the ``result.json`` content.
+      rows: ``history_rows``.
+      config: the resolved config as a nested dict.
+      joints: ``f64[24]`` best pose.
+      render: ``render(path)`` draws ``best_pose.png``; skipped (and said so in result.json)
+        when None or when it raises.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".writing-", dir=out))
+    try:
+        with open(tmp / "history.csv", "w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=HISTORY_COLUMNS)
+            writer.writeheader()
+            writer.writerows(rows)
+        (tmp / "config.toml").write_text(toml_text(config))
+        (tmp / "naoqi_pose.json").write_text(json.dumps(naoqi_pose(joints), indent=2) + "\n")
+        plot_fitness(rows, tmp / "fitness.png",
+                     f"{result['object']} {result['true_height_cm']:g} cm, "
+                     f"preset {result['preset']}, seed {result['seed']}")
+        if render is not None:
+            try:
+                render(tmp / "best_pose.png")
+            except Exception as err:  # noqa: BLE001 - a missing GL stack must not lose a run
+                result = {**result, "best_pose_png": f"not rendered: {err}"}
+        (tmp / "result.json").write_text(json.dumps(result, indent=2) + "\n")
+        names = sorted(p.name for p in tmp.iterdir())
+        for name in names:
+            os.replace(tmp / name, out / name)
+        return names
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def best_pose_result(genome: np.ndarray, head_rad) -> np.ndarray:
+    """``f64[24]`` hinge angles of a genome with the head held as in the fitness."""
+    return genome_lib.genome_to_joints(np.asarray(genome, np.float64), head_rad)

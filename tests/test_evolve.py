@@ -1,0 +1,170 @@
+"""The command line end to end: outputs, resume, bad input, --help."""
+
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from nao_mjx import config as config_lib
+from nao_mjx import nao
+
+from conftest import CACHE_DIR
+
+TINY = Path(__file__).resolve().parent / "data" / "tiny.toml"
+OUTPUTS = {"result.json", "history.csv", "fitness.png", "best_pose.png", "config.toml",
+           "naoqi_pose.json"}
+
+
+def evolve(*args, cwd=None):
+    env = {**os.environ, "NAO_MJX_JAX_CACHE": str(CACHE_DIR), "MUJOCO_GL": "egl"}
+    return subprocess.run([sys.executable, "-m", "nao_mjx.evolve", *map(str, args)],
+                          capture_output=True, text=True, env=env, cwd=cwd, timeout=1800)
+
+
+def _history(out):
+    with open(out / "history.csv") as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.fixture(scope="module")
+def full_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("full") / "run"
+    proc = evolve("--object", "box", "--height", "15", "--config", TINY, "--out", out)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return out, proc
+
+
+@pytest.mark.slow
+def test_end_to_end_writes_every_output_consistently(full_run):
+    out, proc = full_run
+    assert OUTPUTS <= {p.name for p in out.iterdir()}
+    result = json.loads((out / "result.json").read_text())
+    rows = _history(out)
+    cfg = config_lib.load_toml(out / "config.toml")  # the resolved config reads back
+    assert cfg == config_lib.merge(config_lib.load_toml(TINY, config_lib.load_preset("cpu")), {})
+    assert len(rows) == result["generations"] == cfg.ga.generations == 3
+    assert [int(r["generation"]) for r in rows] == [1, 2, 3]
+    assert int(rows[-1]["evaluations"]) == result["evaluations"] == 4 + 2 * 4
+    assert max(float(r["best"]) for r in rows) <= result["best_fitness"]
+    assert result["best_fitness"] == result["best_fitness_reevaluated"]
+    assert len(result["levels_survived"]) == 6
+    passed = 0
+    for ok in result["levels_survived"]:
+        if not ok:
+            break
+        passed += 1
+    assert result["best_fitness"] == pytest.approx(0.2 * (passed - 1) if passed else 0.0)
+    assert result["object"] == "box" and result["true_height_cm"] == 15.0
+    assert abs(result["discovered_height_cm"] - 15.0) < 0.5
+    assert result["preset"] == "cpu" and result["seed"] == 0
+    assert result["device"].startswith("cpu") and result["versions"]["mujoco"] == "3.17.0"
+    pose = result["best_pose"]
+    assert list(pose) == list(nao.JOINT_NAMES)
+    for name, q in pose.items():
+        lo, hi = nao.joint_limits_rad(name)
+        assert lo - 1e-6 <= q["rad"] <= hi + 1e-6
+        assert q["deg"] == pytest.approx(np.rad2deg(q["rad"]), abs=1e-3)
+    naoqi = json.loads((out / "naoqi_pose.json").read_text())
+    assert len(naoqi["names"]) == len(naoqi["angleLists"]) == len(naoqi["timeLists"]) == 23
+    assert "RHipYawPitch" not in naoqi["names"]
+    for name, angle in zip(naoqi["names"], naoqi["angleLists"]):
+        assert angle == pytest.approx(pose[name]["rad"])
+    for png in ("fitness.png", "best_pose.png"):
+        assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "discovered height" in proc.stderr and "best fitness" in proc.stdout
+
+
+@pytest.mark.slow
+def test_resume_after_interrupt_equals_uninterrupted_run(full_run, tmp_path):
+    out_a, _ = full_run
+    out = tmp_path / "run"
+    first = evolve("--object", "box", "--height", "15", "--config", TINY, "--out", out,
+                   "--interrupt-after", "1")
+    assert first.returncode == 130, first.stderr[-3000:]
+    assert "continue with --resume" in first.stderr
+    assert not (out / "result.json").exists()  # an interrupted run writes no results
+    second = evolve("--object", "box", "--height", "15", "--config", TINY, "--out", out,
+                    "--resume")
+    assert second.returncode == 0, second.stderr[-3000:]
+    assert "resumed at generation 2" in second.stderr
+    assert _history(out) == _history(out_a)  # bit-identical: CSV holds float32 reprs
+    a = json.loads((out_a / "result.json").read_text())
+    b = json.loads((out / "result.json").read_text())
+    assert a["best_pose"] == b["best_pose"] and a["best_fitness"] == b["best_fitness"]
+    assert b["resumed"] and not a["resumed"]
+
+
+@pytest.mark.slow
+def test_checkpoint_of_another_run_or_damaged_is_refused(full_run, tmp_path):
+    out_a, _ = full_run
+    other = evolve("--object", "box", "--height", "15", "--config", TINY, "--out", out_a,
+                   "--resume", "--seed", "7")
+    assert other.returncode == 2 and "another run" in other.stderr and "seed" in other.stderr
+    assert "Traceback" not in other.stderr
+    # A damaged copy: every file of the checkpoints truncated.
+    import shutil
+
+    broken = tmp_path / "broken"
+    shutil.copytree(out_a / "checkpoints", broken / "checkpoints")
+    for path in (broken / "checkpoints").rglob("*"):
+        if path.is_file():
+            path.write_bytes(b"")
+    damaged = evolve("--object", "box", "--height", "15", "--config", TINY, "--out", broken,
+                     "--resume")
+    assert damaged.returncode == 2 and "damaged" in damaged.stderr, damaged.stderr[-2000:]
+    assert "Traceback" not in damaged.stderr
+    assert not (broken / "result.json").exists()
+
+
+@pytest.mark.parametrize("args,message", [
+    (["--object", "chair", "--height", "15"], "unknown object 'chair'"),
+    (["--object", "box", "--height", "tall"], "height must be a number"),
+    (["--object", "box", "--height", "40"], "outside the accepted range"),
+    (["--object", "box", "--height", "15", "--population", "-3"], "--population must be >= 1"),
+    (["--object", "box", "--height", "15", "--generations", "x"], "must be an integer"),
+    (["--object", "box", "--height", "15", "--preset", "huge"], "unknown preset"),
+    (["--object", "box", "--height", "15", "--bogus"], "unrecognized arguments: --bogus"),
+    (["--object", "box"], "the following arguments are required: --height"),
+])
+def test_bad_input_exit_2_one_line_nothing_written(tmp_path, args, message):
+    out = tmp_path / "out"
+    proc = evolve(*args, "--out", out)
+    assert proc.returncode == 2
+    assert message in proc.stderr
+    assert proc.stderr.strip().count("\n") == 0 and proc.stderr.startswith("error: ")
+    assert not out.exists()
+
+
+def test_bad_config_files_exit_2(tmp_path):
+    malformed = tmp_path / "bad.toml"
+    malformed.write_text("[ga\npopulation_size = 3\n")
+    unknown = tmp_path / "unknown.toml"
+    unknown.write_text("[ga]\npopulation = 3\n")
+    for path, message in ((malformed, "malformed TOML"), (unknown, "unknown config key ga.population"),
+                          (tmp_path / "missing.toml", "config file not found")):
+        proc = evolve("--object", "ball", "--height", "15", "--config", path,
+                      "--out", tmp_path / "o")
+        assert proc.returncode == 2 and message in proc.stderr, proc.stderr
+        assert proc.stderr.strip().count("\n") == 0
+    assert not (tmp_path / "o").exists()
+
+
+def test_unwritable_out_exit_2(tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    proc = evolve("--object", "box", "--height", "15", "--out", blocker / "sub")
+    assert proc.returncode == 2 and "cannot write to --out" in proc.stderr, proc.stderr
+    assert proc.stderr.strip().count("\n") == 0
+
+
+def test_help_lists_values_and_units():
+    proc = evolve("--help")
+    assert proc.returncode == 0
+    for text in ("{box,ball}", "centimetres", "12 to 20", "{paper,cpu,gpu}", "--resume",
+                 "--population", "--generations", "--seed", "--out", "--config"):
+        assert text in proc.stdout, text
