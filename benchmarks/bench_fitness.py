@@ -13,8 +13,6 @@ steady state.
 
 from __future__ import annotations
 
-import argparse
-import csv
 import platform
 import time
 
@@ -22,9 +20,10 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
+from _cli import print_markdown, scene_parser, write_csv
 from mujoco import mjx
 
-from nao_mjx import operators, runtime
+from nao_mjx import operators
 from nao_mjx import scene as scene_lib
 from nao_mjx.config import FitnessConfig
 from nao_mjx.fitness import make_fitness_fn, world_map_fn
@@ -126,35 +125,20 @@ def run_benchmark(obj="box", height_cm=15.0, pops=(8,), repeats=2, bare=True,
 
 
 def print_table(rows):
-    keys = ["device", "pop", "worlds", "compile_s", "steady_s", "poses_per_s", "steps_per_s",
-            "bare_state", "bare_steps_per_s", "fitness_over_bare"]
-    keys = [k for k in keys if k in rows[0]]
-    print("\n| " + " | ".join(keys) + " |")
-    print("|" + "---|" * len(keys))
-    for r in rows:
-        print("| " + " | ".join(str(r[k]) for k in keys) + " |")
+    print_markdown(rows, ["device", "pop", "worlds", "compile_s", "steady_s", "poses_per_s",
+                          "steps_per_s", "bare_state", "bare_steps_per_s",
+                          "fitness_over_bare"])
 
 
 def main(argv=None):
-    runtime.prepare_xla_env()
-    runtime.enable_compilation_cache()
-    ap = argparse.ArgumentParser(description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--object", default="box")
-    ap.add_argument("--height", type=float, default=15.0)
-    ap.add_argument("--pops", type=int, nargs="+", default=[8, 32])
+    ap = scene_parser(__doc__, [8, 32])
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--no-bare", action="store_true")
     ap.add_argument("--bare-state", choices=("seated", "standing"), default="seated")
-    ap.add_argument("--csv", default=None)
     args = ap.parse_args(argv)
     rows = run_benchmark(args.object, args.height, tuple(args.pops), args.repeats,
                          not args.no_bare, bare_state=args.bare_state)
-    if args.csv:
-        with open(args.csv, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=list(rows[-1]))
-            w.writeheader()
-            w.writerows(rows)
+    write_csv(rows, args.csv)
     print_table(rows)
 
 

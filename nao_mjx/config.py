@@ -63,8 +63,8 @@ class SceneConfig:
     object_friction: float = 0.8
 
     def __post_init__(self):
-        _check_positive(self, ("box_depth_m", "box_width_m", "box_mass_kg", "box_drive_kp", "ball_mass_kg", "floor_friction",
-                               "object_friction"))
+        _check_positive(self, ("box_depth_m", "box_width_m", "box_mass_kg", "box_drive_kp",
+                               "ball_mass_kg", "floor_friction", "object_friction"))
         if self.ball_damping < 0:
             raise ConfigError("scene.ball_damping must be >= 0")
 

@@ -60,6 +60,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="continue from the latest checkpoint in --out")
     p.add_argument("--overwrite", action="store_true",
                    help="start afresh even if --out holds a checkpoint")
+    p.add_argument("--devices", default=None, metavar="N",
+                   help="split the population over the first N local devices (default all)")
     p.add_argument("--checkpoint-every", default="5", metavar="K",
                    help="generations between checkpoints (default 5)")
     p.add_argument("--interrupt-after", default=None, help=argparse.SUPPRESS)  # tests
@@ -138,8 +140,8 @@ class _Progress:
             self._bar.start()
 
     def update(self, row: dict, evals_per_s: float, seconds_left: float):
-        info = (f"best {row['best']:.1f}  mean {row['mean']:.2f}  "
-                f"{evals_per_s:,.0f} evals/s")
+        info = (f"best {row['best_ever']:.1f}  mean {row['mean']:.2f}  "
+                f"{evals_per_s:,.1f} evals/s")
         if self.live:
             self._bar.update(self._task, completed=row["generation"], info=info)
         else:
@@ -160,6 +162,12 @@ def run(args) -> int:
 
     backend = jax.default_backend()
     cfg, preset, height, seed, out, every = resolve(args, backend)
+    local = jax.local_devices()
+    n_devices = (len(local) if args.devices is None
+                 else _positive_int(args.devices, "--devices"))
+    if n_devices > len(local):
+        raise UsageError(f"--devices {n_devices}: only {len(local)} local device"
+                         f"{'s' if len(local) > 1 else ''} here")
     checkpoints_dir = out / "checkpoints"
     if args.resume and args.overwrite:
         raise UsageError("--resume and --overwrite exclude each other")
@@ -180,6 +188,12 @@ def run(args) -> int:
     from rich.console import Console
     from rich.table import Table
 
+    import contextlib
+    import io
+
+    # MJX prints "Failed to import warp" (its optional Warp back end) on import: not news.
+    with contextlib.redirect_stdout(io.StringIO()):
+        from mujoco import mjx  # noqa: F401
     from nao_mjx import checkpoint as ckpt_lib
     from nao_mjx import config as config_lib
     from nao_mjx import discover as discover_lib
@@ -188,15 +202,17 @@ def run(args) -> int:
     from nao_mjx.fitness import make_fitness_fn
     from nao_mjx.ga import make_ga
 
+    from nao_mjx import sharding
+
     console = Console(stderr=True)
     t_start = time.perf_counter()
-    device = jax.devices()[0]
+    mesh = sharding.population_mesh(n_devices, local) if n_devices > 1 else None
+    device = local[0]
     device_name = f"{device.platform}:{getattr(device, 'device_kind', '?')}"
     console.print(f"nao_mjx evolve: {args.object} {height:g} cm, preset {preset} "
                   f"(|G| {cfg.ga.population_size}, {cfg.ga.num_children} children, "
                   f"{cfg.ga.generations} generations), seed {seed}, device {device_name} "
-                  f"({len(jax.devices())} device{'s' if len(jax.devices()) > 1 else ''})",
-                  highlight=False)
+                  f"x{n_devices}", highlight=False, soft_wrap=True)
     if args.overwrite and checkpoints_dir.is_dir():
         import shutil
 
@@ -213,7 +229,7 @@ def run(args) -> int:
                   f"{10 * found.error_cm:+.2f} mm, hips touched at {found.contact_time_s:.2f} s)",
                   highlight=False)
 
-    fitness_fn = make_fitness_fn(scene, cfg, seat_height_cm=found.height_cm)
+    fitness_fn = make_fitness_fn(scene, cfg, seat_height_cm=found.height_cm, mesh=mesh)
     delta = float(np.deg2rad(cfg.fitness.sitting_delta_deg))
     init, step, _ = make_ga(fitness_fn, cfg.ga, delta, valid_fn=fitness_fn.placeable)
     meta = {"object": args.object, "true_height_cm": height, "seed": seed,
@@ -293,7 +309,7 @@ def run(args) -> int:
         "generations": int(state.generation), "evaluations": int(state.evaluations),
         "reached_target": bool(float(state.best_fitness) >= cfg.ga.target_fitness),
         "seed": seed, "preset": preset, "device": device_name,
-        "device_count": len(jax.devices()),
+        "device_count": n_devices,
         "versions": {"jax": jax.__version__, "jaxlib": jaxlib.__version__,
                      "mujoco": mujoco.__version__, "python": sys.version.split()[0]},
         "wall_time_s": round(wall, 2), "ga_time_s": round(ga_seconds, 2),
@@ -319,7 +335,7 @@ def run(args) -> int:
                                  f"{' (F = 1 reached)' if result['reached_target'] else ''}")
     table.add_row("evaluations", f"{int(state.evaluations):,}")
     table.add_row("preset / seed", f"{preset} / {seed}")
-    table.add_row("device", f"{device_name} x{len(jax.devices())}")
+    table.add_row("device", f"{device_name} x{n_devices}")
     table.add_row("wall time", f"{wall:.1f} s (GA {ga_seconds:.1f} s)")
     table.add_row("results", f"{out}/ ({', '.join(names)})")
     Console().print(table)

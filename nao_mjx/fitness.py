@@ -58,13 +58,14 @@ def world_map_fn(batching: str = "auto"):
 
 
 def make_evaluate(scene: Scene, config: Config | FitnessConfig | None = None,
-                  batching: str = "auto", seat_height_cm: float | None = None):
+                  batching: str = "auto", seat_height_cm: float | None = None, mesh=None):
     """The un-jitted evaluator and its default parameters, for sweeps over ``LadderParams``.
 
     Args:
       seat_height_cm: the discovered height that places the poses (the scene's true height
         when None).
       batching: ``auto`` (vmap on accelerators, lax.map on the CPU), ``vmap`` or ``map``.
+      mesh: a ``nao_mjx.sharding.population_mesh``: the population is split over its devices.
     Returns:
       (``evaluate(params, genomes, key) -> (fitness, metrics)``, default ``LadderParams``).
     """
@@ -73,9 +74,8 @@ def make_evaluate(scene: Scene, config: Config | FitnessConfig | None = None,
     num_levels = cfg.num_levels
     world_map = world_map_fn(batching)
 
-    def evaluate(params: LadderParams, genomes: jax.Array, key: jax.Array):
+    def evaluate_keys(params: LadderParams, genomes: jax.Array, keys: jax.Array):
         pop = genomes.shape[0]
-        keys = jax.random.split(key, pop)
         data, info = world_map(ladder.place, params, (genomes, keys))
         # (genome, level) worlds: genome-major, so reshape(pop, L) recovers the table.
         worlds = jax.tree.map(lambda x: jnp.repeat(x, num_levels, axis=0), data)
@@ -92,18 +92,31 @@ def make_evaluate(scene: Scene, config: Config | FitnessConfig | None = None,
                    "min_hip_floor_m": stats["min_hip_floor_m"], "unstable": unstable, **info}
         return fitness, metrics
 
-    def placeable(params: LadderParams, genomes: jax.Array, key: jax.Array):
-        """bool[pop]: sitting and placeable (placement only, no rollout)."""
-        keys = jax.random.split(key, genomes.shape[0])
+    def placeable_keys(params: LadderParams, genomes: jax.Array, keys: jax.Array):
         _, info = world_map(ladder.place, params, (genomes, keys))
         return info["is_sitting"] & info["placed"]
+
+    if mesh is not None:
+        from nao_mjx import sharding
+
+        evaluate_keys = sharding.over_population(evaluate_keys, mesh)
+        placeable_keys = sharding.over_population(placeable_keys, mesh)
+
+    def evaluate(params: LadderParams, genomes: jax.Array, key: jax.Array):
+        # One key per genome, split before any sharding: results do not depend on devices.
+        return evaluate_keys(params, genomes, jax.random.split(key, genomes.shape[0]))
+
+    def placeable(params: LadderParams, genomes: jax.Array, key: jax.Array):
+        """bool[pop]: sitting and placeable (placement only, no rollout)."""
+        return placeable_keys(params, genomes, jax.random.split(key, genomes.shape[0]))
 
     evaluate.placeable = placeable
     return evaluate, params_from_config(scene, cfg, seat_height_cm)
 
 
 def make_fitness_fn(scene: Scene, config: Config | FitnessConfig | None = None,
-                    batching: str = "auto", seat_height_cm: float | None = None) -> FitnessFn:
+                    batching: str = "auto", seat_height_cm: float | None = None,
+                    mesh=None) -> FitnessFn:
     """Build the jitted fitness for a scene (maximised; F in {0, 1/(L-1), ..., 1}).
 
     Args:
@@ -112,6 +125,8 @@ def make_fitness_fn(scene: Scene, config: Config | FitnessConfig | None = None,
       batching: ``auto`` (vmap on accelerators, lax.map on the CPU), ``vmap`` or ``map``.
       seat_height_cm: where placement puts the object's top: the height found by
         ``nao_mjx.discover`` (the scene's true height when None).
+      mesh: split the population over a ``nao_mjx.sharding.population_mesh`` (one device
+        when None).
     Returns:
       ``fitness_fn(genomes f32[pop, 22] rad, key) -> (fitness f32[pop], metrics)``; metric
       names and shapes in ``METRIC_DOC``. Each new ``pop`` compiles once. The protocol numbers
@@ -121,7 +136,7 @@ def make_fitness_fn(scene: Scene, config: Config | FitnessConfig | None = None,
       ``fitness_fn.placeable(genomes, key) -> bool[pop]`` runs the placement alone (sitting
       and placeable), for the GA's initial set.
     """
-    evaluate, params = make_evaluate(scene, config, batching, seat_height_cm)
+    evaluate, params = make_evaluate(scene, config, batching, seat_height_cm, mesh)
     evaluate_jit = jax.jit(evaluate)
     placeable_jit = jax.jit(evaluate.placeable)
 

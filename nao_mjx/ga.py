@@ -31,18 +31,19 @@ class GAState(NamedTuple):
     evaluations: jax.Array  # i32[] fitness evaluations so far
     done: jax.Array  # bool[] stop rule met
     key: jax.Array  # PRNG key for the next generation
-    history: jax.Array  # f32[generations, 6] STAT_NAMES per generation (row t-1), NaN ahead
+    history: jax.Array  # f32[generations, 7] STAT_NAMES per generation (row t-1), NaN ahead
 
 
-STAT_NAMES = ("generation", "best", "mean", "min", "diversity", "evaluations")
+STAT_NAMES = ("generation", "best", "mean", "min", "diversity", "evaluations", "best_ever")
 
 
 def _stats(state: GAState) -> jax.Array:
-    """f32[6]: generation, best, mean, min fitness, diversity (mean gene std, rad), evals."""
+    """f32[7]: generation; best, mean, min fitness of G_t; diversity (mean per-gene std, rad);
+    evaluations so far; best fitness ever (a child that is not resampled still counts)."""
     diversity = jnp.mean(jnp.std(state.population, axis=0))
     return jnp.stack([state.generation.astype(jnp.float32), jnp.max(state.fitness),
                       jnp.mean(state.fitness), jnp.min(state.fitness), diversity,
-                      state.evaluations.astype(jnp.float32)])
+                      state.evaluations.astype(jnp.float32), state.best_fitness])
 
 
 ValidFn = Callable[[jax.Array, jax.Array], jax.Array]

@@ -19,7 +19,8 @@ import numpy as np
 from nao_mjx import genome as genome_lib
 from nao_mjx import nao
 
-HISTORY_COLUMNS = ("generation", "best", "mean", "min", "diversity", "evaluations")
+HISTORY_COLUMNS = ("generation", "best", "mean", "min", "diversity", "evaluations",
+                   "best_ever")
 # NAOqi takes RHipYawPitch from LHipYawPitch (one motor): it is left out of the motion command.
 NAOQI_JOINTS = tuple(n for n in nao.JOINT_NAMES if n != nao.COUPLED_JOINT)
 
@@ -47,7 +48,8 @@ def history_rows(history: np.ndarray) -> list[dict]:
         if not np.isfinite(r[0]):
             break
         rows.append({"generation": int(r[0]), "best": float(r[1]), "mean": float(r[2]),
-                     "min": float(r[3]), "diversity": float(r[4]), "evaluations": int(r[5])})
+                     "min": float(r[3]), "diversity": float(r[4]), "evaluations": int(r[5]),
+                     "best_ever": float(r[6])})
     return rows
 
 
@@ -73,16 +75,20 @@ def toml_text(config: dict) -> str:
 
 def plot_fitness(rows: list[dict], path: Path, title: str) -> None:
     import matplotlib
+    import matplotlib.ticker
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     gens = [r["generation"] for r in rows]
     fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=100)
+    ax.plot(gens, [r["best_ever"] for r in rows], "-", label="best ever", color="tab:green",
+            linewidth=3, alpha=0.5)
     ax.plot(gens, [r["best"] for r in rows], "o-", label="best of G_t", color="tab:blue")
     ax.plot(gens, [r["mean"] for r in rows], "s-", label="mean of G_t", color="tab:orange")
     ax.plot(gens, [r["min"] for r in rows], ":", label="min of G_t", color="tab:gray")
     ax.set_xlabel("generation")
+    ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(integer=True))
     ax.set_ylabel("fitness F (levels survived / 5)")
     ax.set_ylim(-0.05, 1.05)
     ax.set_yticks([0, 0.2, 0.4, 0.6, 0.8, 1.0])

@@ -138,7 +138,8 @@ class SeatedLadder:
         qpos = qpos.at[b:b + 7].set(jnp.array([0, 0, 1, 1, 0, 0, 0], jnp.float32))
         d = mjx.kinematics(self.mjx_model, self.data0.replace(qpos=qpos))
         hips = d.site_xpos[ids.sites["hips"]]
-        dz = params.seat_height_m + params.clearance_m - self.seat.lowest_z(d.geom_xpos, d.geom_xmat)
+        seat_low = self.seat.lowest_z(d.geom_xpos, d.geom_xmat)
+        dz = params.seat_height_m + params.clearance_m - seat_low
         jitter = jax.random.uniform(key, (2,), minval=-1.0, maxval=1.0) * params.jitter_m
         offset = jitter + params.seat_offset_m
         qpos = qpos.at[b:b + 2].add(offset - hips[:2]).at[b + 2].add(dz)

@@ -51,6 +51,7 @@ def test_end_to_end_writes_every_output_consistently(full_run):
     assert [int(r["generation"]) for r in rows] == [1, 2, 3]
     assert int(rows[-1]["evaluations"]) == result["evaluations"] == 4 + 2 * 4
     assert max(float(r["best"]) for r in rows) <= result["best_fitness"]
+    assert float(rows[-1]["best_ever"]) == result["best_fitness"]
     assert result["best_fitness"] == result["best_fitness_reevaluated"]
     assert len(result["levels_survived"]) == 6
     passed = 0
@@ -145,8 +146,9 @@ def test_bad_config_files_exit_2(tmp_path):
     malformed.write_text("[ga\npopulation_size = 3\n")
     unknown = tmp_path / "unknown.toml"
     unknown.write_text("[ga]\npopulation = 3\n")
-    for path, message in ((malformed, "malformed TOML"), (unknown, "unknown config key ga.population"),
-                          (tmp_path / "missing.toml", "config file not found")):
+    cases = ((malformed, "malformed TOML"), (unknown, "unknown config key ga.population"),
+             (tmp_path / "missing.toml", "config file not found"))
+    for path, message in cases:
         proc = evolve("--object", "ball", "--height", "15", "--config", path,
                       "--out", tmp_path / "o")
         assert proc.returncode == 2 and message in proc.stderr, proc.stderr

@@ -1,4 +1,5 @@
-"""The device GA: scan-able step, stop rule, determinism, elitism, convergence on a cheap fitness."""
+"""The device GA: scan-able step, stop rule, determinism, elitism, convergence on a cheap
+fitness, and a few generations on the real one."""
 
 import jax
 import jax.numpy as jnp
@@ -86,7 +87,7 @@ def test_history_holds_each_generations_stats(ga):
     init, _, run = ga
     state, stats = run(init(jax.random.PRNGKey(4)), 6)
     history = np.asarray(state.history)
-    assert history.shape == (CFG.generations, 6)
+    assert history.shape == (CFG.generations, 7)
     np.testing.assert_array_equal(history[1:7], np.asarray(stats))  # rows for t = 2..7
     assert history[0, 0] == 1.0 and history[0, 5] == CFG.population_size
     assert np.all(np.isnan(history[7:]))
@@ -107,3 +108,27 @@ def test_initial_set_prefers_valid_poses():
                           GAConfig(population_size=16, generations=3, init_oversample=1),
                           DELTA, valid_fn=valid)
     assert not np.all(np.asarray(plain(jax.random.PRNGKey(0)).population)[:, 0] > -0.2)
+
+
+@pytest.mark.slow
+def test_real_fitness_mean_rises_from_generation_1_to_5():
+    """The GA on the real fitness (box 15 cm, the default ladder) at small sizes.
+
+    Most random sitting poses score 0 (NOTES.md, calibration), so a small G1 is often all
+    zeros and then nothing can be selected; seed 1's G1 holds one pose that scores > 0
+    (checked first), and the GA must spread and keep it.
+    """
+    from nao_mjx import scene as scene_lib
+    from nao_mjx.config import FitnessConfig
+    from nao_mjx.fitness import make_fitness_fn
+
+    scene = scene_lib.build_scene("box", 15.0)
+    fitness_fn = make_fitness_fn(scene, FitnessConfig())
+    cfg = GAConfig(population_size=8, sample_factor=1, generations=5, init_oversample=8)
+    init, _, run = make_ga(fitness_fn, cfg, DELTA, valid_fn=fitness_fn.placeable)
+    state = init(jax.random.PRNGKey(1))
+    assert float(jnp.max(state.fitness)) > 0.0  # the precondition stated above
+    state, _ = run(state, 4)
+    mean = np.asarray(state.history)[:, 2]
+    assert int(state.generation) == 5
+    assert mean[4] > mean[0]
