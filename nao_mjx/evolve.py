@@ -21,7 +21,6 @@ from pathlib import Path
 
 EXIT_USAGE = 2
 EXIT_FAILED = 1
-EXIT_INTERRUPTED = 130
 
 
 class UsageError(Exception):
@@ -181,15 +180,15 @@ def run(args) -> int:
                        else _positive_int(args.interrupt_after, "--interrupt-after"))
 
     runtime.enable_compilation_cache()
+    import contextlib
+    import io
+
     import jax.numpy as jnp
     import jaxlib
     import mujoco
     import numpy as np
     from rich.console import Console
     from rich.table import Table
-
-    import contextlib
-    import io
 
     # MJX prints "Failed to import warp" (its optional Warp back end) on import: not news.
     with contextlib.redirect_stdout(io.StringIO()):
@@ -199,10 +198,9 @@ def run(args) -> int:
     from nao_mjx import discover as discover_lib
     from nao_mjx import results as results_lib
     from nao_mjx import scene as scene_lib
+    from nao_mjx import sharding
     from nao_mjx.fitness import make_fitness_fn
     from nao_mjx.ga import make_ga
-
-    from nao_mjx import sharding
 
     console = Console(stderr=True)
     t_start = time.perf_counter()
@@ -224,6 +222,8 @@ def run(args) -> int:
         found = discover_lib.discover(scene, cfg.discovery)
     except discover_lib.DiscoveryError as err:
         console.print(f"error: {err}", style="bold red", highlight=False)
+        if not any(out.iterdir()):
+            out.rmdir()  # nothing was written: leave no empty folder behind
         return EXIT_FAILED
     console.print(f"discovered height {found.height_cm:.2f} cm (true {height:g} cm, error "
                   f"{10 * found.error_cm:+.2f} mm, hips touched at {found.contact_time_s:.2f} s)",
@@ -279,7 +279,7 @@ def run(args) -> int:
                 progress.close()
                 console.print(f"interrupted: checkpoint at generation {row['generation']} in "
                               f"{checkpoints_dir}; continue with --resume", highlight=False)
-                return EXIT_INTERRUPTED
+                return 128 + int(stop["signal"])  # 130 for SIGINT, 143 for SIGTERM
         checkpointer.save(state)
     finally:
         progress.close()
