@@ -170,3 +170,25 @@ def test_help_lists_values_and_units():
     for text in ("{box,ball}", "centimetres", "12 to 20", "{paper,cpu,gpu}", "--resume",
                  "--population", "--generations", "--seed", "--out", "--config"):
         assert text in proc.stdout, text
+
+
+@pytest.mark.slow
+def test_sigterm_saves_a_checkpoint_and_exits_143(full_run, tmp_path):
+    """A real SIGTERM while a generation runs: it finishes, is checkpointed, exit 128 + 15."""
+    import signal
+
+    out = tmp_path / "run"
+    env = {**os.environ, "NAO_MJX_JAX_CACHE": str(CACHE_DIR), "MUJOCO_GL": "egl"}
+    proc = subprocess.Popen([sys.executable, "-m", "nao_mjx.evolve", "--object", "box",
+                             "--height", "15", "--config", str(TINY), "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    lines = []
+    for line in proc.stderr:  # wait for G1's line: the loop then starts generation 2
+        lines.append(line)
+        if line.startswith("generation 1/"):
+            proc.send_signal(signal.SIGTERM)
+            break
+    rest = proc.stderr.read()
+    assert proc.wait(timeout=900) == 143, "".join(lines) + rest
+    assert "continue with --resume" in rest
+    assert (out / "checkpoints").is_dir() and not (out / "result.json").exists()
