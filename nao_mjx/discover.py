@@ -141,9 +141,15 @@ class _Kinematics:
         return float(self.d.geom_xpos[self.heel][0] - self.m.geom_size[self.heel, 0])
 
 
+@functools.lru_cache(maxsize=1)
+def _kinematics() -> _Kinematics:
+    """One floor-only model for all host-side path and stance computations."""
+    return _Kinematics()
+
+
 @functools.lru_cache(maxsize=8)
 def _path_cached(cfg: DiscoveryConfig) -> np.ndarray:
-    kin = _Kinematics()
+    kin = _kinematics()
     hip_lo, hip_hi = nao.joint_limits_rad("LHipPitch")
     ankle_lo, _ = nao.joint_limits_rad("LAnklePitch")
     com_start = kin.com_x(_joint_vector(0.0, 0.0, 0.0))
@@ -172,7 +178,7 @@ def motion_path(cfg: DiscoveryConfig = DiscoveryConfig()) -> np.ndarray:
 def start_qpos(scene, cfg: DiscoveryConfig = DiscoveryConfig()) -> np.ndarray:
     """qpos: the path's first pose, back to the object, heels ``heel_gap_m`` from its near
     surface (measured at heel height, as a range sensor at the feet would)."""
-    kin = _Kinematics()
+    kin = _kinematics()
     joints = motion_path(cfg)[0]
     heel_back = kin.heel_back_x(joints)  # relative to the ankles
     m = scene.mj_model
