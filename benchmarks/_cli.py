@@ -25,7 +25,8 @@ def scene_parser(doc: str, pops_default, jax_runtime: bool = True) -> argparse.A
 def write_csv(rows: list[dict], path: str | None) -> None:
     if path:
         with open(path, "w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=list(rows[-1]))
+            names = list(dict.fromkeys(k for r in rows for k in r))  # union, first-seen order
+            writer = csv.DictWriter(f, fieldnames=names)
             writer.writeheader()
             writer.writerows(rows)
 

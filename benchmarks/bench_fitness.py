@@ -77,6 +77,18 @@ def _bare_batch(scene, worlds):
     return jax.tree.map(lambda x: jnp.broadcast_to(x, (worlds,) + x.shape), d)
 
 
+def peak_memory_gib() -> float | None:
+    """Peak device memory of this process so far (GiB; None where the backend has no stats)."""
+    stats = jax.devices()[0].memory_stats() or {}
+    peak = stats.get("peak_bytes_in_use")
+    return None if peak is None else round(peak / 2**30, 2)
+
+
+def _is_oom(err: Exception) -> bool:
+    text = str(err)
+    return "RESOURCE_EXHAUSTED" in text or "Out of memory" in text or "out of memory" in text
+
+
 def device_info() -> dict:
     dev = jax.devices()[0]
     batching = "lax.map" if jax.default_backend() == "cpu" else "vmap"
@@ -87,15 +99,25 @@ def device_info() -> dict:
 
 def run_benchmark(obj="box", height_cm=15.0, pops=(8,), repeats=2, bare=True,
                   cfg: FitnessConfig | None = None, seed=0,
-                  bare_state="seated") -> list[dict]:
+                  bare_state="seated", devices: int = 1) -> list[dict]:
     """One row per population size: compile s, steady s, poses/s, steps/s, bare steps/s.
 
     Args:
       bare_state: ``seated`` (the fitness's own placed worlds) or ``standing``.
+      devices: split the population over this many local devices (``nao_mjx.sharding``);
+        the bare baseline stays on one device, so compare its rows across device counts.
+    Sizes run in the given order; the first that runs out of device memory gets a row with
+    ``status: oom`` and ends the sweep (so ascending ``pops`` find the largest that fits).
+    ``peak_mem_gib`` is the process's peak device memory so far (monotone over the sweep).
     """
     cfg = cfg or FitnessConfig()
     scene = scene_lib.build_scene(obj, height_cm)
-    fitness_fn = make_fitness_fn(scene, cfg)
+    mesh = None
+    if devices > 1:
+        from nao_mjx import sharding
+
+        mesh = sharding.population_mesh(devices)
+    fitness_fn = make_fitness_fn(scene, cfg, mesh=mesh)
     n_steps = int(round(cfg.settle_s / scene.physics.timestep_s)) + int(
         round(cfg.shake_s / scene.physics.timestep_s))
     levels = cfg.num_levels
@@ -104,12 +126,23 @@ def run_benchmark(obj="box", height_cm=15.0, pops=(8,), repeats=2, bare=True,
     for pop in pops:
         genomes = operators.random_sitting_poses(jax.random.PRNGKey(seed), pop,
                                                  np.deg2rad(cfg.sitting_delta_deg))
-        first, steady = _timed(fitness_fn, genomes, jax.random.PRNGKey(1), repeats=repeats)
         worlds = pop * levels
-        row = {**info, "object": obj, "height_cm": height_cm, "pop": pop, "worlds": worlds,
-               "n_steps": n_steps, "compile_s": round(first - steady, 2),
-               "steady_s": round(steady, 4), "poses_per_s": round(pop / steady, 1),
-               "steps_per_s": round(worlds * n_steps / steady)}
+        row = {**info, "devices": devices, "object": obj, "height_cm": height_cm, "pop": pop,
+               "worlds": worlds,
+               "n_steps": n_steps}
+        try:
+            first, steady = _timed(fitness_fn, genomes, jax.random.PRNGKey(1),
+                                   repeats=repeats)
+        except Exception as err:  # noqa: BLE001 - only out-of-memory ends the sweep quietly
+            if not _is_oom(err):
+                raise
+            rows.append({**row, "status": "oom"})
+            print(rows[-1], flush=True)
+            break
+        row.update({"status": "ok", "compile_s": round(first - steady, 2),
+                    "steady_s": round(steady, 4), "poses_per_s": round(pop / steady, 1),
+                    "steps_per_s": round(worlds * n_steps / steady),
+                    "peak_mem_gib": peak_memory_gib()})
         print(row, flush=True)
         if bare:
             bare_fn = _bare_step_fn(scene, n_steps)
@@ -118,16 +151,17 @@ def run_benchmark(obj="box", height_cm=15.0, pops=(8,), repeats=2, bare=True,
             b_first, b_steady = _timed(bare_fn, batch, repeats=repeats)
             row.update({"bare_state": bare_state, "bare_compile_s": round(b_first - b_steady, 2),
                         "bare_steps_per_s": round(worlds * n_steps / b_steady),
-                        "fitness_over_bare": round(b_steady / steady, 3)})
+                        "fitness_over_bare": round(b_steady / steady, 3),
+                        "peak_mem_gib": peak_memory_gib()})
         rows.append(row)
         print(row, flush=True)
     return rows
 
 
 def print_table(rows):
-    print_markdown(rows, ["device", "pop", "worlds", "compile_s", "steady_s", "poses_per_s",
-                          "steps_per_s", "bare_state", "bare_steps_per_s",
-                          "fitness_over_bare"])
+    print_markdown(rows, ["device", "devices", "pop", "worlds", "n_steps", "status", "compile_s",
+                          "steady_s", "poses_per_s", "steps_per_s", "bare_state",
+                          "bare_steps_per_s", "fitness_over_bare", "peak_mem_gib"])
 
 
 def main(argv=None):
@@ -135,9 +169,19 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--no-bare", action="store_true")
     ap.add_argument("--bare-state", choices=("seated", "standing"), default="seated")
+    ap.add_argument("--devices", type=int, default=1,
+                    help="split the population over N local devices (scaling runs)")
+    ap.add_argument("--settle-s", type=float, default=None)
+    ap.add_argument("--shake-s", type=float, default=None,
+                    help="with --settle-s: a short rollout for a memory probe (the scan "
+                         "carries one state per world, so memory does not grow with steps)")
     args = ap.parse_args(argv)
+    short = {k: v for k, v in (("settle_s", args.settle_s), ("shake_s", args.shake_s))
+             if v is not None}
+    cfg = FitnessConfig(**short)
     rows = run_benchmark(args.object, args.height, tuple(args.pops), args.repeats,
-                         not args.no_bare, bare_state=args.bare_state)
+                         not args.no_bare, cfg=cfg, bare_state=args.bare_state,
+                         devices=args.devices)
     write_csv(rows, args.csv)
     print_table(rows)
 

@@ -14,6 +14,7 @@ import time
 import jax
 import numpy as np
 from _cli import print_markdown, scene_parser, write_csv
+from bench_fitness import device_info, peak_memory_gib
 
 from nao_mjx import operators
 from nao_mjx import scene as scene_lib
@@ -38,7 +39,7 @@ def run_benchmark(obj="box", height_cm=15.0, pops=(8,), sample_factor=4, repeats
     scene = scene_lib.build_scene(obj, height_cm)
     fitness_fn = make_fitness_fn(scene, cfg)
     delta = float(np.deg2rad(cfg.sitting_delta_deg))
-    dev = jax.devices()[0]
+    info = device_info()
     rows = []
     for pop in pops:
         # target_fitness > 1: no early stop, every step breeds and evaluates.
@@ -62,14 +63,14 @@ def run_benchmark(obj="box", height_cm=15.0, pops=(8,), sample_factor=4, repeats
         jax.block_until_ready(fitness_fn(children, jax.random.PRNGKey(2)))
         fit_first = time.perf_counter() - t0
         fit_s = _best_of(lambda c=children: fitness_fn(c, jax.random.PRNGKey(2)), repeats)
-        row = {"device": f"{dev.platform}:{getattr(dev, 'device_kind', '?')}",
-               "population": pop, "children": ga_cfg.num_children,
+        row = {**info, "population": pop, "children": ga_cfg.num_children,
                "worlds": ga_cfg.num_children * cfg.num_levels,
                "generation_compile_s": round(gen_first - gen_s, 2),
                "generation_s": round(gen_s, 4), "fitness_s": round(fit_s, 4),
                "fitness_compile_s": round(fit_first - fit_s, 2),
                "generation_over_fitness": round(fit_s / gen_s, 3),
-               "children_per_s": round(ga_cfg.num_children / gen_s, 1)}
+               "children_per_s": round(ga_cfg.num_children / gen_s, 1),
+               "peak_mem_gib": peak_memory_gib()}
         print(row, flush=True)
         rows.append(row)
     return rows
@@ -83,7 +84,9 @@ def main(argv=None):
     rows = run_benchmark(args.object, args.height, tuple(args.pops), args.sample_factor,
                          args.repeats)
     write_csv(rows, args.csv)
-    print_markdown(rows)
+    print_markdown(rows, ["device", "population", "children", "worlds",
+                          "generation_compile_s", "generation_s", "fitness_s",
+                          "generation_over_fitness", "children_per_s", "peak_mem_gib"])
 
 
 if __name__ == "__main__":

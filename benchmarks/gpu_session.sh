@@ -4,6 +4,10 @@
 #   c        benchmarks/bench_mujoco_c.py over C_POPS on all of the host's cores
 #   ga       benchmarks/bench_ga.py over GA_POPS (a whole generation vs the fitness alone)
 #   evolve   python -m nao_mjx.evolve with EVOLVE_ARGS (the GPU preset by default)
+#   evolve2  the same again, with the compilation cache the first run filled
+#   profile  benchmarks/profile_step.py over PROF_POPS (mjx.step phase by phase)
+#   sweep    benchmarks/sweep_physics.py: VARIANTS on SWEEP_POSES fixed poses, MJX and C
+#   memory   benchmarks/bench_fitness.py over MEM_POPS with a 10-step rollout (largest pop)
 # At most 8 files come back: logs (with every row), gpu.txt, and the run's result/history/pose.
 # Usage (repo root, wheels in .whl/ from shared/tools/gpu-wheels.sh):
 #   STAGES="fitness c" POPS="16384" bash benchmarks/gpu_session.sh
@@ -25,5 +29,17 @@ for stage in ${STAGES:-fitness c}; do
     evolve) python3 -m nao_mjx.evolve ${EVOLVE_ARGS:---object box --height 15} --out /tmp/run \
               2>&1 | grep -v -i 'import warp' | tee "$OUT/evolve.log"
             cp /tmp/run/result.json /tmp/run/history.csv /tmp/run/best_pose.png "$OUT/" ;;
+    evolve2) # the same run again: the persistent compilation cache is now warm
+            python3 -m nao_mjx.evolve ${EVOLVE_ARGS:---object box --height 15} --out /tmp/run2 \
+              2>&1 | grep -v -i 'import warp' | tee "$OUT/evolve2.log"
+            cp /tmp/run2/result.json "$OUT/result2.json" ;;
+    profile) python3 benchmarks/profile_step.py --object box --height 15 --pops ${PROF_POPS:-1024} \
+               2>&1 | grep -v -i 'import warp' | tee "$OUT/profile.log" ;;
+    sweep) python3 benchmarks/sweep_physics.py --object box --height 15 \
+             --poses ${SWEEP_POSES:-1024} --variants ${VARIANTS:-base it2 dt8} --c-variants \
+             --npz "$OUT/sweep.npz" 2>&1 | grep -v -i 'import warp' | tee "$OUT/sweep.log" ;;
+    memory) python3 benchmarks/bench_fitness.py --object box --height 15 --no-bare \
+              --pops ${MEM_POPS:-32768 65536} --repeats 1 --settle-s 0.02 --shake-s 0.02 \
+              2>&1 | grep -v -i 'import warp' | tee "$OUT/memory.log" ;;
   esac
 done

@@ -37,13 +37,13 @@ class PhysicsConfig:
     integrator: str = "implicitfast"  # position servos with kv: damping handled implicitly
     solver: str = "Newton"
     iterations: int = 4
-    ls_iterations: int = 8
+    ls_iterations: int = 4  # was 8: 1.21x on the GPU, same F (NOTES.md, "Speed levers")
     cone: str = "pyramidal"
     impl: str = "jax"  # MJX backend; 'warp' needs warp-lang, not available here
 
     def __post_init__(self):
         _check_positive(self, ("timestep_s", "iterations", "ls_iterations"))
-        _check_choice(self, "integrator", ("euler", "implicitfast", "implicit", "RK4"))
+        _check_choice(self, "integrator", ("Euler", "implicitfast", "RK4"))  # what MJX runs
         _check_choice(self, "solver", ("Newton", "CG"))
         _check_choice(self, "cone", ("pyramidal", "elliptic"))
         _check_choice(self, "impl", ("jax", "warp"))
