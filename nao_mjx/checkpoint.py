@@ -25,7 +25,17 @@ class CheckpointError(RuntimeError):
 def _manager(directory: Path, max_to_keep: int = 2):
     import orbax.checkpoint as ocp
 
-    options = ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, create=True)
+    kwargs = {"create": True}
+    if jax.process_count() > 1:
+        # Host numpy state, the same in every process: each process is its own orbax
+        # "cluster" (no cross-process barriers); only process 0 ever saves (``save``).
+        # orbax leaves creating the folder to us then.
+        me = jax.process_index()
+        kwargs = {"create": False, "multiprocessing_options": ocp.options.MultiprocessingOptions(
+            primary_host=me, active_processes={me}, barrier_sync_key_prefix=f"p{me}")}
+        if me == 0:
+            directory.mkdir(parents=True, exist_ok=True)
+    options = ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, **kwargs)
     return ocp.CheckpointManager(directory.resolve(), options=options,
                                  item_names=("state", "meta"))
 
@@ -59,11 +69,18 @@ class Checkpointer:
         return self.directory.is_dir() and any(self.directory.iterdir())
 
     def save(self, state: GAState) -> int:
-        """Write ``state`` under its generation number (blocking until it is on disk)."""
+        """Write ``state`` under its generation number (blocking until it is on disk).
+
+        With several processes every process calls this (the state is gathered), and only
+        process 0 writes."""
         import orbax.checkpoint as ocp
 
-        host = jax.tree.map(np.asarray, jax.device_get(state))
+        from nao_mjx import sharding
+
+        host = sharding.to_host(state)
         step = int(host.generation)
+        if not sharding.is_primary():
+            return step
         if self.mgr.latest_step() == step:  # already on disk (a finished run's last save)
             return step
         self.mgr.save(step, args=ocp.args.Composite(
@@ -92,7 +109,7 @@ class Checkpointer:
         if differences:
             raise CheckpointError("checkpoint was written by another run: "
                                   + "; ".join(differences[:4]))
-        host_template = jax.tree.map(np.asarray, jax.device_get(template))._asdict()
+        host_template = jax.tree.map(np.asarray, template)._asdict()
         try:
             restored = self.mgr.restore(step, args=ocp.args.Composite(
                 state=ocp.args.StandardRestore(host_template)))["state"]

@@ -32,7 +32,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from nao_mjx import nao, scene as scene_lib
+from nao_mjx import nao, runtime, scene as scene_lib
 from nao_mjx.config import DiscoveryConfig
 
 # Geoms allowed on the floor: the soles. Any other robot geom on the floor is a fall.
@@ -440,7 +440,7 @@ def main(argv=None) -> int:
     parser.add_argument("--frames", default=None,
                         help="folder for PNG frames of the motion (MuJoCo C run)")
     args = parser.parse_args(argv)
-    os.environ.setdefault("MUJOCO_GL", "egl")
+    runtime.default_gl_backend()
     try:
         scene = scene_lib.build_scene(args.object, args.height)
     except scene_lib.SceneError as err:

@@ -13,7 +13,6 @@ an accelerator, see configs/), then --config TOML, then the flags.
 from __future__ import annotations
 
 import argparse
-import os
 import signal
 import sys
 import time
@@ -60,7 +59,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true",
                    help="start afresh even if --out holds a checkpoint")
     p.add_argument("--devices", default=None, metavar="N",
-                   help="split the population over the first N local devices (default all)")
+                   help="split the population over the first N local devices (default all; "
+                        "with several processes every device of every process)")
+    p.add_argument("--coordinator", default=None, metavar="HOST:PORT",
+                   help="several processes/hosts: process 0's address (or "
+                        "JAX_COORDINATOR_ADDRESS); needs --num-processes and --process-id")
+    p.add_argument("--num-processes", default=None, metavar="N",
+                   help="processes in the run (or JAX_NUM_PROCESSES)")
+    p.add_argument("--process-id", default=None, metavar="I",
+                   help="this process, 0..N-1 (or JAX_PROCESS_ID); process 0 writes --out")
     p.add_argument("--checkpoint-every", default="5", metavar="K",
                    help="generations between checkpoints (default 5)")
     p.add_argument("--interrupt-after", default=None, help=argparse.SUPPRESS)  # tests
@@ -125,7 +132,7 @@ class _Progress:
     def __init__(self, total: int, start: int, enabled: bool = True):
         from rich.console import Console
 
-        self.console = Console(stderr=True)
+        self.console = Console(stderr=True, quiet=not enabled)
         self.total, self.live = total, enabled and self.console.is_terminal
         self._bar = None
         if self.live:
@@ -157,14 +164,30 @@ def run(args) -> int:
     from nao_mjx import runtime
 
     runtime.prepare_xla_env()
+    from nao_mjx import sharding
+
+    try:
+        settings = sharding.distributed_settings(args.coordinator, args.num_processes,
+                                                 args.process_id)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    sharding.initialize_distributed(settings)  # before any other JAX call
     import jax
 
     backend = jax.default_backend()
     cfg, preset, height, seed, out, every = resolve(args, backend)
     local = jax.local_devices()
-    n_devices = (len(local) if args.devices is None
-                 else _positive_int(args.devices, "--devices"))
-    if n_devices > len(local):
+    processes = jax.process_count()
+    primary = sharding.is_primary()
+    if processes > 1:
+        if args.devices is not None:
+            raise UsageError("--devices: with several processes every device of every "
+                             "process is used")
+        n_devices = len(jax.devices())
+    else:
+        n_devices = (len(local) if args.devices is None
+                     else _positive_int(args.devices, "--devices"))
+    if n_devices > len(jax.devices()):
         raise UsageError(f"--devices {n_devices}: only {len(local)} local device"
                          f"{'s' if len(local) > 1 else ''} here")
     checkpoints_dir = out / "checkpoints"
@@ -175,15 +198,18 @@ def run(args) -> int:
     if not args.resume and not args.overwrite and checkpoints_dir.is_dir():
         raise UsageError(f"{str(out)!r} holds a checkpoint: pass --resume to continue it, "
                          "--overwrite to start afresh, or another --out")
-    _writable_folder(out)
+    if primary:  # the only process that writes
+        _writable_folder(out)
     interrupt_after = (None if args.interrupt_after is None
                        else _positive_int(args.interrupt_after, "--interrupt-after"))
 
-    runtime.enable_compilation_cache()
+    if processes == 1:
+        # Not with several processes: only process 0 writes the cache, so the others would
+        # compile what it loads, reach the first collective late, and gloo allows 30 s.
+        runtime.enable_compilation_cache()
     import contextlib
     import io
 
-    import jax.numpy as jnp
     import jaxlib
     import mujoco
     import numpy as np
@@ -198,20 +224,23 @@ def run(args) -> int:
     from nao_mjx import discover as discover_lib
     from nao_mjx import results as results_lib
     from nao_mjx import scene as scene_lib
-    from nao_mjx import sharding
     from nao_mjx.fitness import make_fitness_fn
     from nao_mjx.ga import make_ga
 
-    console = Console(stderr=True)
+    console = Console(stderr=True, quiet=not primary)
     t_start = time.perf_counter()
-    mesh = sharding.population_mesh(n_devices, local) if n_devices > 1 else None
+    if processes > 1:
+        mesh = sharding.population_mesh(devices=jax.devices())  # global: every process's
+    else:
+        mesh = sharding.population_mesh(n_devices, local) if n_devices > 1 else None
     device = local[0]
     device_name = f"{device.platform}:{getattr(device, 'device_kind', '?')}"
     console.print(f"nao_mjx evolve: {args.object} {height:g} cm, preset {preset} "
                   f"(|G| {cfg.ga.population_size}, {cfg.ga.num_children} children, "
                   f"{cfg.ga.generations} generations), seed {seed}, device {device_name} "
-                  f"x{n_devices}", highlight=False, soft_wrap=True)
-    if args.overwrite and checkpoints_dir.is_dir():
+                  f"x{n_devices}" + (f" over {processes} processes" if processes > 1 else ""),
+                  highlight=False, soft_wrap=True)
+    if args.overwrite and checkpoints_dir.is_dir() and primary:
         import shutil
 
         shutil.rmtree(checkpoints_dir)
@@ -222,13 +251,14 @@ def run(args) -> int:
         found = discover_lib.discover(scene, cfg.discovery)
     except discover_lib.DiscoveryError as err:
         console.print(f"error: {err}", style="bold red", highlight=False)
-        if not any(out.iterdir()):
+        if primary and not any(out.iterdir()):
             out.rmdir()  # nothing was written: leave no empty folder behind
         return EXIT_FAILED
     console.print(f"discovered height {found.height_cm:.2f} cm (true {height:g} cm, error "
                   f"{10 * found.error_cm:+.2f} mm, hips touched at {found.contact_time_s:.2f} s)",
                   highlight=False)
 
+    t_found = time.perf_counter()
     fitness_fn = make_fitness_fn(scene, cfg, seat_height_cm=found.height_cm, mesh=mesh)
     delta = float(np.deg2rad(cfg.fitness.sitting_delta_deg))
     init, step, _ = make_ga(fitness_fn, cfg.ga, delta, valid_fn=fitness_fn.placeable)
@@ -243,7 +273,8 @@ def run(args) -> int:
             state = checkpointer.restore(template)
         except ckpt_lib.CheckpointError as err:
             raise UsageError(str(err)) from None
-        console.print(f"resumed at generation {int(state.generation)}", highlight=False)
+        console.print(f"resumed at generation {int(np.asarray(state.generation))}",
+                      highlight=False)
     else:
         state = init(key)
         checkpointer.save(state)
@@ -255,15 +286,16 @@ def run(args) -> int:
         stop["signal"] = signum
 
     previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    progress = _Progress(cfg.ga.generations, int(state.generation))
+    host = sharding.to_host  # also gathers what other processes hold
+    progress = _Progress(cfg.ga.generations, int(host(state.generation)), enabled=primary)
     gen_times = []
     try:
-        progress.update(results_lib.history_rows(np.asarray(state.history))[-1], 0.0, 0.0)
+        progress.update(results_lib.history_rows(host(state.history))[-1], 0.0, 0.0)
         generations_run = 0
-        while not bool(state.done):
+        while not bool(host(state.done)):
             t0 = time.perf_counter()
             state, row = step(state)
-            row = dict(zip(results_lib.HISTORY_COLUMNS, np.asarray(row).tolist()))
+            row = dict(zip(results_lib.HISTORY_COLUMNS, host(row).tolist()))
             row["generation"] = int(row["generation"])
             dt = time.perf_counter() - t0
             gen_times.append(dt)
@@ -275,7 +307,7 @@ def run(args) -> int:
                 stop["signal"] = signal.SIGINT
             if stop["signal"] is not None or row["generation"] % every == 0:
                 checkpointer.save(state)
-            if stop["signal"] is not None and not bool(state.done):
+            if stop["signal"] is not None and not bool(host(state.done)):
                 progress.close()
                 console.print(f"interrupted: checkpoint at generation {row['generation']} in "
                               f"{checkpoints_dir}; continue with --resume", highlight=False)
@@ -287,13 +319,14 @@ def run(args) -> int:
         for s, handler in previous.items():
             signal.signal(s, handler)
     ga_seconds = time.perf_counter() - t_ga
+    state = host(state)  # numpy from here on (every process gathers; process 0 writes)
+    if not primary:
+        return 0
 
-    # The best pose's per-level result: re-evaluated inside a batch of the children's shape
-    # (the executable the GA already compiled).
+    # The best pose's per-level result comes with the state (no second evaluation: that
+    # would compile the fitness once more, ~45 s on an H100).
     best = np.asarray(state.best_genome)
-    batch = jnp.tile(state.best_genome[None], (cfg.ga.num_children, 1))
-    f_best, metrics = fitness_fn(batch, jax.random.PRNGKey(seed))
-    survived = np.asarray(metrics["survived"][0]).astype(bool).tolist()
+    survived = (np.asarray(state.best_survived) > 0.5).tolist()
     head = (cfg.fitness.head_yaw_rad, cfg.fitness.head_pitch_rad)
     joints = results_lib.best_pose_result(best, head)
     rows = results_lib.history_rows(np.asarray(state.history))
@@ -303,16 +336,19 @@ def run(args) -> int:
         "discovered_height_cm": round(found.height_cm, 4),
         "discovery_error_mm": round(10 * found.error_cm, 3),
         "best_fitness": float(state.best_fitness),
-        "best_fitness_reevaluated": float(f_best[0]),
         "levels_survived": survived,
         "best_pose": results_lib.pose_table(joints),
         "generations": int(state.generation), "evaluations": int(state.evaluations),
         "reached_target": bool(float(state.best_fitness) >= cfg.ga.target_fitness),
         "seed": seed, "preset": preset, "device": device_name,
-        "device_count": n_devices,
+        "device_count": n_devices, "process_count": processes,
         "versions": {"jax": jax.__version__, "jaxlib": jaxlib.__version__,
                      "mujoco": mujoco.__version__, "python": sys.version.split()[0]},
         "wall_time_s": round(wall, 2), "ga_time_s": round(ga_seconds, 2),
+        # Where the wall time went (compiles included in the phase that first runs them).
+        "timings_s": {"start_and_discovery": round(t_found - t_start, 2),
+                      "initial_set_and_checkpoint": round(t_ga - t_found, 2),
+                      "generations": round(ga_seconds, 2)},
         "resumed": bool(args.resume),
     }
 
@@ -343,7 +379,9 @@ def run(args) -> int:
 
 
 def main(argv=None) -> int:
-    os.environ.setdefault("MUJOCO_GL", "egl")
+    from nao_mjx import runtime
+
+    runtime.default_gl_backend()
     try:
         args = build_parser().parse_args(argv)
         return run(args)

@@ -27,6 +27,7 @@ class GAState(NamedTuple):
     fitness: jax.Array  # f32[N]
     best_genome: jax.Array  # f32[22] best ever
     best_fitness: jax.Array  # f32[]
+    best_survived: jax.Array  # f32[L] 1/0 per level for the best ever (f32[0]: not reported)
     generation: jax.Array  # i32[] t (1 = the initial set)
     evaluations: jax.Array  # i32[] fitness evaluations so far
     done: jax.Array  # bool[] stop rule met
@@ -54,7 +55,9 @@ def make_ga(fitness_fn: FitnessFn, cfg: GAConfig, sitting_delta_rad: float,
     """Jitted ``init``, ``step`` and ``run`` for one fitness function and GA config.
 
     Args:
-      fitness_fn: ``(genomes f32[k, 22], key) -> (fitness f32[k], metrics)``, maximised.
+      fitness_fn: ``(genomes f32[k, 22], key) -> (fitness f32[k], metrics)``, maximised;
+        a ``survived`` metric (bool[k, L]) is kept for the best genome (``best_survived``),
+        so its per-level result needs no second evaluation.
       cfg: sizes, rates and the stop rule.
       sitting_delta_rad: delta; initial poses have both hip pitches flexed past it.
       valid_fn: optional ``(genomes, key) -> bool[k]`` used by ``init`` when
@@ -81,14 +84,20 @@ def make_ga(fitness_fn: FitnessFn, cfg: GAConfig, sitting_delta_rad: float,
         # Valid candidates first, in draw order (stable); invalid ones fill any shortfall.
         return candidates[jnp.argsort(~ok, stable=True)[:n]]
 
+    def survived_of(metrics, index):
+        if "survived" not in metrics:
+            return jnp.zeros((0,), jnp.float32)
+        return metrics["survived"][index].astype(jnp.float32)
+
     def init(key: jax.Array) -> GAState:
         key_init, key_eval, key_next = jax.random.split(key, 3)
         population = initial_set(key_init)
-        fitness, _ = fitness_fn(population, key_eval)
+        fitness, metrics = fitness_fn(population, key_eval)
         best = jnp.argmax(fitness)
         history = jnp.full((cfg.generations, len(STAT_NAMES)), jnp.nan, jnp.float32)
         return finish(GAState(population, fitness, population[best], fitness[best],
-                              jnp.int32(1), jnp.int32(n), jnp.bool_(False), key_next, history))
+                              survived_of(metrics, best), jnp.int32(1), jnp.int32(n),
+                              jnp.bool_(False), key_next, history))
 
     def breed(state: GAState) -> GAState:
         key, key_sel, key_cross, key_mut, key_eval, key_res = jax.random.split(state.key, 6)
@@ -100,7 +109,7 @@ def make_ga(fitness_fn: FitnessFn, cfg: GAConfig, sitting_delta_rad: float,
         children = jax.vmap(ops.mutate, in_axes=(0, 0, None, None))(
             jax.random.split(key_mut, m), children, cfg.mut_rate, max_delta)
         children = jax.vmap(ops.repair)(children)
-        child_fitness, _ = fitness_fn(children, key_eval)
+        child_fitness, child_metrics = fitness_fn(children, key_eval)
         keep = ops.elites(state.fitness, e)
         chosen = ops.residual_resample(key_res, child_fitness, n - e)
         population = jnp.concatenate([state.population[keep], children[chosen]])
@@ -111,6 +120,7 @@ def make_ga(fitness_fn: FitnessFn, cfg: GAConfig, sitting_delta_rad: float,
             population, fitness,
             jnp.where(better, children[best], state.best_genome),
             jnp.where(better, child_fitness[best], state.best_fitness),
+            jnp.where(better, survived_of(child_metrics, best), state.best_survived),
             state.generation + 1, state.evaluations + m, state.done, key, state.history))
 
     def step(state: GAState):

@@ -9,7 +9,6 @@ Usage: ``python -m nao_mjx.render --object box --height 15 --pose stand --out st
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 
 
@@ -67,7 +66,9 @@ def main(argv=None) -> int:
     parser.add_argument("--out", required=True, help="PNG path")
     parser.add_argument("--size", default="640x480", help="WIDTHxHEIGHT pixels")
     args = parser.parse_args(argv)
-    os.environ.setdefault("MUJOCO_GL", "egl")
+    from nao_mjx import runtime
+
+    runtime.default_gl_backend()
     from nao_mjx import scene as scene_lib
 
     try:

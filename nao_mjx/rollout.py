@@ -17,7 +17,7 @@ import numpy as np
 from mujoco import mjx
 
 from nao_mjx import genome as genome_lib
-from nao_mjx import nao, protocol
+from nao_mjx import nao, protocol, runtime
 from nao_mjx.config import FitnessConfig
 from nao_mjx.scene import Scene
 
@@ -111,7 +111,7 @@ class SeatedLadder:
             self.table_kv_over_kp = scene.table_kv_over_kp
         self.hip_pitch = np.array([genome_lib.GENE_INDEX["LHipPitch"],
                                    genome_lib.GENE_INDEX["RHipPitch"]])
-        self.data0 = mjx.make_data(m)
+        self.data0 = mjx.make_data(m, device=runtime.local_device())
         self.qpos0 = jnp.asarray(m.qpos0, jnp.float32)
 
     # -- placement ------------------------------------------------------------------------

@@ -34,3 +34,32 @@ def enable_compilation_cache(path: str | os.PathLike | None = None) -> Path:
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     return path
+
+
+def default_gl_backend() -> str | None:
+    """Set ``MUJOCO_GL=egl`` (headless) when unset and an EGL library loads; call before mujoco
+    is imported. Without EGL (e.g. a GPU image with no libEGL) it is left unset: MuJoCo then
+    imports fine and only rendering fails, which callers report instead of crashing."""
+    if "MUJOCO_GL" not in os.environ:
+        import ctypes
+
+        for name in ("libEGL.so.1", "libEGL.so"):
+            try:
+                ctypes.CDLL(name)
+            except OSError:
+                continue
+            os.environ["MUJOCO_GL"] = "egl"
+            break
+    return os.environ.get("MUJOCO_GL")
+
+
+def local_device():
+    """The device host-built arrays go to: ``jax_default_device`` when set, else this
+    process's first device. (MJX's ``put_model``/``make_data`` pick global device 0, which
+    another process owns in a multi-process run.)"""
+    import jax
+
+    device = jax.config.jax_default_device
+    if isinstance(device, str):
+        return jax.local_devices(backend=device)[0]
+    return device if device is not None else jax.local_devices()[0]

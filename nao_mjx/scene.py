@@ -14,7 +14,7 @@ import functools
 import mujoco
 import numpy as np
 
-from nao_mjx import nao, protocol
+from nao_mjx import nao, protocol, runtime
 from nao_mjx.config import PhysicsConfig, SceneConfig
 
 OBJECTS = ("box", "ball")
@@ -89,7 +89,8 @@ class Scene:
     def mjx_model(self):
         """The MJX model (device side), built once per scene."""
         from mujoco import mjx  # device side stays an import away from model building
-        return mjx.put_model(self.mj_model, impl=self.physics.impl)
+        return mjx.put_model(self.mj_model, impl=self.physics.impl,
+                             device=runtime.local_device())
 
     @property
     def table_kv_over_kp(self) -> float:

@@ -12,7 +12,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.sharding import Mesh, PartitionSpec as P
+from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
 AXIS = "pop"
 
@@ -33,14 +33,92 @@ def over_population(fn, mesh: Mesh):
     n = mesh.devices.size
     mapped = jax.shard_map(fn, mesh=mesh, in_specs=(P(), P(AXIS), P(AXIS)),
                            out_specs=P(AXIS), check_vma=False)
+    replicated = NamedSharding(mesh, P())
 
     def run(params, genomes, keys):
+        # Everything around the per-genome work stays replicated: the GA's reductions (mean,
+        # std, argmax) then run whole on every device, in the single-device order, instead
+        # of as partial sums whose rounding depends on the device count and process layout.
+        genomes, keys = jax.lax.with_sharding_constraint((genomes, keys), replicated)
         k = genomes.shape[0]
         pad = (-k) % n
         if pad:
             genomes = jnp.concatenate([genomes, jnp.repeat(genomes[-1:], pad, axis=0)])
             keys = jnp.concatenate([keys, jnp.repeat(keys[-1:], pad, axis=0)])
         out = mapped(params, genomes, keys)
-        return jax.tree.map(lambda x: x[:k], out) if pad else out
+        out = jax.tree.map(lambda x: x[:k], out) if pad else out
+        return jax.lax.with_sharding_constraint(out, replicated)
 
     return run
+
+
+# ---------------------------------------------------------------------------------------------
+# Several processes (hosts): jax.distributed, one global mesh, one writer.
+# ---------------------------------------------------------------------------------------------
+
+ENV_VARS = ("JAX_COORDINATOR_ADDRESS", "JAX_NUM_PROCESSES", "JAX_PROCESS_ID")
+
+
+def distributed_settings(coordinator: str | None = None, num_processes: int | None = None,
+                         process_id: int | None = None) -> tuple | None:
+    """(coordinator, num_processes, process_id) from the arguments, else from ``ENV_VARS``;
+    None when none is given (one process). Raises ValueError when only some are given."""
+    import os
+
+    values = [coordinator, num_processes, process_id]
+    for i, name in enumerate(ENV_VARS):
+        if values[i] is None and os.environ.get(name):
+            values[i] = os.environ[name]
+    if all(v is None for v in values):
+        return None
+    if any(v is None for v in values):
+        missing = [f"--{n}" for n, v in zip(("coordinator", "num-processes", "process-id"),
+                                              values) if v is None]
+        raise ValueError("several processes need --coordinator HOST:PORT, --num-processes N "
+                         f"and --process-id I (or {', '.join(ENV_VARS)}); missing "
+                         + ", ".join(missing))
+    try:
+        num, pid = int(values[1]), int(values[2])
+    except ValueError:
+        raise ValueError("--num-processes and --process-id must be integers") from None
+    if num < 1 or not 0 <= pid < num:
+        raise ValueError(f"need --num-processes >= 1 and 0 <= --process-id < {num}; "
+                         f"got {num} and {pid}")
+    if ":" not in str(values[0]):
+        raise ValueError(f"--coordinator must be HOST:PORT, got {values[0]!r}")
+    return str(values[0]), num, pid
+
+
+def initialize_distributed(settings: tuple | None) -> bool:
+    """Join the multi-process run (``jax.distributed.initialize``) before any other JAX call;
+    every process then sees all processes' devices in ``jax.devices()``. On the CPU the
+    cross-process collectives are gloo's (jax's default)."""
+    if settings is None or settings[1] == 1:
+        return False
+    coordinator, num, pid = settings
+    jax.distributed.initialize(coordinator_address=coordinator, num_processes=num,
+                               process_id=pid)
+    # Per-process work (discovery, host arrays) stays on this process's own device; the
+    # default would be global device 0, which only process 0 can address.
+    jax.config.update("jax_default_device", jax.local_devices()[0])
+    return True
+
+
+def is_primary() -> bool:
+    """Process 0 writes results and checkpoints; the others only compute."""
+    return jax.process_index() == 0
+
+
+def to_host(tree):
+    """numpy copies of a pytree's leaves, also of global arrays other processes hold parts of
+    (gathered; every process must call this at the same point, like any collective)."""
+    def one(x):
+        if isinstance(x, jax.Array) and not x.is_fully_addressable:
+            if x.is_fully_replicated:
+                return np.asarray(x.addressable_data(0))
+            from jax.experimental import multihost_utils
+
+            return np.asarray(multihost_utils.process_allgather(x, tiled=True))
+        return np.asarray(x)
+
+    return jax.tree.map(one, tree)

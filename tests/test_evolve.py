@@ -52,7 +52,6 @@ def test_end_to_end_writes_every_output_consistently(full_run):
     assert int(rows[-1]["evaluations"]) == result["evaluations"] == 4 + 2 * 4
     assert max(float(r["best"]) for r in rows) <= result["best_fitness"]
     assert float(rows[-1]["best_ever"]) == result["best_fitness"]
-    assert result["best_fitness"] == result["best_fitness_reevaluated"]
     assert len(result["levels_survived"]) == 6
     passed = 0
     for ok in result["levels_survived"]:
@@ -192,3 +191,55 @@ def test_sigterm_saves_a_checkpoint_and_exits_143(full_run, tmp_path):
     assert proc.wait(timeout=900) == 143, "".join(lines) + rest
     assert "continue with --resume" in rest
     assert (out / "checkpoints").is_dir() and not (out / "result.json").exists()
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _evolve_processes(n, *args):
+    """``n`` processes of one run over jax.distributed on the loopback address."""
+    env = {**os.environ, "NAO_MJX_JAX_CACHE": str(CACHE_DIR), "MUJOCO_GL": "egl"}
+    env.pop("XLA_FLAGS", None)  # one CPU device per process: 2 processes = 2 devices
+    port = _free_port()
+    procs = [subprocess.Popen(
+        [sys.executable, "-m", "nao_mjx.evolve", *map(str, args), "--coordinator",
+         f"127.0.0.1:{port}", "--num-processes", str(n), "--process-id", str(i)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        for i in range(n)]
+    outs = [p.communicate(timeout=1800) for p in procs]
+    return [(p.returncode, o, e) for p, (o, e) in zip(procs, outs)]
+
+
+@pytest.mark.slow
+def test_two_processes_on_loopback_equal_one_process(full_run, tmp_path):
+    """jax.distributed with 2 local processes (one CPU device each, a 2-device global mesh):
+    the same history and best pose as the single-process run; process 0 alone writes. Then
+    a checkpoint the 2 processes wrote is resumed by one process to the same end."""
+    out_a, _ = full_run
+    a = json.loads((out_a / "result.json").read_text())
+    out = tmp_path / "two"
+    runs = _evolve_processes(2, "--object", "box", "--height", "15", "--config", TINY,
+                             "--out", out)
+    for rc, _, err in runs:
+        assert rc == 0, err[-3000:]
+    assert "over 2 processes" in runs[0][2]
+    # Process 1 stays quiet (gloo itself prints a "[Gloo] ... connected" line).
+    assert "best fitness" not in runs[1][1] and "generation" not in runs[1][2]
+    assert _history(out) == _history(out_a)
+    b = json.loads((out / "result.json").read_text())
+    assert b["best_pose"] == a["best_pose"] and b["best_fitness"] == a["best_fitness"]
+    assert b["process_count"] == 2 and b["device_count"] == 2
+
+    out = tmp_path / "handover"
+    runs = _evolve_processes(2, "--object", "box", "--height", "15", "--config", TINY,
+                             "--out", out, "--interrupt-after", "1")
+    assert [rc for rc, _, _ in runs] == [130, 130], runs[0][2][-3000:]
+    one = evolve("--object", "box", "--height", "15", "--config", TINY, "--out", out,
+                 "--resume")
+    assert one.returncode == 0, one.stderr[-3000:]
+    assert _history(out) == _history(out_a)

@@ -36,6 +36,7 @@ def test_reaches_the_optimum_and_stops(ga):
     init, _, run = ga
     state, stats = run(init(jax.random.PRNGKey(0)), CFG.generations)
     assert float(state.best_fitness) >= CFG.target_fitness and bool(state.done)
+    assert state.best_survived.shape == (0,)  # the analytic fitness reports no levels
     stats = np.asarray(stats)
     stop = int(state.generation)
     assert stop < CFG.generations  # stopped by the target, not by the limit
@@ -132,3 +133,8 @@ def test_real_fitness_mean_rises_from_generation_1_to_5():
     mean = np.asarray(state.history)[:, 2]
     assert int(state.generation) == 5
     assert mean[4] > mean[0]
+    # The best genome's per-level survival rides along in the state and matches its F.
+    survived = np.asarray(state.best_survived) > 0.5
+    run_length = int(np.argmin(np.append(survived, False)))
+    assert survived.shape == (6,)
+    assert float(state.best_fitness) == pytest.approx(0.2 * max(run_length - 1, 0))
