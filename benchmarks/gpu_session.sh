@@ -16,30 +16,34 @@ python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upg
   --target /tmp/site .whl/*.whl && export PYTHONPATH=/tmp/site:$PWD || exit 1
 export PYTHONUNBUFFERED=1 NAO_MJX_JAX_CACHE=$PWD/.cache/jax-gpu
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
+logged() {  # logged NAME CMD...: run CMD, drop MJX's "Failed to import warp", tee to $OUT/NAME
+  local name=$1; shift
+  "$@" 2>&1 | grep -v -i 'import warp' | tee "$OUT/$name"
+}
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee "$OUT/gpu.txt"
 nproc | tee -a "$OUT/gpu.txt"
 for stage in ${STAGES:-fitness c}; do
   case $stage in
-    fitness) python3 benchmarks/bench_fitness.py --object box --height 15 --pops ${POPS:-16384} \
-               --repeats ${REPEATS:-1} 2>&1 | grep -v -i 'import warp' | tee "$OUT/bench.log" ;;
-    c) python3 benchmarks/bench_mujoco_c.py --object box --height 15 --pops ${C_POPS:-256 1024} \
-         2>&1 | grep -v -i 'import warp' | tee "$OUT/c.log" ;;
-    ga) python3 benchmarks/bench_ga.py --object box --height 15 --pops ${GA_POPS:-256 1024} \
-          2>&1 | grep -v -i 'import warp' | tee "$OUT/ga.log" ;;
-    evolve) python3 -m nao_mjx.evolve ${EVOLVE_ARGS:---object box --height 15} --out /tmp/run \
-              2>&1 | grep -v -i 'import warp' | tee "$OUT/evolve.log"
+    fitness) logged bench.log python3 benchmarks/bench_fitness.py --object box --height 15 \
+               --pops ${POPS:-16384} --repeats ${REPEATS:-1} ;;
+    c) logged c.log python3 benchmarks/bench_mujoco_c.py --object box --height 15 \
+         --pops ${C_POPS:-256 1024} ;;
+    ga) logged ga.log python3 benchmarks/bench_ga.py --object box --height 15 \
+          --pops ${GA_POPS:-256 1024} ;;
+    evolve) logged evolve.log python3 -m nao_mjx.evolve ${EVOLVE_ARGS:---object box --height 15} \
+              --out /tmp/run
             cp /tmp/run/result.json /tmp/run/history.csv /tmp/run/best_pose.png "$OUT/" ;;
     evolve2) # the same run again: the persistent compilation cache is now warm
-            python3 -m nao_mjx.evolve ${EVOLVE_ARGS:---object box --height 15} --out /tmp/run2 \
-              2>&1 | grep -v -i 'import warp' | tee "$OUT/evolve2.log"
+            logged evolve2.log python3 -m nao_mjx.evolve \
+              ${EVOLVE_ARGS:---object box --height 15} --out /tmp/run2
             cp /tmp/run2/result.json "$OUT/result2.json" ;;
-    profile) python3 benchmarks/profile_step.py --object box --height 15 --pops ${PROF_POPS:-1024} \
-               2>&1 | grep -v -i 'import warp' | tee "$OUT/profile.log" ;;
-    sweep) python3 benchmarks/sweep_physics.py --object box --height 15 \
-             --poses ${SWEEP_POSES:-1024} --variants ${VARIANTS:-base it2 dt8} --c-variants \
-             --npz "$OUT/sweep.npz" 2>&1 | grep -v -i 'import warp' | tee "$OUT/sweep.log" ;;
-    memory) python3 benchmarks/bench_fitness.py --object box --height 15 --no-bare \
-              --pops ${MEM_POPS:-32768 65536} --repeats 1 --settle-s 0.02 --shake-s 0.02 \
-              2>&1 | grep -v -i 'import warp' | tee "$OUT/memory.log" ;;
+    profile) logged profile.log python3 benchmarks/profile_step.py --object box --height 15 \
+               --pops ${PROF_POPS:-1024} ;;
+    sweep) logged sweep.log python3 benchmarks/sweep_physics.py --object box --height 15 \
+             --poses ${SWEEP_POSES:-1024} --variants ${VARIANTS:-base ls8} --c-variants \
+             --npz "$OUT/sweep.npz" ;;
+    memory) logged memory.log python3 benchmarks/bench_fitness.py --object box --height 15 \
+              --no-bare --pops ${MEM_POPS:-32768 65536} --repeats 1 --settle-s 0.02 \
+              --shake-s 0.02 ;;
   esac
 done

@@ -15,6 +15,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from nao_mjx import sharding
 from nao_mjx.ga import GAState
 
 
@@ -74,8 +75,6 @@ class Checkpointer:
         With several processes every process calls this (the state is gathered), and only
         process 0 writes."""
         import orbax.checkpoint as ocp
-
-        from nao_mjx import sharding
 
         host = sharding.to_host(state)
         step = int(host.generation)

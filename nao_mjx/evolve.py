@@ -187,9 +187,9 @@ def run(args) -> int:
     else:
         n_devices = (len(local) if args.devices is None
                      else _positive_int(args.devices, "--devices"))
-    if n_devices > len(jax.devices()):
-        raise UsageError(f"--devices {n_devices}: only {len(local)} local device"
-                         f"{'s' if len(local) > 1 else ''} here")
+        if n_devices > len(local):
+            raise UsageError(f"--devices {n_devices}: only {len(local)} local device"
+                             f"{'s' if len(local) > 1 else ''} here")
     checkpoints_dir = out / "checkpoints"
     if args.resume and args.overwrite:
         raise UsageError("--resume and --overwrite exclude each other")

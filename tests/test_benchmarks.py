@@ -55,7 +55,7 @@ def test_physics_sweep_c_side_fixed_poses_and_rows():
     assert rows[1]["ls_iterations"] == 8 and rows[0]["ls_iterations"] == 4
     assert scores["poses"].shape == (3, 22)
     assert scores["c:base"].shape == scores["c:ls8"].shape == (3,)
-    assert 0 <= rows[1]["c_differ_vs_c_base"] <= 3
+    assert rows[1]["c_differ_vs_c_base"] == int(np.sum(scores["c:ls8"] != scores["c:base"]))
     again, _ = sweep_physics.run_benchmark("box", 15.0, n_poses=3, variants=("base",),
                                            mjx=False, c=True)
     assert again[0]["c_mean_F"] == rows[0]["c_mean_F"]
