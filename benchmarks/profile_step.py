@@ -1,7 +1,7 @@
 """Where one batched ``mjx.step`` of the seated NAO spends its time, phase by phase.
 
 The batch is the fitness's own: P random sitting poses placed on the object, each repeated for
-the L levels (P x L worlds), after one ``mjx.forward`` so every phase has its inputs. Each phase
+its K variation worlds (P x K worlds), after one ``mjx.forward`` so every phase has its inputs. Each phase
 (MJX's own functions, as ``mjx.step`` calls them for the implicitfast integrator) is jitted and
 vmapped alone over the batch and timed (median of ``--repeats`` calls, compile apart); the
 phases' sum is shown against the full step. A phase profile, not a trace: it names the cost
@@ -12,18 +12,14 @@ without a trace viewer.
 
 from __future__ import annotations
 
-import time
-
 import jax
-import numpy as np
-from _cli import print_markdown, scene_parser, write_csv
-from bench_fitness import _seated_batch, device_info
+from _cli import device_info, print_markdown, random_poses, scene_parser, seated_worlds
+from _cli import timed, write_csv
 from mujoco import mjx
 from mujoco.mjx._src import collision_driver, forward, smooth, solver
 
-from nao_mjx import operators
 from nao_mjx import scene as scene_lib
-from nao_mjx.config import FitnessConfig
+from nao_mjx.config import Config
 from nao_mjx.fitness import world_map_fn
 
 # (name, fn(m, d) -> d); fwd_position includes kinematics, inertia, collision and the
@@ -43,39 +39,24 @@ PARTS = ("fwd_position", "fwd_velocity", "fwd_actuation", "fwd_acceleration", "s
          "implicit")
 
 
-def _median_time(fn, arg, repeats):
-    t0 = time.perf_counter()
-    jax.block_until_ready(fn(arg))
-    first = time.perf_counter() - t0
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(arg))
-        times.append(time.perf_counter() - t0)
-    med = float(np.median(times))
-    return first - med, med
-
-
 def run_benchmark(obj="box", height_cm=15.0, pops=(8,), repeats=10) -> list[dict]:
     """One row per (population, phase): compile s, ms per batched call, share of the step."""
-    cfg = FitnessConfig()
+    cfg = Config()
     scene = scene_lib.build_scene(obj, height_cm)
     mx = scene.mjx_model
     world_map = world_map_fn("auto")
     info = device_info()
     rows = []
     for pop in pops:
-        genomes = operators.random_sitting_poses(jax.random.PRNGKey(0), pop,
-                                                 np.deg2rad(cfg.sitting_delta_deg))
-        batch = _seated_batch(scene, cfg, genomes, cfg.num_levels)
-        batch = jax.jit(lambda b: world_map(lambda _, d, __: mjx.forward(mx, d), None,
-                                            (b, b.time)))(batch)
-        worlds = pop * cfg.num_levels
+        batch = seated_worlds(scene, cfg, random_poses(pop, seed=0))
+        batch = jax.jit(lambda b: world_map(lambda _, d: mjx.forward(mx, d), None,
+                                            (b,)))(batch)
+        worlds = pop * cfg.variation.num_worlds
         timed = {}
         for name, fn in PHASES:
-            phase = jax.jit(lambda b, fn=fn: world_map(lambda _, d, __: fn(mx, d), None,
-                                                       (b, b.time)))
-            compile_s, seconds = _median_time(phase, batch, repeats)
+            phase = jax.jit(lambda b, fn=fn: world_map(lambda _, d: fn(mx, d), None, (b,)))
+            first, seconds = timed(phase, batch, repeats=repeats, stat="median")
+            compile_s = first - seconds
             timed[name.strip()] = seconds
             rows.append({**info, "object": obj, "pop": pop, "worlds": worlds, "phase": name,
                          "compile_s": round(compile_s, 2), "ms": round(1e3 * seconds, 3)})

@@ -66,9 +66,6 @@ class Checkpointer:
             self._mgr = _manager(self.directory)
         return self._mgr
 
-    def exists(self) -> bool:
-        return self.directory.is_dir() and any(self.directory.iterdir())
-
     def save(self, state: GAState) -> int:
         """Write ``state`` under its generation number (blocking until it is on disk).
 
@@ -115,13 +112,21 @@ class Checkpointer:
         except Exception as err:  # noqa: BLE001
             raise CheckpointError(f"checkpoint {step} in {self.directory} is damaged "
                                   f"(state unreadable: {type(err).__name__})") from None
-        state = GAState(**{k: np.asarray(restored[k]) for k in GAState._fields})
-        for name, a, b in zip(GAState._fields, state, template):
+        restored = {k: restored.get(k, {} if k == "extra" else None) for k in GAState._fields}
+        state = GAState(**jax.tree.map(np.asarray, restored))
+        got = jax.tree_util.tree_flatten_with_path(state)[0]
+        want = jax.tree_util.tree_flatten_with_path(template)[0]
+        if [p for p, _ in got] != [p for p, _ in want]:
+            raise CheckpointError(f"checkpoint {step} in {self.directory} is damaged "
+                                  "(its state has other fields than this run's)")
+        for (path, a), (_, b) in zip(got, want):
+            name = jax.tree_util.keystr(path)
             if np.shape(a) != np.shape(b) or np.asarray(a).dtype != np.asarray(b).dtype:
                 raise CheckpointError(f"checkpoint {step} in {self.directory} is damaged "
                                       f"({name} has shape {np.shape(a)}, expected "
                                       f"{np.shape(b)})")
-            if np.issubdtype(np.asarray(a).dtype, np.floating) and name != "history" and \
+            checked = not any(f in name for f in ("history", "extra"))
+            if checked and np.issubdtype(np.asarray(a).dtype, np.floating) and \
                     not np.all(np.isfinite(a)):
                 raise CheckpointError(f"checkpoint {step} in {self.directory} is damaged "
                                       f"({name} is not finite)")

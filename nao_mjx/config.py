@@ -1,7 +1,7 @@
 """Settings as frozen dataclasses; TOML files in ``configs/`` override the defaults in code.
 
 Unknown keys are errors (a typo must never silently fall back to a default). Units are in the
-field names. Later issues add their sections (fitness, GA) here.
+field names. One section per concept: physics, scene, fitness, variation, verify, discovery, ga.
 """
 
 from __future__ import annotations
@@ -71,32 +71,45 @@ class SceneConfig:
 
 @dataclasses.dataclass(frozen=True)
 class FitnessConfig:
-    """The seated placement, the six-level shake ladder and the survival test.
+    """Seated placement, the sequential shake ladder and the seated-survival test.
 
-    Reasons for each number are in NOTES.md ("Fitness"). Level l of ``num_levels`` shakes with
-    l / (num_levels - 1) of the maximum amplitude (level 0: no shake).
+    One robot per (pose, variation world) lands (``settle_s``), then runs the levels in
+    sequence: level l drives the object for ``drive_s`` with l / (num_levels - 1) of the peak
+    (level 0: no drive) and holds still for ``hold_s``. Checked at every step of every drive
+    and hold: head top above ``head_min_m``, torso tilt under ``tilt_max_deg``, hips over the
+    seat, hips above the floor; at the end of every hold: the object carries at least
+    ``weight_share_min`` of the robot's weight and the robot is at rest. The reasons for each
+    number are in NOTES.md ("Fitness").
     """
 
     num_levels: int = 6
-    settle_s: float = 0.4  # servos hold the pose, the robot lands on the seat
-    shake_s: float = 1.2  # the shake, then what is left of it, all checked
-    # Box: lateral (robot y) sinusoid of the shake table, both sides.
-    box_amplitude_max_m: float = 0.06
+    settle_s: float = 1.0  # land: servos hold the pose until it rests on the seat
+    drive_s: float = 1.0  # each level's drive window (box: whole cycles of the shake)
+    hold_s: float = 2.0  # still after each drive: a pose on its way to falling shows it here
+    # Box: lateral (robot y) sinusoid of the shake table, both sides, smooth in and out.
+    box_amplitude_max_m: float = 0.04  # calibrated: NOTES.md, "Calibration"
     box_frequency_hz: float = 2.0
-    box_ramp_s: float = 0.25  # smooth start: no velocity step at shake onset
+    box_ramp_s: float = 0.25  # smoothstep envelope at both ends: no velocity step
     # Ball: a half-sine push along the robot's forward axis, toward the hips (-x).
-    ball_force_max_n: float = 10.0
+    ball_force_max_n: float = 25.0  # calibrated: NOTES.md, "Calibration"
     ball_push_s: float = 0.5
-    # Survival thresholds, checked at every step.
+    # Seated-survival thresholds (every step of every drive and hold).
     head_min_m: float = 0.25  # gamma: head top above the floor
-    hip_object_max_m: float = 0.06  # hips (mid hip joints) to the object's surface
+    tilt_max_deg: float = 45.0  # torso z-axis from the vertical
+    seat_margin_m: float = 0.01  # box: hips (mid hip joints) inside the top face by this
+    ball_axis_max_m: float = 0.04  # ball: hips within this of the ball's vertical axis
     hip_floor_min_m: float = 0.05  # hips above the floor
+    # At the end of every hold.
+    weight_share_min: float = 0.5  # the object carries this share of the robot's weight
+    rest_speed_max_m_s: float = 0.01  # torso linear speed
+    rest_angular_speed_max_rad_s: float = 0.1  # torso angular speed
+    rest_joint_speed_max_rad_s: float = 0.2  # fastest hinge
     sitting_delta_deg: float = 45.0  # delta: both hip pitches flexed past -delta
-    # Placement.
-    clearance_m: float = 0.002  # gap under the lowest seat geom
-    max_lift_m: float = 0.03  # lift out of floor/object penetration up to this, else unplaceable
-    max_penetration_m: float = 0.005  # residual penetration after the lift: else unplaceable
-    placement_jitter_m: float = 0.0  # uniform +- xy offset of the hips (uses the key)
+    # Placement: the seat (pelvis, thighs) rests on the object's surface under it.
+    clearance_m: float = 0.001  # gap left under the seat
+    max_shift_m: float = 0.015  # limbs inside the floor/object move the robot out up to this
+    max_penetration_m: float = 0.005  # residual penetration after the lift: unplaceable
+    self_penetration_max_m: float = 0.005  # limb inside limb (listed pairs): unplaceable
     seat_offset_x_m: float = 0.0  # hips ahead (+) / behind (-) the object's centre
     head_yaw_rad: float = 0.0
     head_pitch_rad: float = 0.0
@@ -104,13 +117,70 @@ class FitnessConfig:
     def __post_init__(self):
         if self.num_levels < 2:
             raise ConfigError("fitness.num_levels must be >= 2")
-        _check_positive(self, ("settle_s", "shake_s", "box_frequency_hz", "ball_push_s",
-                               "head_min_m", "hip_object_max_m", "sitting_delta_deg"))
+        _check_positive(self, ("settle_s", "drive_s", "hold_s", "box_frequency_hz",
+                               "ball_push_s", "head_min_m", "tilt_max_deg",
+                               "ball_axis_max_m", "rest_speed_max_m_s",
+                               "rest_angular_speed_max_rad_s", "rest_joint_speed_max_rad_s",
+                               "sitting_delta_deg"))
         for name in ("box_amplitude_max_m", "ball_force_max_n", "box_ramp_s", "clearance_m",
-                     "max_lift_m", "max_penetration_m", "placement_jitter_m",
-                     "hip_floor_min_m"):
+                     "max_shift_m", "max_penetration_m", "self_penetration_max_m",
+                     "hip_floor_min_m", "seat_margin_m", "weight_share_min"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"fitness.{name} must be >= 0")
+        if self.tilt_max_deg >= 90.0:
+            raise ConfigError("fitness.tilt_max_deg must be < 90")
+        if self.weight_share_min > 1.0:
+            raise ConfigError("fitness.weight_share_min must be <= 1")
+        if self.ball_push_s > self.drive_s:
+            raise ConfigError("fitness.ball_push_s must fit in fitness.drive_s")
+        if 2 * self.box_ramp_s > self.drive_s:
+            raise ConfigError("fitness.box_ramp_s: the in and out ramps must fit in drive_s")
+        cycles = self.box_frequency_hz * self.drive_s
+        if abs(cycles - round(cycles)) > 1e-6:
+            raise ConfigError("fitness.box_frequency_hz x drive_s must be a whole number of "
+                              f"cycles (the table ends at rest), got {cycles:g}")
+
+
+@dataclasses.dataclass(frozen=True)
+class VariationConfig:
+    """Realistic variation: every (pose, level) runs in ``num_worlds`` worlds, world 0 nominal
+    and the others drawn from the evaluation key (NOTES.md, "Variation")."""
+
+    num_worlds: int = 4  # K per pose (world 0 is the nominal world)
+    required_fraction: float = 1.0  # a level counts when this share of the K worlds passes it
+    hips_offset_max_m: float = 0.01  # placement: hips +- this in x and y
+    friction_min: float = 0.7  # floor and seat friction scales (drawn apart)
+    friction_max: float = 1.3
+    link_mass_min: float = 0.9  # each robot link's mass (and inertia) scale
+    link_mass_max: float = 1.1
+    servo_kp_min: float = 0.7  # each servo's stiffness scale (weaker or worn servos)
+    servo_kp_max: float = 1.0
+    object_mass_min: float = 0.5  # box or ball mass scale (log-uniform)
+    object_mass_max: float = 2.0
+
+    def __post_init__(self):
+        _check_positive(self, ("num_worlds", "required_fraction", "friction_min",
+                               "link_mass_min", "servo_kp_min", "object_mass_min"))
+        if self.required_fraction > 1.0:
+            raise ConfigError("variation.required_fraction must be in (0, 1]")
+        if self.hips_offset_max_m < 0:
+            raise ConfigError("variation.hips_offset_max_m must be >= 0")
+        for lo, hi in (("friction_min", "friction_max"), ("link_mass_min", "link_mass_max"),
+                       ("servo_kp_min", "servo_kp_max"),
+                       ("object_mass_min", "object_mass_max")):
+            if getattr(self, hi) < getattr(self, lo):
+                raise ConfigError(f"variation.{hi} must be >= variation.{lo}")
+
+
+@dataclasses.dataclass(frozen=True)
+class VerifyConfig:
+    """The CLI's re-check of the best pose in plain MuJoCo (float64) on held-out worlds."""
+
+    num_worlds: int = 16  # held-out variation worlds, besides the nominal one
+    final_hold_s: float = 5.0  # still after the strongest level (longer than the GA's hold)
+
+    def __post_init__(self):
+        _check_positive(self, ("num_worlds", "final_hold_s"))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -137,10 +207,17 @@ class DiscoveryConfig:
             raise ConfigError("discovery.path_points must be >= 2")
 
 
+STRATEGIES = ("paper", "graded", "random", "cmaes")
+
+
 @dataclasses.dataclass(frozen=True)
 class GAConfig:
-    """Algorithm 1 of the paper; the defaults are the ``paper`` preset (|I| = 12)."""
+    """The search: Algorithm 1 of the paper by default (the ``paper`` preset, |I| = 12), or
+    another strategy on the same budget (NOTES.md, "Search")."""
 
+    # paper: Algorithm 1 on F; graded: its operators ranking by the fitness's progress;
+    # random: fresh placeable random poses each generation; cmaes: CMA-ES (evosax) on progress.
+    strategy: str = "paper"
     population_size: int = 12  # |G|, kept constant
     sample_factor: int = 4  # children per generation = sample_factor x |G| (paper: 4)
     elite_fraction: float = 0.2  # E
@@ -152,10 +229,12 @@ class GAConfig:
     # G1 from init_oversample x |G| random sitting poses, placeable ones first (1 = the paper's
     # plain random set; most uniform poses cannot rest on the object: NOTES.md, "GA").
     init_oversample: int = 8
+    cmaes_std_init: float = 0.2  # CMA-ES step size in units of each gene's range
 
     def __post_init__(self):
+        _check_choice(self, "strategy", STRATEGIES)
         _check_positive(self, ("population_size", "sample_factor", "generations",
-                               "mutation_max_deg", "init_oversample"))
+                               "mutation_max_deg", "init_oversample", "cmaes_std_init"))
         for name in ("elite_fraction", "cross_rate", "mut_rate"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ConfigError(f"ga.{name} must be in [0, 1]")
@@ -178,6 +257,8 @@ class Config:
     physics: PhysicsConfig = dataclasses.field(default_factory=PhysicsConfig)
     scene: SceneConfig = dataclasses.field(default_factory=SceneConfig)
     fitness: FitnessConfig = dataclasses.field(default_factory=FitnessConfig)
+    variation: VariationConfig = dataclasses.field(default_factory=VariationConfig)
+    verify: VerifyConfig = dataclasses.field(default_factory=VerifyConfig)
     discovery: DiscoveryConfig = dataclasses.field(default_factory=DiscoveryConfig)
     ga: GAConfig = dataclasses.field(default_factory=GAConfig)
 

@@ -16,8 +16,8 @@ the floor, the sphere through the contact point with the sensed surface normal `
 (height = 2 z / (1 + n_z)), so a touch off the ball's crown still gives its top.
 
 ``discover(scene)`` runs it as one jitted MJX rollout (``discover_batch`` for several scenes of
-one object at once); ``discover_reference(scene)`` runs the same protocol in plain MuJoCo C.
-Both raise ``DiscoveryError`` when nothing is touched or the robot falls: never a silent
+one object at once); ``nao_mjx.mujoco_c.discover(scene)`` runs the same motion in plain
+MuJoCo C. Both raise ``DiscoveryError`` when nothing is touched or the robot falls: never a silent
 fallback to the true height.
 """
 
@@ -170,14 +170,15 @@ def _path_cached(cfg: DiscoveryConfig) -> np.ndarray:
     return np.asarray(rows)
 
 
-def motion_path(cfg: DiscoveryConfig = DiscoveryConfig()) -> np.ndarray:
+def motion_path(cfg: DiscoveryConfig | None = None) -> np.ndarray:
     """The predefined path ``f64[path_points, 24]`` of hinge angles [rad], phase 0 -> 1."""
-    return _path_cached(cfg).copy()
+    return _path_cached(DiscoveryConfig() if cfg is None else cfg).copy()
 
 
-def start_qpos(scene, cfg: DiscoveryConfig = DiscoveryConfig()) -> np.ndarray:
+def start_qpos(scene, cfg: DiscoveryConfig | None = None) -> np.ndarray:
     """qpos: the path's first pose, back to the object, heels ``heel_gap_m`` from its near
     surface (measured at heel height, as a range sensor at the feet would)."""
+    cfg = DiscoveryConfig() if cfg is None else cfg
     kin = _kinematics()
     joints = motion_path(cfg)[0]
     heel_back = kin.heel_back_x(joints)  # relative to the ankles
@@ -200,13 +201,13 @@ def start_qpos(scene, cfg: DiscoveryConfig = DiscoveryConfig()) -> np.ndarray:
     return qpos
 
 
-def _ease(t, duration):
+def ease(t, duration):
     """Cosine ease 0 -> 1 over ``duration`` (zero velocity at both ends), then 1."""
     u = np.clip(t / duration, 0.0, 1.0)
     return 0.5 - 0.5 * np.cos(np.pi * u)
 
 
-def _path_at(path, phase, xp=np):
+def path_at(path, phase, xp=np):
     """Linear interpolation of the path table at phase in [0, 1] -> ``[24]``."""
     n = path.shape[0] - 1
     x = xp.clip(phase, 0.0, 1.0) * n
@@ -215,7 +216,7 @@ def _path_at(path, phase, xp=np):
     return path[i] * (1 - w) + path[i + 1] * w
 
 
-def _height_from_contact(obj, z, normal_z, xp=np):
+def height_from_contact(obj, z, normal_z, xp=np):
     """Object top [m] from a touch at height ``z`` with surface normal z-component."""
     if obj == "ball":
         return 2.0 * z / (1.0 + xp.abs(normal_z))
@@ -226,7 +227,7 @@ def _height_from_contact(obj, z, normal_z, xp=np):
 # Device side: one jitted MJX rollout per scene (batched over scenes of one object).
 # ---------------------------------------------------------------------------------------------
 
-class _Static:
+class Static:
     """Everything static a discovery rollout needs from a scene."""
 
     def __init__(self, scene, cfg: DiscoveryConfig):
@@ -260,14 +261,14 @@ def _stack_models(scenes):
     return jax.tree.unflatten(treedef, [jnp.stack(xs) for xs in zip(leaves0, *others)])
 
 
-def _mjx_rollout(static: _Static, path: jax.Array):
+def _mjx_rollout(static: Static, path: jax.Array):
     ids = static.ids
     obj_geom, floor_geom = ids.object_geom, ids.floor_geom
 
     def world(mx, qpos0):
         d = mjx.make_data(mx)
         ctrl0 = jnp.zeros(static.nu, jnp.float32).at[:static.nu_robot].set(
-            _path_at(path, 0.0, jnp)[ids.actuator_joint])
+            path_at(path, 0.0, jnp)[ids.actuator_joint])
         d = mjx.forward(mx, d.replace(qpos=qpos0, ctrl=ctrl0))
 
         def step(carry, k):
@@ -275,7 +276,7 @@ def _mjx_rollout(static: _Static, path: jax.Array):
             t = k.astype(jnp.float32) * static.dt
             free_phase = 0.5 - 0.5 * jnp.cos(jnp.pi * jnp.clip(t / static.duration, 0.0, 1.0))
             phase = jnp.where(touched, phase, free_phase)
-            target = _path_at(path, phase, jnp)[ids.actuator_joint]
+            target = path_at(path, phase, jnp)[ids.actuator_joint]
             d = mjx.step(mx, d.replace(ctrl=d.ctrl.at[:static.nu_robot].set(target)))
             c = d._impl.contact
             on_object = jnp.any(c.geom == obj_geom, axis=-1) & jnp.any(
@@ -298,40 +299,34 @@ def _mjx_rollout(static: _Static, path: jax.Array):
             step, init, jnp.arange(static.n_steps))
         return {"touched": touched, "phase": phase, "z": z, "normal_z": nz,
                 "contact_time_s": t_c, "fallen": fallen, "qpos": d.qpos,
-                "height_m": _height_from_contact(static.object, z, nz, jnp),
-                "joints": _path_at(path, phase, jnp)}
+                "height_m": height_from_contact(static.object, z, nz, jnp),
+                "joints": path_at(path, phase, jnp)}
 
     return world
 
 
-@functools.lru_cache(maxsize=8)
-def _batch_runner(static_key, batching):
-    static, path = static_key.static, static_key.path
-    world = _mjx_rollout(static, jnp.asarray(path, jnp.float32))
+# One executable per (object, motion, physics, scene settings, batching): scenes of one object
+# differ only in array fields (object size, position), so they share it. Keyed by the settings
+# themselves (frozen dataclasses compare by value), never by their hash alone.
+_RUNNERS: dict = {}
+
+
+def _batch_runner(scene, cfg: DiscoveryConfig, batching: str):
     if batching == "auto":
         batching = "map" if jax.default_backend() == "cpu" else "vmap"
-    if batching == "vmap":
-        return jax.jit(jax.vmap(world))
-    # lax.map on XLA:CPU: vmapped MJX steps can deadlock there (NOTES.md, "XLA:CPU deadlock").
-    return jax.jit(lambda mx, q: jax.lax.map(lambda a: world(*a), (mx, q)))
+    key = (scene.object, cfg, scene.physics, scene.config, batching)
+    if key not in _RUNNERS:
+        world = _mjx_rollout(Static(scene, cfg), jnp.asarray(motion_path(cfg), jnp.float32))
+        if batching == "vmap":
+            _RUNNERS[key] = jax.jit(jax.vmap(world))
+        else:
+            # lax.map on XLA:CPU: vmapped MJX steps can deadlock there (NOTES.md, "XLA:CPU
+            # deadlock").
+            _RUNNERS[key] = jax.jit(lambda mx, q: jax.lax.map(lambda a: world(*a), (mx, q)))
+    return _RUNNERS[key]
 
 
-class _Key:
-    """Hashable handle on (structure, path) so one executable serves scenes of one object."""
-
-    def __init__(self, scene, cfg):
-        self.static = _Static(scene, cfg)
-        self.path = motion_path(cfg)
-        self._hash = hash((scene.object, cfg, scene.physics, scene.config))
-
-    def __hash__(self):
-        return self._hash
-
-    def __eq__(self, other):
-        return isinstance(other, _Key) and hash(self) == hash(other)
-
-
-def discover_batch(scenes, cfg: DiscoveryConfig = DiscoveryConfig(), *,
+def discover_batch(scenes, cfg: DiscoveryConfig | None = None, *,
                    batching: str = "auto", check: bool = True) -> list[Discovery]:
     """Discover the height in several scenes of one object type in one jitted MJX call.
 
@@ -344,9 +339,10 @@ def discover_batch(scenes, cfg: DiscoveryConfig = DiscoveryConfig(), *,
     Returns:
       One ``Discovery`` per scene, in order.
     """
+    cfg = DiscoveryConfig() if cfg is None else cfg
     scenes = list(scenes)
     models = _stack_models(scenes)
-    run = _batch_runner(_Key(scenes[0], cfg), batching)
+    run = _batch_runner(scenes[0], cfg, batching)
     qpos = jnp.asarray(np.stack([start_qpos(s, cfg) for s in scenes]), jnp.float32)
     out = jax.device_get(run(models, qpos))
     results = []
@@ -365,61 +361,10 @@ def discover_batch(scenes, cfg: DiscoveryConfig = DiscoveryConfig(), *,
     return results
 
 
-def discover(scene, cfg: DiscoveryConfig = DiscoveryConfig(), *, batching: str = "auto",
+def discover(scene, cfg: DiscoveryConfig | None = None, *, batching: str = "auto",
              check: bool = True) -> Discovery:
     """Discover the object's height in ``scene`` with one jitted MJX rollout."""
     return discover_batch([scene], cfg, batching=batching, check=check)[0]
-
-
-# ---------------------------------------------------------------------------------------------
-# Plain MuJoCo (C engine) twin, for the cross-check and the pictures.
-# ---------------------------------------------------------------------------------------------
-
-def discover_reference(scene, cfg: DiscoveryConfig = DiscoveryConfig(), *, check: bool = True,
-                       frame_times_s=()) -> tuple[Discovery, list[np.ndarray]]:
-    """The same protocol with ``mj_step`` (float64). Returns (result, qpos at frame times)."""
-    static = _Static(scene, cfg)
-    path = motion_path(cfg)
-    m, ids = scene.mj_model, scene.ids
-    d = mujoco.MjData(m)
-    d.qpos[:] = start_qpos(scene, cfg)
-    d.ctrl[:static.nu_robot] = path[0][ids.actuator_joint]
-    mujoco.mj_forward(m, d)
-    seat, non_sole = set(ids.seat_geoms.tolist()), set(static.non_sole.tolist())
-    touched, fallen, phase = False, False, 0.0
-    z = nz = t_c = float("nan")
-    frames, wanted = [], sorted(frame_times_s)
-    for k in range(static.n_steps):
-        t = k * static.dt
-        while wanted and t >= wanted[0] - 1e-9:
-            frames.append(d.qpos.copy())
-            wanted.pop(0)
-        if not touched:
-            phase = float(_ease(t, cfg.duration_s))
-        d.ctrl[:static.nu_robot] = _path_at(path, phase)[ids.actuator_joint]
-        mujoco.mj_step(m, d)
-        best = None
-        for c in d.contact[:d.ncon]:
-            pair = {c.geom1, c.geom2}
-            if c.dist < 0 and ids.object_geom in pair and pair & seat:
-                if best is None or c.dist < best.dist:
-                    best = c
-            if c.dist < 0 and ids.floor_geom in pair and pair & non_sole:
-                fallen = True
-        if best is not None and not touched:
-            touched, z, nz, t_c = True, float(best.pos[2]), float(best.frame[2]), t
-        head = d.site_xpos[ids.sites["head"], 2]
-        fallen = fallen or head < cfg.head_min_m or not np.all(np.isfinite(d.qpos))
-    frames += [d.qpos.copy() for _ in wanted]
-    result = Discovery(
-        object=scene.object, true_height_cm=scene.height_cm,
-        height_cm=float(_height_from_contact(scene.object, z, nz)) * 100.0 if touched
-        else float("nan"),
-        touched=touched, fallen=fallen, contact_time_s=t_c, phase=phase,
-        joints=_path_at(path, phase), qpos=d.qpos.copy(), engine="mujoco")
-    if check:
-        result.check()
-    return result, frames
 
 
 # ---------------------------------------------------------------------------------------------
@@ -450,7 +395,9 @@ def main(argv=None) -> int:
     try:
         r = discover(scene, cfg)
         times = frame_times(cfg, r.contact_time_s)
-        c, frames = discover_reference(scene, cfg, frame_times_s=times)
+        from nao_mjx import mujoco_c
+
+        c, frames = mujoco_c.discover(scene, cfg, frame_times_s=times)
     except DiscoveryError as err:
         print(f"error: {err}", file=sys.stderr)
         return 1

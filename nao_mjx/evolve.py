@@ -17,9 +17,13 @@ import signal
 import sys
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 EXIT_USAGE = 2
 EXIT_FAILED = 1
+ENGINES = ("auto", "mjx", "c")
+# Seeds are jax.random.PRNGKey seeds: one 32-bit word (a larger seed would silently wrap).
+MAX_SEED = 2**32 - 1
 
 
 class UsageError(Exception):
@@ -32,7 +36,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from nao_mjx.config import PRESETS
+    from nao_mjx.config import PRESETS, STRATEGIES
     from nao_mjx.scene import HEIGHT_RANGE_CM, OBJECTS
 
     lo, hi = HEIGHT_RANGE_CM
@@ -47,7 +51,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="named settings in configs/ (default: cpu on a CPU, gpu on a GPU)")
     p.add_argument("--config", default=None, metavar="PATH.toml",
                    help="TOML overrides applied over the preset (unknown keys are errors)")
-    p.add_argument("--seed", default="0", metavar="INT", help="PRNG seed, >= 0 (default 0)")
+    p.add_argument("--seed", default="0", metavar="INT",
+                   help=f"PRNG seed, 0 to {MAX_SEED} (default 0)")
+    p.add_argument("--engine", default="auto", metavar="{" + ",".join(ENGINES) + "}",
+                   help="physics of the fitness: mjx (batched on the device), c (plain "
+                        "MuJoCo on every core, early exit); auto: mjx on a GPU, c on a CPU")
+    p.add_argument("--strategy", default=None, metavar="{" + ",".join(STRATEGIES) + "}",
+                   help="search strategy (default: the preset's; paper = Algorithm 1)")
     p.add_argument("--population", default=None, metavar="N",
                    help="|G|, poses kept per generation (> elites); children = sample_factor x N")
     p.add_argument("--generations", default=None, metavar="N",
@@ -74,13 +84,15 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _positive_int(text, name, minimum=1):
-    try:
-        value = int(str(text))
-    except ValueError:
-        raise UsageError(f"{name} must be an integer, got {text!r}") from None
+def _positive_int(text, name, minimum=1, maximum=None):
+    text = str(text)
+    if not text.isascii() or not text.lstrip("-").isdigit():
+        raise UsageError(f"{name} must be an integer, got {text!r}")
+    value = int(text)
     if value < minimum:
         raise UsageError(f"{name} must be >= {minimum}, got {value}")
+    if maximum is not None and value > maximum:
+        raise UsageError(f"{name} must be <= {maximum}, got {value}")
     return value
 
 
@@ -96,9 +108,22 @@ def _writable_folder(path: Path) -> Path:
     return path
 
 
-def resolve(args, backend: str):
-    """(Config, preset name, seed, out folder, checkpoint interval) from parsed flags."""
+class RunSpec(NamedTuple):
+    """What a run is, resolved from the flags before any JAX work."""
+
+    config: "object"  # nao_mjx.config.Config
+    preset: str
+    height_cm: float
+    seed: int
+    out: Path
+    checkpoint_every: int
+    engine: str  # "auto", "mjx" or "c" ("auto" is settled by ``run`` once devices are known)
+
+
+def resolve(args, backend: str) -> RunSpec:
+    """The ``RunSpec`` of parsed flags on a JAX ``backend`` (cpu, gpu, ...)."""
     from nao_mjx import config as config_lib
+    from nao_mjx import protocol
     from nao_mjx import scene as scene_lib
 
     try:
@@ -106,24 +131,32 @@ def resolve(args, backend: str):
         height = scene_lib.check_height_cm(args.height)
     except scene_lib.SceneError as err:
         raise UsageError(str(err)) from None
-    seed = _positive_int(args.seed, "--seed", minimum=0)
+    seed = _positive_int(args.seed, "--seed", minimum=0, maximum=MAX_SEED)
     every = _positive_int(args.checkpoint_every, "--checkpoint-every")
+    if args.engine not in ENGINES:
+        raise UsageError(f"--engine must be one of {', '.join(ENGINES)}, got {args.engine!r}")
     preset = args.preset or config_lib.default_preset(backend)
     try:
         cfg = config_lib.load_preset(preset)
         if args.config:
             cfg = config_lib.load_toml(args.config, cfg)
         ga = {}
+        if args.strategy is not None:
+            ga["strategy"] = args.strategy
         if args.population is not None:
             ga["population_size"] = _positive_int(args.population, "--population")
         if args.generations is not None:
             ga["generations"] = _positive_int(args.generations, "--generations")
         if ga:
             cfg = config_lib.merge(cfg, {"ga": ga})
+        protocol.make_schedule(cfg.physics.timestep_s, cfg.fitness,
+                               final_hold_s=cfg.verify.final_hold_s)
     except config_lib.ConfigError as err:
         raise UsageError(str(err)) from None
+    except ValueError as err:  # a protocol window of too few steps
+        raise UsageError(f"config: {err}") from None
     out = Path(args.out or f"runs/{args.object}{height:g}cm-{preset}-seed{seed}")
-    return cfg, preset, height, seed, out, every
+    return RunSpec(cfg, preset, height, seed, out, every, args.engine)
 
 
 class _Progress:
@@ -159,6 +192,106 @@ class _Progress:
             self._bar.stop()
 
 
+def _devices(args, jax):
+    """(mesh or None, device count) of the flags; the multi-process mesh spans every process."""
+    from nao_mjx import sharding
+
+    local = jax.local_devices()
+    if jax.process_count() > 1:
+        if args.devices is not None:
+            raise UsageError("--devices: with several processes every device of every "
+                             "process is used")
+        return sharding.population_mesh(devices=jax.devices()), len(jax.devices())
+    n = len(local) if args.devices is None else _positive_int(args.devices, "--devices")
+    if n > len(local):
+        raise UsageError(f"--devices {n}: only {len(local)} local device"
+                         f"{'s' if len(local) > 1 else ''} here")
+    return (sharding.population_mesh(n, local) if n > 1 else None), n
+
+
+def _checkpoint_policy(args, out: Path) -> Path:
+    checkpoints_dir = out / "checkpoints"
+    if args.resume and args.overwrite:
+        raise UsageError("--resume and --overwrite exclude each other")
+    if args.resume and not checkpoints_dir.is_dir():
+        raise UsageError(f"--resume: no checkpoint in {str(out)!r}")
+    if not args.resume and not args.overwrite and checkpoints_dir.is_dir():
+        raise UsageError(f"{str(out)!r} holds a checkpoint: pass --resume to continue it, "
+                         "--overwrite to start afresh, or another --out")
+    return checkpoints_dir
+
+
+def _discover(spec: RunSpec, scene, console):
+    """The discovered height (MJX or its MuJoCo C twin, as the engine), or None on failure."""
+    from nao_mjx import discover as discover_lib
+    from nao_mjx import mujoco_c
+
+    name = "MuJoCo C" if spec.engine == "c" else "MJX"
+    console.print(f"discovering the height (lowering motion, {name})...", highlight=False)
+    try:
+        if spec.engine == "c":
+            found, _ = mujoco_c.discover(scene, spec.config.discovery)
+        else:
+            found = discover_lib.discover(scene, spec.config.discovery)
+    except discover_lib.DiscoveryError as err:
+        console.print(f"error: {err}", style="bold red", highlight=False)
+        return None
+    console.print(f"discovered height {found.height_cm:.2f} cm (true {spec.height_cm:g} cm, "
+                  f"error {10 * found.error_cm:+.2f} mm, hips touched at "
+                  f"{found.contact_time_s:.2f} s)", highlight=False)
+    return found
+
+
+def _evolve(spec: RunSpec, state, step, checkpointer, console, interrupt_after, primary):
+    """The generation loop: progress, checkpoints, signals. Returns (state, exit status or
+    None when finished)."""
+    from nao_mjx import results as results_lib
+    from nao_mjx import sharding
+
+    import numpy as np
+
+    stop = {"signal": None}
+
+    def on_signal(signum, _frame):
+        stop["signal"] = signum
+
+    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    host = sharding.to_host  # also gathers what other processes hold
+    ga = spec.config.ga
+    progress = _Progress(ga.generations, int(host(state.generation)), enabled=primary)
+    gen_times = []
+    try:
+        progress.update(results_lib.history_rows(host(state.history))[-1], 0.0, 0.0)
+        generations_run = 0
+        while not bool(host(state.done)):
+            t0 = time.perf_counter()
+            state, row = step(state)
+            row = dict(zip(results_lib.HISTORY_COLUMNS, host(row).tolist()))
+            row["generation"] = int(row["generation"])
+            dt = time.perf_counter() - t0
+            gen_times.append(dt)
+            generations_run += 1
+            left = float(np.median(gen_times[-5:])) * (ga.generations - row["generation"])
+            progress.update(row, ga.num_children / dt, left)
+            if interrupt_after is not None and generations_run >= interrupt_after:
+                stop["signal"] = signal.SIGINT
+            if stop["signal"] is not None or row["generation"] % spec.checkpoint_every == 0:
+                checkpointer.save(state)
+            if stop["signal"] is not None and not bool(host(state.done)):
+                progress.close()
+                console.print(f"interrupted: checkpoint at generation {row['generation']} in "
+                              f"{checkpointer.directory}; continue with --resume",
+                              highlight=False)
+                return state, 128 + int(stop["signal"])  # 130 SIGINT, 143 SIGTERM
+        checkpointer.save(state)
+    finally:
+        progress.close()
+        checkpointer.close()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+    return state, None
+
+
 def run(args) -> int:
     """The pipeline; returns the exit status. User mistakes raise ``UsageError``."""
     from nao_mjx import runtime
@@ -174,99 +307,77 @@ def run(args) -> int:
     sharding.initialize_distributed(settings)  # before any other JAX call
     import jax
 
-    backend = jax.default_backend()
-    cfg, preset, height, seed, out, every = resolve(args, backend)
-    local = jax.local_devices()
-    processes = jax.process_count()
+    spec = resolve(args, jax.default_backend())
+    mesh, n_devices = _devices(args, jax)
+    if spec.engine == "auto":  # MuJoCo C on one CPU device, MJX on accelerators and meshes
+        spec = spec._replace(engine="c" if jax.default_backend() == "cpu" and mesh is None
+                             else "mjx")
+    if spec.engine == "c" and mesh is not None:
+        raise UsageError("--engine c runs on the host's cores: it takes no device mesh (pass "
+                         "--devices 1 or --engine mjx)")
+    checkpoints_dir = _checkpoint_policy(args, spec.out)
     primary = sharding.is_primary()
-    if processes > 1:
-        if args.devices is not None:
-            raise UsageError("--devices: with several processes every device of every "
-                             "process is used")
-        n_devices = len(jax.devices())
-    else:
-        n_devices = (len(local) if args.devices is None
-                     else _positive_int(args.devices, "--devices"))
-        if n_devices > len(local):
-            raise UsageError(f"--devices {n_devices}: only {len(local)} local device"
-                             f"{'s' if len(local) > 1 else ''} here")
-    checkpoints_dir = out / "checkpoints"
-    if args.resume and args.overwrite:
-        raise UsageError("--resume and --overwrite exclude each other")
-    if args.resume and not checkpoints_dir.is_dir():
-        raise UsageError(f"--resume: no checkpoint in {str(out)!r}")
-    if not args.resume and not args.overwrite and checkpoints_dir.is_dir():
-        raise UsageError(f"{str(out)!r} holds a checkpoint: pass --resume to continue it, "
-                         "--overwrite to start afresh, or another --out")
     if primary:  # the only process that writes
-        _writable_folder(out)
+        _writable_folder(spec.out)
     interrupt_after = (None if args.interrupt_after is None
                        else _positive_int(args.interrupt_after, "--interrupt-after"))
-
-    if processes == 1:
+    if jax.process_count() == 1:
         # Not with several processes: only process 0 writes the cache, so the others would
         # compile what it loads, reach the first collective late, and gloo allows 30 s.
         runtime.enable_compilation_cache()
     import contextlib
     import io
 
-    import jaxlib
-    import mujoco
     import numpy as np
     from rich.console import Console
-    from rich.table import Table
 
     # MJX prints "Failed to import warp" (its optional Warp back end) on import: not news.
     with contextlib.redirect_stdout(io.StringIO()):
         from mujoco import mjx  # noqa: F401
     from nao_mjx import checkpoint as ckpt_lib
     from nao_mjx import config as config_lib
-    from nao_mjx import discover as discover_lib
+    from nao_mjx import mujoco_c
     from nao_mjx import results as results_lib
     from nao_mjx import scene as scene_lib
     from nao_mjx.fitness import make_fitness_fn
-    from nao_mjx.ga import make_ga
+    from nao_mjx.search import make_search
 
+    cfg = spec.config
     console = Console(stderr=True, quiet=not primary)
     t_start = time.perf_counter()
-    if processes > 1:
-        mesh = sharding.population_mesh(devices=jax.devices())  # global: every process's
-    else:
-        mesh = sharding.population_mesh(n_devices, local) if n_devices > 1 else None
-    device = local[0]
+    device = jax.local_devices()[0]
     device_name = f"{device.platform}:{getattr(device, 'device_kind', '?')}"
-    console.print(f"nao_mjx evolve: {args.object} {height:g} cm, preset {preset} "
-                  f"(|G| {cfg.ga.population_size}, {cfg.ga.num_children} children, "
-                  f"{cfg.ga.generations} generations), seed {seed}, device {device_name} "
-                  f"x{n_devices}" + (f" over {processes} processes" if processes > 1 else ""),
-                  highlight=False, soft_wrap=True)
+    engine_name = ("MuJoCo C on %d cores" % mujoco_c.host_threads() if spec.engine == "c"
+                   else f"MJX on {device_name} x{n_devices}")
+    console.print(f"nao_mjx evolve: {args.object} {spec.height_cm:g} cm, preset {spec.preset} "
+                  f"(strategy {cfg.ga.strategy}, |G| {cfg.ga.population_size}, "
+                  f"{cfg.ga.num_children} children, "
+                  f"{cfg.ga.generations} generations, {cfg.variation.num_worlds} worlds a "
+                  f"pose), seed {spec.seed}, fitness: {engine_name}"
+                  + (f" over {jax.process_count()} processes" if jax.process_count() > 1
+                     else ""), highlight=False, soft_wrap=True)
     if args.overwrite and checkpoints_dir.is_dir() and primary:
         import shutil
 
         shutil.rmtree(checkpoints_dir)
 
-    scene = scene_lib.build_scene(args.object, height, physics=cfg.physics, config=cfg.scene)
-    console.print("discovering the height (lowering motion, MJX)...", highlight=False)
-    try:
-        found = discover_lib.discover(scene, cfg.discovery)
-    except discover_lib.DiscoveryError as err:
-        console.print(f"error: {err}", style="bold red", highlight=False)
-        if primary and not any(out.iterdir()):
-            out.rmdir()  # nothing was written: leave no empty folder behind
+    scene = scene_lib.build_scene(args.object, spec.height_cm, physics=cfg.physics,
+                                  config=cfg.scene)
+    found = _discover(spec, scene, console)
+    if found is None:
+        if primary and not any(spec.out.iterdir()):
+            spec.out.rmdir()  # nothing was written: leave no empty folder behind
         return EXIT_FAILED
-    console.print(f"discovered height {found.height_cm:.2f} cm (true {height:g} cm, error "
-                  f"{10 * found.error_cm:+.2f} mm, hips touched at {found.contact_time_s:.2f} s)",
-                  highlight=False)
 
     t_found = time.perf_counter()
-    fitness_fn = make_fitness_fn(scene, cfg, seat_height_cm=found.height_cm, mesh=mesh)
+    fitness_fn = make_fitness_fn(scene, cfg, engine=spec.engine,
+                                 seat_height_cm=found.height_cm, mesh=mesh)
     delta = float(np.deg2rad(cfg.fitness.sitting_delta_deg))
-    init, step, _ = make_ga(fitness_fn, cfg.ga, delta, valid_fn=fitness_fn.placeable)
-    meta = {"object": args.object, "true_height_cm": height, "seed": seed,
-            "config": config_lib.to_dict(cfg)}
+    init, step, _ = make_search(fitness_fn, cfg.ga, delta, valid_fn=fitness_fn.placeable)
+    meta = {"object": args.object, "true_height_cm": spec.height_cm, "seed": spec.seed,
+            "engine": spec.engine, "config": config_lib.to_dict(cfg)}
     checkpointer = ckpt_lib.Checkpointer(checkpoints_dir, meta)
-
-    key = jax.random.PRNGKey(seed)
+    key = jax.random.PRNGKey(spec.seed)
     if args.resume:
         template = jax.tree.map(lambda a: np.zeros(a.shape, a.dtype), jax.eval_shape(init, key))
         try:
@@ -279,102 +390,53 @@ def run(args) -> int:
         state = init(key)
         checkpointer.save(state)
     t_ga = time.perf_counter()
-
-    stop = {"signal": None}
-
-    def on_signal(signum, _frame):
-        stop["signal"] = signum
-
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    host = sharding.to_host  # also gathers what other processes hold
-    progress = _Progress(cfg.ga.generations, int(host(state.generation)), enabled=primary)
-    gen_times = []
-    try:
-        progress.update(results_lib.history_rows(host(state.history))[-1], 0.0, 0.0)
-        generations_run = 0
-        while not bool(host(state.done)):
-            t0 = time.perf_counter()
-            state, row = step(state)
-            row = dict(zip(results_lib.HISTORY_COLUMNS, host(row).tolist()))
-            row["generation"] = int(row["generation"])
-            dt = time.perf_counter() - t0
-            gen_times.append(dt)
-            generations_run += 1
-            typical = float(np.median(gen_times[-5:]))
-            left = typical * (cfg.ga.generations - row["generation"])
-            progress.update(row, cfg.ga.num_children / dt, left)
-            if interrupt_after is not None and generations_run >= interrupt_after:
-                stop["signal"] = signal.SIGINT
-            if stop["signal"] is not None or row["generation"] % every == 0:
-                checkpointer.save(state)
-            if stop["signal"] is not None and not bool(host(state.done)):
-                progress.close()
-                console.print(f"interrupted: checkpoint at generation {row['generation']} in "
-                              f"{checkpoints_dir}; continue with --resume", highlight=False)
-                return 128 + int(stop["signal"])  # 130 for SIGINT, 143 for SIGTERM
-        checkpointer.save(state)
-    finally:
-        progress.close()
-        checkpointer.close()
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+    state, status = _evolve(spec, state, step, checkpointer, console, interrupt_after, primary)
+    if status is not None:
+        return status
     ga_seconds = time.perf_counter() - t_ga
-    state = host(state)  # numpy from here on (every process gathers; process 0 writes)
+    state = sharding.to_host(state)  # numpy from here on (every process gathers)
     if not primary:
         return 0
 
-    # The best pose's per-level result comes with the state (no second evaluation: that
-    # would compile the fitness once more, ~45 s on an H100).
     best = np.asarray(state.best_genome)
-    survived = (np.asarray(state.best_survived) > 0.5).tolist()
-    head = (cfg.fitness.head_yaw_rad, cfg.fitness.head_pitch_rad)
-    joints = results_lib.best_pose_result(best, head)
-    rows = results_lib.history_rows(np.asarray(state.history))
-    wall = time.perf_counter() - t_start
-    result = {
-        "object": args.object, "true_height_cm": height,
-        "discovered_height_cm": round(found.height_cm, 4),
-        "discovery_error_mm": round(10 * found.error_cm, 3),
-        "best_fitness": float(state.best_fitness),
-        "levels_survived": survived,
-        "best_pose": results_lib.pose_table(joints),
-        "generations": int(state.generation), "evaluations": int(state.evaluations),
-        "reached_target": bool(float(state.best_fitness) >= cfg.ga.target_fitness),
-        "seed": seed, "preset": preset, "device": device_name,
-        "device_count": n_devices, "process_count": processes,
-        "versions": {"jax": jax.__version__, "jaxlib": jaxlib.__version__,
-                     "mujoco": mujoco.__version__, "python": sys.version.split()[0]},
-        "wall_time_s": round(wall, 2), "ga_time_s": round(ga_seconds, 2),
-        # Where the wall time went (compiles included in the phase that first runs them).
-        "timings_s": {"start_and_discovery": round(t_found - t_start, 2),
-                      "initial_set_and_checkpoint": round(t_ga - t_found, 2),
-                      "generations": round(ga_seconds, 2)},
-        "resumed": bool(args.resume),
-    }
+    console.print(f"verifying the best pose in MuJoCo C ({cfg.verify.num_worlds} held-out "
+                  f"worlds, {cfg.verify.final_hold_s:g} s final hold)...", highlight=False)
+    t_verify = time.perf_counter()
+    verification = mujoco_c.verify(scene, cfg, best, float(state.best_fitness),
+                                   mujoco_c.verification_key(spec.seed),
+                                   seat_height_cm=found.height_cm)
+    t_done = time.perf_counter()
+    timings = {"start_and_discovery": t_found - t_start,
+               "initial_set_and_checkpoint": t_ga - t_found, "generations": ga_seconds,
+               "verification": t_done - t_verify}
+    result = results_lib.run_result(
+        spec._asdict(), args.object, found, state, cfg, verification, timings,
+        wall_s=t_done - t_start, device=device_name, device_count=n_devices,
+        process_count=jax.process_count(), resumed=bool(args.resume))
+    joints = results_lib.best_pose_result(best, (cfg.fitness.head_yaw_rad,
+                                                 cfg.fitness.head_pitch_rad))
+    picture = verification.pop("picture_qpos")
 
     def render(path):
-        from nao_mjx import reference
+        from nao_mjx import discover as discover_lib
         from nao_mjx.render import render_png
 
-        d, _ = reference.place(scene, cfg.fitness, best, seat_height_cm=found.height_cm)
-        render_png(scene, d.qpos.copy(), path, camera=discover_lib.side_camera(),
-                   width=640, height=480, settle_s=cfg.fitness.settle_s, ctrl=d.ctrl.copy())
+        if picture is None:
+            qpos, ctrl = mujoco_c.seated_state(scene, cfg, best, found.height_cm, settle=False)
+        else:
+            qpos, ctrl = np.asarray(picture), None
+        render_png(scene, qpos, path, camera=discover_lib.side_camera(), width=640,
+                   height=480, ctrl=ctrl)
 
-    names = results_lib.write_results(out, result, rows, config_lib.to_dict(cfg), joints,
+    rows = results_lib.history_rows(np.asarray(state.history))
+    names = results_lib.write_results(spec.out, result, rows, config_lib.to_dict(cfg), joints,
                                       render=render)
-    table = Table(title=f"nao_mjx: {args.object} {height:g} cm", show_header=False)
-    table.add_row("discovered height", f"{found.height_cm:.2f} cm "
-                                       f"(error {10 * found.error_cm:+.2f} mm)")
-    table.add_row("best fitness", f"{float(state.best_fitness):.1f} "
-                                  f"(levels {''.join('✓' if s else '✗' for s in survived)})")
-    table.add_row("generations", f"{int(state.generation)} of {cfg.ga.generations}"
-                                 f"{' (F = 1 reached)' if result['reached_target'] else ''}")
-    table.add_row("evaluations", f"{int(state.evaluations):,}")
-    table.add_row("preset / seed", f"{preset} / {seed}")
-    table.add_row("device", f"{device_name} x{n_devices}")
-    table.add_row("wall time", f"{wall:.1f} s (GA {ga_seconds:.1f} s)")
-    table.add_row("results", f"{out}/ ({', '.join(names)})")
-    Console().print(table)
+    if not verification["verified"]:
+        console.print(f"warning: the best pose (F = {float(state.best_fitness):.1f}) did not "
+                      "hold in the MuJoCo C verification: "
+                      f"{results_lib.verification_line(verification)}", style="bold yellow",
+                      highlight=False)
+    Console().print(results_lib.summary_table(result, names, spec.out))
     return 0
 
 

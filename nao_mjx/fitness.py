@@ -1,42 +1,96 @@
-"""The fitness F(p) (paper §V-A) as a jitted, batched MJX function. F is maximised.
+"""The fitness F(p) (paper §V-A, made physical: ``nao_mjx.protocol``) behind one jitted function.
 
-``make_fitness_fn(scene, config)`` returns ``fitness_fn(genomes f32[pop, 22], key) ->
-(fitness f32[pop], metrics)``: every (genome, level) pair of the population is its own world of
-one batched simulation (pop x num_levels worlds), with no host round trip.
+``make_fitness_fn(scene, config, engine=...)`` returns a ``Fitness``; calling it,
+``fitness_fn(genomes f32[pop, 22], key) -> (fitness f32[pop], metrics)``, scores every pose in
+K variation worlds (drawn from ``key``), each world running the whole sequential ladder. F is
+maximised. Two engines, one signature, the same metrics:
+
+- ``"mjx"``: all pop x K worlds as one batched MJX simulation on the device (vmap on an
+  accelerator, ``lax.map`` on a CPU), no host round trip.
+- ``"c"``: plain MuJoCo (float64) on every host core with early exit (``nao_mjx.mujoco_c``),
+  called through ``jax.pure_callback``, so that it works inside the jitted GA step.
+- ``"auto"``: MJX on an accelerator, MuJoCo C on a CPU.
+
+The variation worlds are drawn in JAX from the same key for both engines, so a run is
+reproducible engine by engine.
 """
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
+from nao_mjx import genome as genome_lib
 from nao_mjx import protocol
-from nao_mjx.config import Config, FitnessConfig
-from nao_mjx.rollout import LadderParams, SeatedLadder, params_from_config
+from nao_mjx.config import Config
+from nao_mjx.protocol import ProtocolParams, Variation
 from nao_mjx.scene import Scene
 
-FitnessFn = Callable[[jax.Array, jax.Array], tuple[jax.Array, dict]]
+ENGINES = ("auto", "mjx", "c")
 
 METRIC_DOC = {
     "levels_passed": "i32[pop] levels survived in a row from level 0 (F = (n-1)/(L-1))",
-    "survived": "bool[pop, L] each level's rollout survived",
-    "min_head_height_m": "f32[pop, L] lowest head-top height over the rollout",
-    "max_hip_object_m": "f32[pop, L] largest hips-to-object-surface distance",
-    "min_hip_floor_m": "f32[pop, L] lowest hips height above the floor",
+    "progress": "f32[pop] (levels passed + share of the next level survived) / L: a graded "
+                "refinement of F (1 at F = 1, 0 unplaced); what search strategies climb",
+    "survived": "bool[pop, L] level l and all before it survived (in the required worlds)",
+    "fail_code": "i32[pop] the pose's first failure (protocol.FAIL_*; 0 none): invalid "
+                 "genome 1, not sitting 2, self-penetration 3, unplaceable 4, unstable 5, "
+                 "head low 6, tilted 7, off the seat 8, hips low 9, weight off the seat 10, "
+                 "not at rest 11",
+    "fail_time_s": "f32[pop] time after placement of the first failure in the ladder (NaN "
+                   "none)",
+    "unstable": "bool[pop] the first failure is a non-finite (MJX) or reset (C) simulation",
+    "invalid": "bool[pop] a gene outside its limits, HipYawPitch uncoupled or not finite "
+               "(scored 0, never repaired)",
     "is_sitting": "bool[pop] both hip pitches flexed past delta",
-    "placed": "bool[pop] placement needed no excess lift or penetration",
-    "lift_m": "f32[pop] lift applied to keep the feet out of the floor",
-    "penetration_m": "f32[pop] deepest limb penetration into the object at placement",
-    "unstable": "bool[pop] some level's rollout went non-finite (scored 0)",
+    "placed": "bool[pop] every variation world placed the seat on the object without excess "
+              "move or penetration",
+    "self_penetration_m": "f32[pop] deepest limb-in-limb overlap at placement beyond the "
+                          "zero pose's",
+    "shift_m": "f32[pop] largest move out of the floor/object at placement (over worlds)",
+    "penetration_m": "f32[pop] largest penetration left after placement (over worlds)",
+    "min_head_height_m": "f32[pop, L] lowest head top in the level (survived levels; NaN "
+                         "else), over the worlds that count",
+    "max_tilt_deg": "f32[pop, L] largest torso tilt from the vertical in the level",
+    "min_seat_margin_m": "f32[pop, L] closest the hips came to leaving the seat region",
+    "weight_share": "f32[pop, L] smallest share of the weight on the object at the hold's end",
+    "rest_speed_m_s": "f32[pop, L] largest torso speed at the hold's end",
 }
+_BOOL = ("survived", "unstable", "invalid", "is_sitting", "placed")
+_INT = ("levels_passed", "fail_code")
+
+class Fitness(NamedTuple):
+    """A built fitness. Call it as ``fitness_fn(genomes, key)``; the protocol numbers are the
+    traced ``params`` of the jitted ``evaluate(params, genomes, key)``, so
+    ``evaluate(fitness_fn.params._replace(...), ...)`` reuses the same executable."""
+
+    evaluate: Callable  # jitted (params, genomes f32[pop, 22], key) -> (f32[pop], metrics)
+    placeable_fn: Callable  # jitted (params, genomes, key) -> bool[pop]
+    params: ProtocolParams
+    num_levels: int
+    num_worlds: int  # K variation worlds per pose (world 0 nominal)
+    engine: str  # "mjx" or "c"
+    host: object = None  # the MuJoCo C engine (``mujoco_c.CEngine``) behind "c", else None
+
+    def __call__(self, genomes, key):
+        return self.evaluate(self.params, genomes, key)
+
+    def placeable(self, genomes, key):
+        """bool[pop]: a valid sitting genome whose seat rests on the object in the nominal
+        world without self-penetration (placement only, no rollout; the GA's G1 filter)."""
+        return self.placeable_fn(self.params, genomes, key)
 
 
-def _fitness_config(config: Config | FitnessConfig | None) -> FitnessConfig:
-    if config is None:
-        return FitnessConfig()
-    return config.fitness if isinstance(config, Config) else config
+def resolve_engine(engine: str) -> str:
+    """``auto`` -> ``mjx`` on an accelerator, ``c`` on a CPU."""
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {', '.join(ENGINES)}; got {engine!r}")
+    if engine == "auto":
+        return "c" if jax.default_backend() == "cpu" else "mjx"
+    return engine
 
 
 def world_map_fn(batching: str = "auto"):
@@ -51,103 +105,181 @@ def world_map_fn(batching: str = "auto"):
     if batching == "auto":
         batching = "map" if jax.default_backend() == "cpu" else "vmap"
     if batching == "vmap":
-        return lambda fn, params, xs: jax.vmap(fn, in_axes=(None, 0, 0))(params, *xs)
+        return lambda fn, params, xs: jax.vmap(fn, in_axes=(None,) + (0,) * len(xs))(
+            params, *xs)
     if batching == "map":
         return lambda fn, params, xs: jax.lax.map(lambda x: fn(params, *x), xs)
     raise ValueError(f"batching must be auto, vmap or map; got {batching!r}")
 
 
-def make_evaluate(scene: Scene, config: Config | FitnessConfig | None = None,
-                  batching: str = "auto", seat_height_cm: float | None = None, mesh=None):
-    """The un-jitted evaluator and its default parameters, for sweeps over ``LadderParams``.
+def _params(scene: Scene, cfg, seat_height_cm) -> ProtocolParams:
+    seat = scene.height_cm if seat_height_cm is None else float(seat_height_cm)
+    p = protocol.params_from_config(scene.object, cfg, seat / 100.0)
+    return ProtocolParams(*(jnp.asarray(v) for v in p))
 
-    Args:
-      seat_height_cm: the discovered height that places the poses (the scene's true height
-        when None).
-      batching: ``auto`` (vmap on accelerators, lax.map on the CPU), ``vmap`` or ``map``.
-      mesh: a ``nao_mjx.sharding.population_mesh``: the population is split over its devices.
-    Returns:
-      (``evaluate(params, genomes, key) -> (fitness, metrics)``, default ``LadderParams``).
-    """
-    cfg = _fitness_config(config)
-    ladder = SeatedLadder(scene, cfg)
-    num_levels = cfg.num_levels
+
+def _variation_fn(scene: Scene, vcfg):
+    layout = scene.ids.variation
+    n_links, n_servos = len(layout.robot_bodies), len(layout.servos)
+
+    def draw(keys):
+        return jax.vmap(lambda k: protocol.draw_variation(k, vcfg.num_worlds, n_links,
+                                                          n_servos, vcfg))(keys)
+    return draw
+
+
+def _invalid(genomes):
+    return protocol.genome_invalid(genomes, jnp.asarray(genome_lib.LOWER),
+                                   jnp.asarray(genome_lib.UPPER), genome_lib.L_HIP_YAW_PITCH,
+                                   genome_lib.R_HIP_YAW_PITCH, jnp)
+
+
+def _check_genomes(genomes):
+    shape = getattr(genomes, "shape", None)
+    if shape is None or len(shape) != 2 or shape[-1] != genome_lib.NUM_GENES:
+        raise ValueError(f"genomes must be an array of shape [pop, {genome_lib.NUM_GENES}], "
+                         f"got {'a ' + type(genomes).__name__ if shape is None else shape}")
+
+
+def _mjx_evaluate(scene: Scene, cfg: Config, schedule, batching: str, mesh):
+    from nao_mjx.rollout import MJXLadder
+
+    ladder = MJXLadder(scene, cfg.fitness, schedule)
     world_map = world_map_fn(batching)
+    num_worlds = cfg.variation.num_worlds
+    required = protocol.required_worlds(num_worlds, cfg.variation.required_fraction)
+    draw = _variation_fn(scene, cfg.variation)
+    hip_pitch = ladder.hip_pitch
 
-    def evaluate_keys(params: LadderParams, genomes: jax.Array, keys: jax.Array):
+    def evaluate_keys(params, genomes, keys):
         pop = genomes.shape[0]
-        data, info = world_map(ladder.place, params, (genomes, keys))
-        # (genome, level) worlds: genome-major, so reshape(pop, L) recovers the table.
-        worlds = jax.tree.map(lambda x: jnp.repeat(x, num_levels, axis=0), data)
-        amplitudes = jnp.tile(params.amplitudes, pop)
-        stats = world_map(ladder.rollout, params, (worlds, amplitudes))
-        stats = jax.tree.map(lambda x: x.reshape(pop, num_levels), stats)
-        survived = ladder.survived(params, stats)
-        unstable = ~jnp.all(stats["finite"], axis=-1)
-        valid = info["is_sitting"] & info["placed"] & ~unstable
-        fitness, run = protocol.fitness_from_levels(survived, valid, jnp)
-        metrics = {"levels_passed": run, "survived": survived,
-                   "min_head_height_m": stats["min_head_height_m"],
-                   "max_hip_object_m": stats["max_hip_object_m"],
-                   "min_hip_floor_m": stats["min_hip_floor_m"], "unstable": unstable, **info}
-        return fitness, metrics
+        variation = draw(keys)  # [pop, K, ...]
+        flat = jax.tree.map(lambda x: x.reshape((pop * num_worlds,) + x.shape[2:]), variation)
+        # Invalid genomes still run (fixed shapes) but on a clipped copy: their score is 0.
+        safe = jnp.where(jnp.isfinite(genomes), genomes, 0.0)
+        worlds = jnp.repeat(safe, num_worlds, axis=0)
+        info, out = world_map(ladder.world, params, (worlds, Variation(*flat)))
+        info = jax.tree.map(lambda x: x.reshape((pop, num_worlds) + x.shape[1:]), info)
+        out = jax.tree.map(lambda x: x.reshape((pop, num_worlds) + x.shape[1:]), out)
+        invalid = _invalid(genomes)
+        sitting = jnp.all(safe[:, hip_pitch] < -params.sitting_delta_rad, axis=-1)
+        measures = {k: out[k] for k in protocol.LEVEL_MEASURES}
+        return protocol.score(invalid, sitting, info["self_penetration_m"][:, 0],
+                              info["placed"], info["shift_m"], info["penetration_m"],
+                              out["code"], out["fail_step"], measures, params, schedule,
+                              required, jnp)
 
-    def placeable_keys(params: LadderParams, genomes: jax.Array, keys: jax.Array):
-        _, info = world_map(ladder.place, params, (genomes, keys))
-        return info["is_sitting"] & info["placed"]
+    def placeable_keys(params, genomes, keys):
+        del keys
+        safe = jnp.where(jnp.isfinite(genomes), genomes, 0.0)
+        _, info = world_map(lambda p, g: ladder.place(p, g, jnp.zeros(2, jnp.float32)),
+                            params, (safe,))
+        sitting = jnp.all(safe[:, hip_pitch] < -params.sitting_delta_rad, axis=-1)
+        return (~_invalid(genomes) & sitting & info["placed"]
+                & (info["self_penetration_m"] <= params.self_penetration_max_m))
 
     if mesh is not None:
         from nao_mjx import sharding
 
         evaluate_keys = sharding.over_population(evaluate_keys, mesh)
         placeable_keys = sharding.over_population(placeable_keys, mesh)
-
-    def evaluate(params: LadderParams, genomes: jax.Array, key: jax.Array):
-        # One key per genome, split before any sharding: results do not depend on devices.
-        return evaluate_keys(params, genomes, jax.random.split(key, genomes.shape[0]))
-
-    def placeable(params: LadderParams, genomes: jax.Array, key: jax.Array):
-        """bool[pop]: sitting and placeable (placement only, no rollout)."""
-        return placeable_keys(params, genomes, jax.random.split(key, genomes.shape[0]))
-
-    evaluate.placeable = placeable
-    return evaluate, params_from_config(scene, cfg, seat_height_cm)
+    return evaluate_keys, placeable_keys
 
 
-def make_fitness_fn(scene: Scene, config: Config | FitnessConfig | None = None,
-                    batching: str = "auto", seat_height_cm: float | None = None,
-                    mesh=None) -> FitnessFn:
+def _metric_shapes(pop: int, num_levels: int) -> dict:
+    shapes = {}
+    for name, doc in METRIC_DOC.items():
+        shape = (pop, num_levels) if "pop, L" in doc else (pop,)
+        dtype = bool if name in _BOOL else np.int32 if name in _INT else np.float32
+        shapes[name] = jax.ShapeDtypeStruct(shape, dtype)
+    return shapes
+
+
+def _c_evaluate(scene: Scene, cfg: Config, schedule, nthread):
+    from nao_mjx.mujoco_c import CEngine
+
+    engine = CEngine(scene, cfg.fitness, nthread=nthread)
+    num_worlds, levels = cfg.variation.num_worlds, schedule.num_levels
+    required = protocol.required_worlds(num_worlds, cfg.variation.required_fraction)
+    draw = _variation_fn(scene, cfg.variation)
+
+    def host_evaluate(params, genomes, variation):
+        fitness, metrics = engine.evaluate(genomes, variation, params, schedule,
+                                           required=required)
+        shapes = _metric_shapes(genomes.shape[0], levels)
+        return (np.asarray(fitness, np.float32),
+                {k: np.asarray(metrics[k], shapes[k].dtype) for k in METRIC_DOC})
+
+    def host_placeable(params, genomes):
+        nominal = protocol.nominal_variation(len(scene.ids.variation.robot_bodies),
+                                             len(scene.ids.variation.servos))
+        variation = Variation(*(np.broadcast_to(v, (genomes.shape[0], 1) + np.shape(v))
+                                for v in nominal))
+        _, metrics = engine.evaluate(genomes, variation, params, schedule, required=1,
+                                     placement_only=True)
+        return np.asarray(metrics["placed"] & metrics["is_sitting"] & ~metrics["invalid"]
+                          & (metrics["self_penetration_m"] <= params.self_penetration_max_m))
+
+    def evaluate_keys(params, genomes, keys):
+        pop = genomes.shape[0]
+        variation = draw(keys)
+        out = (jax.ShapeDtypeStruct((pop,), np.float32), _metric_shapes(pop, levels))
+        return jax.pure_callback(host_evaluate, out, params, genomes, variation)
+
+    def placeable_keys(params, genomes, keys):
+        del keys
+        return jax.pure_callback(host_placeable,
+                                 jax.ShapeDtypeStruct((genomes.shape[0],), bool), params,
+                                 genomes)
+
+    return evaluate_keys, placeable_keys, engine
+
+
+def make_fitness_fn(scene: Scene, config: Config | None = None, *, engine: str = "auto",
+                    batching: str = "auto", seat_height_cm: float | None = None, mesh=None,
+                    nthread: int | None = None) -> Fitness:
     """Build the jitted fitness for a scene (maximised; F in {0, 1/(L-1), ..., 1}).
 
     Args:
       scene: a box or ball ``Scene`` (the physical world, with the object's true height).
-      config: a ``Config`` or its ``FitnessConfig`` section; defaults when None.
-      batching: ``auto`` (vmap on accelerators, lax.map on the CPU), ``vmap`` or ``map``.
+      config: a ``Config`` (its fitness and variation sections); defaults when None.
+      engine: ``auto`` (MJX on an accelerator, MuJoCo C on a CPU), ``mjx`` or ``c``.
+      batching: MJX only: ``auto`` (vmap on accelerators, lax.map on the CPU), ``vmap``, ``map``.
       seat_height_cm: where placement puts the object's top: the height found by
         ``nao_mjx.discover`` (the scene's true height when None).
-      mesh: split the population over a ``nao_mjx.sharding.population_mesh`` (one device
-        when None).
+      mesh: MJX only: split the population over a ``nao_mjx.sharding.population_mesh``.
+      nthread: MuJoCo C only: rollout threads (default: every core of this process).
     Returns:
-      ``fitness_fn(genomes f32[pop, 22] rad, key) -> (fitness f32[pop], metrics)``; metric
-      names and shapes in ``METRIC_DOC``. Each new ``pop`` compiles once. The protocol numbers
-      are a traced argument of the jitted ``fitness_fn.evaluate(params, genomes, key)``, so
-      ``fitness_fn.evaluate`` with other ``LadderParams`` (``fitness_fn.params._replace(...)``)
-      reuses the same executable. Inside another ``jax.jit`` (the GA step) it simply inlines.
-      ``fitness_fn.placeable(genomes, key) -> bool[pop]`` runs the placement alone (sitting
-      and placeable), for the GA's initial set.
+      A ``Fitness``: ``fitness_fn(genomes f32[pop, 22] rad, key) -> (fitness f32[pop],
+      metrics)`` with the metrics of ``METRIC_DOC``; each new ``pop`` compiles once. Inside
+      another ``jax.jit`` (the GA step) it inlines (MJX) or calls back to the host (C).
+    Raises:
+      ValueError: an unknown engine, a protocol window of too few steps, a mesh with C.
     """
-    evaluate, params = make_evaluate(scene, config, batching, seat_height_cm, mesh)
-    evaluate_jit = jax.jit(evaluate)
-    placeable_jit = jax.jit(evaluate.placeable)
+    cfg = Config() if config is None else config
+    if not isinstance(cfg, Config):
+        raise TypeError("config must be a nao_mjx.config.Config")
+    if scene.object not in ("box", "ball"):
+        raise ValueError("the fitness needs a box or ball scene")
+    engine = resolve_engine(engine)
+    schedule = protocol.make_schedule(scene.mj_model.opt.timestep, cfg.fitness)
+    if engine == "c":
+        if mesh is not None:
+            raise ValueError("the MuJoCo C engine runs on the host's cores: no device mesh")
+        evaluate_keys, placeable_keys, host = _c_evaluate(scene, cfg, schedule, nthread)
+    else:
+        evaluate_keys, placeable_keys = _mjx_evaluate(scene, cfg, schedule, batching, mesh)
+        host = None
 
-    def fitness_fn(genomes: jax.Array, key: jax.Array):
-        return evaluate_jit(params, genomes, key)
+    def evaluate(params, genomes, key):
+        _check_genomes(genomes)
+        # One key per genome, split before any sharding: results do not depend on devices.
+        return evaluate_keys(params, genomes, jax.random.split(key, genomes.shape[0]))
 
-    def placeable(genomes: jax.Array, key: jax.Array):
-        return placeable_jit(params, genomes, key)
+    def placeable(params, genomes, key):
+        _check_genomes(genomes)
+        return placeable_keys(params, genomes, jax.random.split(key, genomes.shape[0]))
 
-    fitness_fn.placeable = placeable
-    fitness_fn.evaluate = evaluate_jit
-    fitness_fn.params = params
-    fitness_fn.num_levels = params.amplitudes.shape[0]
-    return fitness_fn
+    return Fitness(jax.jit(evaluate), jax.jit(placeable), _params(scene, cfg.fitness,
+                                                                  seat_height_cm),
+                   cfg.fitness.num_levels, cfg.variation.num_worlds, engine, host)

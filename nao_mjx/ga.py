@@ -1,9 +1,16 @@
 """The GA of Algorithm 1 on the device: a scan-able generation step over an immutable state.
 
-``make_ga(fitness_fn, cfg)`` closes over the (static) sizes and rates and returns jitted
-``init(key) -> GAState``, ``step(state) -> (state, stats)`` and ``run(state, num) -> (state,
-stats[num])``; ``run`` is ``lax.scan`` over ``step``, and a finished run (best >= target or the
-generation limit) passes through later steps unchanged, so chunks never leave the device.
+``make_ga(fitness_fn, cfg, delta)`` closes over the (static) sizes and rates and returns a
+``Search`` of jitted ``init(key) -> GAState``, ``step(state) -> (state, stats)`` and
+``run(state, num) -> (state, stats[num])``; ``run`` is ``lax.scan`` over ``step``, and a
+finished run (best >= target or the generation limit) passes through later steps unchanged, so
+chunks never leave the device.
+
+Two strategies share this code (``GAConfig.strategy``): ``paper``, the paper's Algorithm 1 as
+published (tournaments, elites and resampling on F), and ``graded``, the same operators with
+selection on the fitness's ``progress`` metric (a refinement of F that also ranks the poses F
+scores equal, most of all the many at F = 0). ``nao_mjx.search`` builds the other strategies
+with the same state and interface.
 """
 
 from __future__ import annotations
@@ -16,93 +23,152 @@ import numpy as np
 
 from nao_mjx import operators as ops
 from nao_mjx.config import GAConfig
-
-FitnessFn = Callable[[jax.Array, jax.Array], tuple[jax.Array, dict]]
+from nao_mjx.types import HISTORY_COLUMNS, FitnessFn, ValidFn
 
 
 class GAState(NamedTuple):
-    """Evolving data (a pytree; every field on the device)."""
+    """Evolving data of every search strategy (a pytree; every field on the device)."""
 
-    population: jax.Array  # f32[N, 22] G_t, radians
-    fitness: jax.Array  # f32[N]
-    best_genome: jax.Array  # f32[22] best ever
-    best_fitness: jax.Array  # f32[]
+    population: jax.Array  # f32[N, 22] G_t (the last batch for sampling strategies), rad
+    fitness: jax.Array  # f32[N] F of the population
+    score: jax.Array  # f32[N] what selection ranks (F for paper, progress otherwise)
+    best_genome: jax.Array  # f32[22] best ever (by score)
+    best_fitness: jax.Array  # f32[] its F
+    best_score: jax.Array  # f32[] its score
     best_survived: jax.Array  # f32[L] 1/0 per level for the best ever (f32[0]: not reported)
     generation: jax.Array  # i32[] t (1 = the initial set)
     evaluations: jax.Array  # i32[] fitness evaluations so far
+    placement_checks: jax.Array  # i32[] placement-only checks (valid_fn) so far
     done: jax.Array  # bool[] stop rule met
     key: jax.Array  # PRNG key for the next generation
-    history: jax.Array  # f32[generations, 7] STAT_NAMES per generation (row t-1), NaN ahead
+    history: jax.Array  # f32[generations, 7] HISTORY_COLUMNS per generation (row t-1)
+    extra: dict  # strategy data (CMA-ES's distribution); {} for the GA
 
 
-STAT_NAMES = ("generation", "best", "mean", "min", "diversity", "evaluations", "best_ever")
+class Search(NamedTuple):
+    """A strategy's jitted functions."""
+
+    init: Callable  # (key) -> GAState
+    step: Callable  # (state) -> (state, stats f32[7])
+    run: Callable  # (state, num: static int) -> (state, stats f32[num, 7])
 
 
-def _stats(state: GAState) -> jax.Array:
-    """f32[7]: generation; best, mean, min fitness of G_t; diversity (mean per-gene std, rad);
-    evaluations so far; best fitness ever (a child that is not resampled still counts)."""
+def stats_row(state: GAState) -> jax.Array:
+    """f32[7] in ``HISTORY_COLUMNS`` order: generation; best, mean, min F of G_t;
+    diversity (mean per-gene std, rad); evaluations so far; best F ever."""
     diversity = jnp.mean(jnp.std(state.population, axis=0))
     return jnp.stack([state.generation.astype(jnp.float32), jnp.max(state.fitness),
                       jnp.mean(state.fitness), jnp.min(state.fitness), diversity,
                       state.evaluations.astype(jnp.float32), state.best_fitness])
 
 
-ValidFn = Callable[[jax.Array, jax.Array], jax.Array]
+def score_fn(strategy: str):
+    """``(fitness, metrics) -> f32[k]``: what a strategy ranks poses by."""
+    if strategy == "paper":
+        return lambda fitness, metrics: fitness
+    return lambda fitness, metrics: metrics.get("progress", fitness)
+
+
+def survived_of(metrics, index) -> jax.Array:
+    """The per-level survival of pose ``index`` (f32[L]; f32[0] when not reported)."""
+    if "survived" not in metrics:
+        return jnp.zeros((0,), jnp.float32)
+    return metrics["survived"][index].astype(jnp.float32)
+
+
+def initial_set(key, n: int, oversample: int, delta: float, valid_fn: ValidFn | None):
+    """G1: the first ``n`` of ``oversample x n`` random sitting poses that pass ``valid_fn``
+    (in draw order; invalid ones fill a shortfall). Returns (poses f32[n, 22], checks)."""
+    key_draw, key_valid = jax.random.split(key)
+    oversample = oversample if valid_fn is not None else 1
+    candidates = ops.random_sitting_poses(key_draw, n * oversample, delta)
+    if oversample == 1:
+        return candidates, 0
+    ok = valid_fn(candidates, key_valid)
+    # Valid candidates first, in draw order (stable); invalid ones fill any shortfall.
+    return candidates[jnp.argsort(~ok, stable=True)[:n]], n * oversample
+
+
+def finish(state: GAState, cfg: GAConfig) -> GAState:
+    """Apply the stop rule and write this generation's history row."""
+    done = (state.best_fitness >= cfg.target_fitness) | (state.generation >= cfg.generations)
+    state = state._replace(done=done)
+    row = jnp.clip(state.generation - 1, 0, cfg.generations - 1)
+    return state._replace(history=state.history.at[row].set(stats_row(state)))
+
+
+def first_state(population, fitness, metrics, score, key, checks, cfg: GAConfig,
+                extra=None) -> GAState:
+    """The state after G1 was evaluated."""
+    best = jnp.argmax(score)
+    history = jnp.full((cfg.generations, len(HISTORY_COLUMNS)), jnp.nan,
+                       jnp.float32)
+    return finish(GAState(population, fitness, score, population[best], fitness[best],
+                          score[best], survived_of(metrics, best), jnp.int32(1),
+                          jnp.int32(population.shape[0]), jnp.int32(checks), jnp.bool_(False),
+                          key, history, extra or {}), cfg)
+
+
+def with_best(state: GAState, genomes, fitness, metrics, score) -> GAState:
+    """Keep the best ever (by score; F consistent with it) over a freshly scored batch."""
+    best = jnp.argmax(score)
+    better = score[best] > state.best_score
+    return state._replace(
+        best_genome=jnp.where(better, genomes[best], state.best_genome),
+        best_fitness=jnp.where(better, fitness[best], state.best_fitness),
+        best_score=jnp.where(better, score[best], state.best_score),
+        best_survived=jnp.where(better, survived_of(metrics, best), state.best_survived))
+
+
+def scan_run(step):
+    """``run(state, num)``: ``num`` steps under ``lax.scan``."""
+    def run(state: GAState, num_generations: int):
+        return jax.lax.scan(lambda s, _: step(s), state, None, length=num_generations)
+    return run
+
+
+def make_step(breed, cfg: GAConfig):
+    """``step(state)``: ``breed`` unless done (a finished state passes through unchanged)."""
+    def step(state: GAState):
+        new = jax.lax.cond(state.done, lambda s: s, breed, state)
+        return new, new.history[jnp.clip(new.generation - 1, 0, cfg.generations - 1)]
+    return step
 
 
 def make_ga(fitness_fn: FitnessFn, cfg: GAConfig, sitting_delta_rad: float,
-            valid_fn: ValidFn | None = None):
-    """Jitted ``init``, ``step`` and ``run`` for one fitness function and GA config.
+            valid_fn: ValidFn | None = None) -> Search:
+    """The GA (``cfg.strategy``: ``paper`` or ``graded``) for one fitness function and config.
 
     Args:
       fitness_fn: ``(genomes f32[k, 22], key) -> (fitness f32[k], metrics)``, maximised;
-        a ``survived`` metric (bool[k, L]) is kept for the best genome (``best_survived``),
-        so its per-level result needs no second evaluation.
-      cfg: sizes, rates and the stop rule.
+        a ``survived`` metric (bool[k, L]) is kept for the best genome (``best_survived``), so
+        its per-level result needs no second evaluation; ``graded`` ranks by the ``progress``
+        metric (by F where there is none).
+      cfg: sizes, rates, strategy and the stop rule.
       sitting_delta_rad: delta; initial poses have both hip pitches flexed past it.
       valid_fn: optional ``(genomes, key) -> bool[k]`` used by ``init`` when
         ``cfg.init_oversample > 1``: of ``init_oversample x N`` random sitting poses, the first
-        N that pass it form G1 (the fitness's ``placeable``: poses whose hips can rest on the
+        N that pass it form G1 (the fitness's ``placeable``: poses whose seat can rest on the
         object). With None, or an oversample of 1, G1 is N plain random sitting poses.
     """
+    if cfg.strategy not in ("paper", "graded"):
+        raise ValueError(f"make_ga runs the paper and graded strategies, not {cfg.strategy!r}")
     n, m, e = cfg.population_size, cfg.num_children, cfg.num_elites
     max_delta = float(np.deg2rad(cfg.mutation_max_deg))
-    oversample = cfg.init_oversample if valid_fn is not None else 1
-
-    def finish(state: GAState) -> GAState:
-        done = (state.best_fitness >= cfg.target_fitness) | (state.generation >= cfg.generations)
-        state = state._replace(done=done)
-        row = jnp.clip(state.generation - 1, 0, cfg.generations - 1)
-        return state._replace(history=state.history.at[row].set(_stats(state)))
-
-    def initial_set(key: jax.Array) -> jax.Array:
-        key_draw, key_valid = jax.random.split(key)
-        candidates = ops.random_sitting_poses(key_draw, n * oversample, sitting_delta_rad)
-        if oversample == 1:
-            return candidates
-        ok = valid_fn(candidates, key_valid)
-        # Valid candidates first, in draw order (stable); invalid ones fill any shortfall.
-        return candidates[jnp.argsort(~ok, stable=True)[:n]]
-
-    def survived_of(metrics, index):
-        if "survived" not in metrics:
-            return jnp.zeros((0,), jnp.float32)
-        return metrics["survived"][index].astype(jnp.float32)
+    rank = score_fn(cfg.strategy)
 
     def init(key: jax.Array) -> GAState:
         key_init, key_eval, key_next = jax.random.split(key, 3)
-        population = initial_set(key_init)
+        population, checks = initial_set(key_init, n, cfg.init_oversample, sitting_delta_rad,
+                                         valid_fn)
         fitness, metrics = fitness_fn(population, key_eval)
-        best = jnp.argmax(fitness)
-        history = jnp.full((cfg.generations, len(STAT_NAMES)), jnp.nan, jnp.float32)
-        return finish(GAState(population, fitness, population[best], fitness[best],
-                              survived_of(metrics, best), jnp.int32(1), jnp.int32(n),
-                              jnp.bool_(False), key_next, history))
+        score = rank(fitness, metrics)
+        return first_state(population, fitness, metrics, score, key_next, checks, cfg)
 
     def breed(state: GAState) -> GAState:
         key, key_sel, key_cross, key_mut, key_eval, key_res = jax.random.split(state.key, 6)
         parents = jax.vmap(ops.tournament, in_axes=(0, None))(
-            jax.random.split(key_sel, 2 * m), state.fitness).reshape(m, 2)
+            jax.random.split(key_sel, 2 * m), state.score).reshape(m, 2)
         children = jax.vmap(ops.block_crossover, in_axes=(0, 0, 0, None))(
             jax.random.split(key_cross, m), state.population[parents[:, 0]],
             state.population[parents[:, 1]], cfg.cross_rate)
@@ -110,24 +176,15 @@ def make_ga(fitness_fn: FitnessFn, cfg: GAConfig, sitting_delta_rad: float,
             jax.random.split(key_mut, m), children, cfg.mut_rate, max_delta)
         children = jax.vmap(ops.repair)(children)
         child_fitness, child_metrics = fitness_fn(children, key_eval)
-        keep = ops.elites(state.fitness, e)
-        chosen = ops.residual_resample(key_res, child_fitness, n - e)
-        population = jnp.concatenate([state.population[keep], children[chosen]])
-        fitness = jnp.concatenate([state.fitness[keep], child_fitness[chosen]])
-        best = jnp.argmax(child_fitness)
-        better = child_fitness[best] > state.best_fitness
-        return finish(GAState(
-            population, fitness,
-            jnp.where(better, children[best], state.best_genome),
-            jnp.where(better, child_fitness[best], state.best_fitness),
-            jnp.where(better, survived_of(child_metrics, best), state.best_survived),
-            state.generation + 1, state.evaluations + m, state.done, key, state.history))
+        child_score = rank(child_fitness, child_metrics)
+        keep = ops.elites(state.score, e)
+        chosen = ops.residual_resample(key_res, child_score, n - e)
+        improved = with_best(state, children, child_fitness, child_metrics, child_score)
+        return finish(improved._replace(
+            population=jnp.concatenate([state.population[keep], children[chosen]]),
+            fitness=jnp.concatenate([state.fitness[keep], child_fitness[chosen]]),
+            score=jnp.concatenate([state.score[keep], child_score[chosen]]),
+            generation=state.generation + 1, evaluations=state.evaluations + m, key=key), cfg)
 
-    def step(state: GAState):
-        new = jax.lax.cond(state.done, lambda s: s, breed, state)
-        return new, new.history[jnp.clip(new.generation - 1, 0, cfg.generations - 1)]
-
-    def run(state: GAState, num_generations: int):
-        return jax.lax.scan(lambda s, _: step(s), state, None, length=num_generations)
-
-    return jax.jit(init), jax.jit(step), jax.jit(run, static_argnums=1)
+    step = make_step(breed, cfg)
+    return Search(jax.jit(init), jax.jit(step), jax.jit(scan_run(step), static_argnums=1))

@@ -204,6 +204,33 @@ def primitives() -> tuple[Prim, ...]:
 SEAT_GEOMS = ("pelvis", "thigh_L", "thigh_R")
 
 
+def self_check_pairs() -> tuple[tuple[str, str], ...]:
+    """Robot-robot geom pairs checked for interpenetration at placement: a hand or forearm
+    inside the trunk, the head or a leg; an arm through the other arm; a leg through the other
+    leg; a foot inside the trunk or head. Pairs joined at one joint (upper arm-torso,
+    thigh-pelvis, thigh-tibia, ...) overlap by construction and are not listed; what listed
+    pairs overlap at the zero pose is allowed (``scene.SceneIds.self_allowance_m``)."""
+    pairs = []
+    legs = ("thigh_L", "thigh_R", "tibia_L", "tibia_R")
+    for s, o in (("L", "R"), ("R", "L")):
+        for g in (f"forearm_{s}", f"hand_{s}"):
+            pairs += [(g, t) for t in ("torso", "pelvis", "head") + legs]
+        pairs += [(f"upper_arm_{s}", t) for t in ("head",) + legs]
+        for foot in (f"heel_{s}", f"toe_{s}"):
+            pairs += [(foot, t) for t in ("torso", "pelvis", "head", f"thigh_{o}", f"tibia_{o}",
+                                          f"heel_{o}", f"toe_{o}")]
+        pairs.append((f"tibia_{s}", f"thigh_{o}"))
+    for a in ("upper_arm", "forearm", "hand"):
+        pairs += [(f"{a}_L", f"{b}_R") for b in ("upper_arm", "forearm", "hand")]
+    pairs += [("thigh_L", "thigh_R"), ("tibia_L", "tibia_R"), ("head", "thigh_L"),
+              ("head", "thigh_R"), ("head", "tibia_L"), ("head", "tibia_R")]
+    unique = []
+    for a, b in pairs:
+        if (a, b) not in unique and (b, a) not in unique:
+            unique.append((a, b))
+    return tuple(unique)
+
+
 def collision_geoms() -> tuple[str, ...]:
     """Names of the robot's collision primitives (each gets robot-floor/robot-object pairs)."""
     return tuple(p.name for p in primitives() if p.collide)
@@ -342,8 +369,3 @@ def robot_equality_xml() -> str:
             f'<joint name="hip_yaw_pitch_coupling" joint1="{COUPLED_JOINT}" '
             f'joint2="{COUPLED_MASTER}" polycoef="0 1 0 0 0"/>'
             "</equality>")
-
-
-def total_mass_kg() -> float:
-    """Sum of the 25 solids of the reference (kg)."""
-    return float(sum(m["mass_kg"] for m in load_facts()["masses"].values()))

@@ -44,15 +44,18 @@ def render_png(scene, qpos, path, *, camera="side", width=640, height=480, settl
     Image.fromarray(pixels).save(path)
 
 
-def _pose_qpos(scene, pose: str):
+def _pose_state(scene, pose: str):
+    """(qpos, ctrl or None): NAOqi Stand in front of the object, or the hand-made demo pose
+    placed seated (and landed) by the MuJoCo C engine."""
     from nao_mjx import genome as genome_lib
+    from nao_mjx import mujoco_c
     from nao_mjx import scene as scene_lib
+    from nao_mjx.config import Config
 
     if pose == "stand":
-        return scene_lib.standing_qpos(scene, "Stand", xy=(-0.25, 0.0))
-    joints = genome_lib.genome_to_joints(genome_lib.genome_from_degrees(
-        genome_lib.SEATED_DEMO_DEG))
-    return scene_lib.seated_qpos(scene, joints)
+        return scene_lib.standing_qpos(scene, "Stand", xy=(-0.25, 0.0)), None
+    demo = genome_lib.genome_from_degrees(genome_lib.SEATED_DEMO_DEG)
+    return mujoco_c.seated_state(scene, Config(), demo)
 
 
 def main(argv=None) -> int:
@@ -77,8 +80,9 @@ def main(argv=None) -> int:
     except (scene_lib.SceneError, ValueError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
-    render_png(scene, _pose_qpos(scene, args.pose), args.out, width=width, height=height,
-               settle_s=args.settle)
+    qpos, ctrl = _pose_state(scene, args.pose)
+    render_png(scene, qpos, args.out, width=width, height=height, settle_s=args.settle,
+               ctrl=ctrl)
     print(f"wrote {args.out}")
     return 0
 

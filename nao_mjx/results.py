@@ -18,9 +18,7 @@ import numpy as np
 
 from nao_mjx import genome as genome_lib
 from nao_mjx import nao
-
-HISTORY_COLUMNS = ("generation", "best", "mean", "min", "diversity", "evaluations",
-                   "best_ever")
+from nao_mjx.types import HISTORY_COLUMNS
 # NAOqi takes RHipYawPitch from LHipYawPitch (one motor): it is left out of the motion command.
 NAOQI_JOINTS = tuple(n for n in nao.JOINT_NAMES if n != nao.COUPLED_JOINT)
 
@@ -47,9 +45,9 @@ def history_rows(history: np.ndarray) -> list[dict]:
     for r in np.asarray(history, np.float64):
         if not np.isfinite(r[0]):
             break
-        rows.append({"generation": int(r[0]), "best": float(r[1]), "mean": float(r[2]),
-                     "min": float(r[3]), "diversity": float(r[4]), "evaluations": int(r[5]),
-                     "best_ever": float(r[6])})
+        row = dict(zip(HISTORY_COLUMNS, r.tolist()))
+        rows.append({k: int(v) if k in ("generation", "evaluations") else v
+                     for k, v in row.items()})
     return rows
 
 
@@ -142,3 +140,85 @@ def write_results(out: Path, result: dict, rows: list[dict], config: dict, joint
 def best_pose_result(genome: np.ndarray, head_rad) -> np.ndarray:
     """``f64[24]`` hinge angles of a genome with the head held as in the fitness."""
     return genome_lib.genome_to_joints(np.asarray(genome, np.float64), head_rad)
+
+
+def verification_line(v: dict) -> str:
+    """One line on the MuJoCo C verification of a result."""
+    nominal = v["nominal"]
+    if v["reported_fitness"] <= 0.0:
+        return "nothing to verify (F = 0)"
+    held = f"{v['held_out_survived']}/{v['held_out_worlds']} held-out worlds"
+    end = ("seated at rest after a %g s hold" % v["final_hold_s"]
+           if nominal["seated_at_rest_at_end"] else
+           f"first failure: {nominal['first_failure']} at {nominal['first_failure_time_s']} s")
+    return (f"{'verified' if v['verified'] else 'NOT verified'}: nominal F "
+            f"{nominal['fitness']:.1f}, {held} reach F {v['reported_fitness']:.1f}; {end}")
+
+
+def run_result(spec: dict, obj: str, found, state, config, verification: dict,
+               timings: dict, *, wall_s: float, device: str, device_count: int,
+               process_count: int, resumed: bool) -> dict:
+    """The ``result.json`` content of a finished run.
+
+    Args:
+      spec: ``evolve.RunSpec._asdict()``; found: the ``Discovery``; state: the final
+        ``GAState`` (host numpy); verification: ``mujoco_c.verify`` (without the picture).
+    """
+    import sys
+
+    import jax
+    import jaxlib
+    import mujoco
+
+    from nao_mjx import protocol
+
+    best = np.asarray(state.best_genome)
+    joints = best_pose_result(best, (config.fitness.head_yaw_rad, config.fitness.head_pitch_rad))
+    survived = np.asarray(state.best_survived).astype(bool).tolist()
+    return {
+        "object": obj, "true_height_cm": spec["height_cm"],
+        "discovered_height_cm": round(found.height_cm, 4),
+        "discovery_error_mm": round(10 * found.error_cm, 3),
+        "best_fitness": float(state.best_fitness),
+        "levels_survived": survived,
+        "verification": verification,
+        "best_pose": pose_table(joints),
+        "generations": int(state.generation), "config_generations": config.ga.generations,
+        "evaluations": int(state.evaluations),
+        "reached_target": bool(float(state.best_fitness) >= config.ga.target_fitness),
+        "seed": spec["seed"], "preset": spec["preset"], "strategy": config.ga.strategy,
+        "engine": spec["engine"], "placement_checks": int(state.placement_checks),
+        "worlds_per_pose": config.variation.num_worlds,
+        "steps_per_world": protocol.make_schedule(config.physics.timestep_s,
+                                                  config.fitness).total_steps,
+        "device": device, "device_count": device_count, "process_count": process_count,
+        "versions": {"jax": jax.__version__, "jaxlib": jaxlib.__version__,
+                     "mujoco": mujoco.__version__, "python": sys.version.split()[0]},
+        "wall_time_s": round(wall_s, 2), "ga_time_s": round(timings["generations"], 2),
+        # Where the wall time went (compiles included in the phase that first runs them).
+        "timings_s": {k: round(v, 2) for k, v in timings.items()},
+        "resumed": resumed,
+    }
+
+
+def summary_table(result: dict, names: list[str], out: Path):
+    """The rich summary table printed at the end of a run."""
+    from rich.table import Table
+
+    table = Table(title=f"nao_mjx: {result['object']} {result['true_height_cm']:g} cm",
+                  show_header=False)
+    levels = "".join("✓" if s else "✗" for s in result["levels_survived"])
+    table.add_row("discovered height", f"{result['discovered_height_cm']:.2f} cm "
+                                       f"(error {result['discovery_error_mm']:+.2f} mm)")
+    table.add_row("best fitness", f"{result['best_fitness']:.1f} (levels {levels}, "
+                                  f"{result['worlds_per_pose']} worlds a pose)")
+    table.add_row("MuJoCo C check", verification_line(result["verification"]))
+    table.add_row("generations", f"{result['generations']} of {result['config_generations']}"
+                                 f"{' (F = 1 reached)' if result['reached_target'] else ''}")
+    table.add_row("evaluations", f"{result['evaluations']:,}")
+    table.add_row("preset / strategy / seed",
+                  f"{result['preset']} / {result['strategy']} / {result['seed']}")
+    table.add_row("fitness engine", f"{result['engine']} ({result['device']})")
+    table.add_row("wall time", f"{result['wall_time_s']:.1f} s (GA {result['ga_time_s']:.1f} s)")
+    table.add_row("results", f"{out}/ ({', '.join(names)})")
+    return table

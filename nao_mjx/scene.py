@@ -1,9 +1,10 @@
 """Host side: floor + NAO + object (box or ball) at a height -> compiled MuJoCo model, cached ids.
 
 The object's top is at ``height_cm`` above the floor and its centre at the world origin. The box
-is a block on a lateral slide joint (the shake drives it); the ball (diameter = height) is a free
-body that can roll. Every contact is an
-explicit ``<pair>``: robot-floor, robot-object and (ball only) object-floor; no self-collision.
+is a block on a lateral slide joint driven by a shake-table servo; the ball (diameter = height)
+is a free body that can roll, pushed by a force actuator along -x. Every contact is an explicit
+``<pair>``: robot-floor, robot-object and (ball only) object-floor; no self-collision (limbs
+inside limbs are caught at placement: ``protocol.self_penetration``).
 """
 
 from __future__ import annotations
@@ -16,6 +17,12 @@ import numpy as np
 
 from nao_mjx import nao, protocol, runtime
 from nao_mjx.config import PhysicsConfig, SceneConfig
+
+# Sensors of the MuJoCo C engine's model (``Scene.c_model``), in sensordata order: what the
+# survival test reads at every step (MJX reads the same quantities from its Data).
+C_SENSORS = (("head", "framepos", "site", "head"), ("hips", "framepos", "site", "hips"),
+             ("torso_z", "framezaxis", "xbody", nao.ROOT_BODY),
+             ("object", "framepos", "xbody", None))
 
 OBJECTS = ("box", "ball")
 # Accepted object heights [cm]. The height-discovery crouch (feet flat, CoM over them) reaches
@@ -57,7 +64,7 @@ class SceneIds:
     joint_qpos: np.ndarray  # i32[24] qpos address of each hinge, nao.JOINT_NAMES order
     joint_dof: np.ndarray  # i32[24] dof address of each hinge
     actuator_joint: np.ndarray  # i32[23] index into nao.JOINT_NAMES for each robot servo
-    table_actuator: int  # the box's shake-table servo (the last actuator), -1 otherwise
+    object_actuator: int  # box: shake-table servo (ctrl = target [m]); ball: push [N] along -x
     torso_body: int
     object_body: int  # -1 when absent
     object_qpos: int  # qpos address of the ball's free joint / the box's slide, -1 when absent
@@ -67,6 +74,9 @@ class SceneIds:
     robot_geoms: np.ndarray  # i32[k] collision geoms of the robot
     seat_geoms: np.ndarray  # i32[3] pelvis and thighs: what rests on the object when seated
     sites: dict  # name -> site id
+    self_pairs: np.ndarray  # i32[n, 2] robot-robot geom pairs checked at placement
+    self_allowance_m: np.ndarray  # f64[n] what those pairs overlap at the zero pose
+    variation: protocol.VariationLayout  # where the realistic variation lands in the model
 
 
 @dataclasses.dataclass(frozen=True)
@@ -92,10 +102,24 @@ class Scene:
         return mjx.put_model(self.mj_model, impl=self.physics.impl,
                              device=runtime.local_device())
 
+    @functools.cached_property
+    def c_model(self) -> mujoco.MjModel:
+        """The same physics without textures (a copy per variation world stays small) and with
+        the ``C_SENSORS`` the MuJoCo C engine reads; ids equal ``ids``."""
+        xml = _scene_xml(self.object, self.height_m, self.physics, self.config, visual=False,
+                         sensors=True)
+        m = mujoco.MjModel.from_xml_string(xml)
+        assert (m.nbody, m.ngeom, m.nu, m.npair) == (self.mj_model.nbody, self.mj_model.ngeom,
+                                                     self.mj_model.nu, self.mj_model.npair)
+        return m
+
     @property
-    def table_kv_over_kp(self) -> float:
-        """kv/kp [s] of the box's shake-table servo (its velocity feed-forward gain)."""
-        a = self.ids.table_actuator
+    def object_kv_over_kp(self) -> float:
+        """kv/kp [s] of the box's shake-table servo (its velocity feed-forward gain); 0 for the
+        ball's force actuator."""
+        if self.object != "box":
+            return 0.0
+        a = self.ids.object_actuator
         return float(-self.mj_model.actuator_biasprm[a, 2] / self.mj_model.actuator_gainprm[a, 0])
 
     def joints_to_ctrl(self, joints, xp=np):
@@ -104,7 +128,7 @@ class Scene:
 
 
 def _scene_xml(obj: str | None, height_m: float, physics: PhysicsConfig,
-               cfg: SceneConfig) -> str:
+               cfg: SceneConfig, visual: bool = True, sensors: bool = False) -> str:
     f_floor, f_obj = cfg.floor_friction, cfg.object_friction
     pairs = []
     for g in nao.collision_geoms():
@@ -137,12 +161,21 @@ def _scene_xml(obj: str | None, height_m: float, physics: PhysicsConfig,
                       'contype="0" conaffinity="0"/></body>')
         pairs.append(f'<pair geom1="object" geom2="floor" condim="3" '
                      f'friction="{f_floor} {f_floor} 0.005 0.0001 0.0001"/>')
+        # The push of the ball's level: a force along -x (toward the robot's hips) at its
+        # centre, as a motor on the free joint's x translation (ctrl = force [N]), so that
+        # both engines drive the ball through ctrl as they drive the box.
+        table_xml = '<motor name="ball_push" joint="ball_free" gear="-1 0 0 0 0 0"/>'
     else:
         object_xml = ""
-    if obj != "box":
         table_xml = ""
     name = f"nao_{obj}_{height_m * 100:.1f}cm" if obj else "nao_floor"
-    return f"""<mujoco model="{name}">
+    sensor_xml = ""
+    if sensors and obj is not None:
+        body = "box" if obj == "box" else "ball"
+        sensor_xml = "<sensor>" + "".join(
+            f'<{kind} name="{n}" objtype="{t}" objname="{o or body}"/>'
+            for n, kind, t, o in C_SENSORS) + "</sensor>"
+    xml = f"""<mujoco model="{name}">
 <compiler angle="radian" autolimits="true"/>
 <option timestep="{physics.timestep_s:.9g}" integrator="{physics.integrator}"
         solver="{physics.solver}" iterations="{physics.iterations}"
@@ -177,11 +210,22 @@ def _scene_xml(obj: str | None, height_m: float, physics: PhysicsConfig,
 </contact>
 {nao.robot_equality_xml()}
 {nao.robot_actuator_xml().replace("</actuator>", table_xml + "</actuator>")}
+{sensor_xml}
 </mujoco>
 """
+    if not visual:  # materials and textures only colour the picture: same physics
+        import re
+
+        xml = re.sub(r"<asset>.*?</asset>", "", xml, flags=re.S)
+        xml = re.sub(r' material="[^"]*"', "", xml)
+    return xml
 
 
 def _ids(m: mujoco.MjModel, obj: str | None) -> SceneIds:
+    geom_id = functools.partial(mujoco.mj_name2id, m, mujoco.mjtObj.mjOBJ_GEOM)
+    self_pairs = np.array([(geom_id(a), geom_id(b)) for a, b in nao.self_check_pairs()],
+                          np.int32)
+
     def jid(name):
         return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
 
@@ -192,7 +236,8 @@ def _ids(m: mujoco.MjModel, obj: str | None) -> SceneIds:
     actuator_joint = np.array([nao.JOINT_NAMES.index(
         mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, m.actuator_trnid[a, 0]))
         for a in range(len(nao.ACTUATED_JOINTS))], dtype=np.int32)
-    table = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, "box_drive")
+    drive = {"box": "box_drive", "ball": "ball_push"}.get(obj)
+    obj_act = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, drive) if drive else -1
     obj_joint = {"ball": "ball_free", "box": "box_slide"}.get(obj)
     obj_jid = jid(obj_joint) if obj_joint else -1
     geom = functools.partial(mujoco.mj_name2id, m, mujoco.mjtObj.mjOBJ_GEOM)
@@ -201,7 +246,7 @@ def _ids(m: mujoco.MjModel, obj: str | None) -> SceneIds:
         joint_qpos=np.array([m.jnt_qposadr[j] for j in joint_ids], dtype=np.int32),
         joint_dof=np.array([m.jnt_dofadr[j] for j in joint_ids], dtype=np.int32),
         actuator_joint=actuator_joint,
-        table_actuator=int(table),
+        object_actuator=int(obj_act),
         torso_body=mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, nao.ROOT_BODY),
         object_body=int(m.jnt_bodyid[obj_jid]) if obj_jid >= 0 else -1,
         object_qpos=int(m.jnt_qposadr[obj_jid]) if obj_jid >= 0 else -1,
@@ -212,7 +257,37 @@ def _ids(m: mujoco.MjModel, obj: str | None) -> SceneIds:
         seat_geoms=np.array([geom(g) for g in nao.SEAT_GEOMS], dtype=np.int32),
         sites={name: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, name)
                for name in nao.sites()},
+        self_pairs=self_pairs,
+        self_allowance_m=_zero_pose_overlap(m, self_pairs),
+        variation=_variation_layout(m, obj),
     )
+
+
+def _zero_pose_overlap(m: mujoco.MjModel, pairs: np.ndarray) -> np.ndarray:
+    """What each listed robot-robot pair already overlaps [m] at the zero pose (>= 0)."""
+    d = mujoco.MjData(m)
+    mujoco.mj_kinematics(m, d)
+    half = np.where(m.geom_type == mujoco.mjtGeom.mjGEOM_CAPSULE, m.geom_size[:, 1], 0.0)
+    p0, p1 = protocol.capsule_segments(d.geom_xpos, d.geom_xmat.reshape(-1, 3, 3), half)
+    a, b = pairs[:, 0], pairs[:, 1]
+    dist = (protocol.segment_distance(p0[a], p1[a], p0[b], p1[b]) - m.geom_size[a, 0]
+            - m.geom_size[b, 0])
+    return np.maximum(-dist, 0.0)
+
+
+def _variation_layout(m: mujoco.MjModel, obj: str | None) -> protocol.VariationLayout:
+    floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+    pair_geoms = np.stack([m.pair_geom1, m.pair_geom2], axis=1)
+    with_floor = np.any(pair_geoms == floor, axis=1)
+    torso = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, nao.ROOT_BODY)
+    robot = np.array([b for b in range(m.nbody) if b == torso or m.body_rootid[b] == torso],
+                     np.int32)
+    body = {"box": "box", "ball": "ball"}.get(obj)
+    return protocol.VariationLayout(
+        floor_pairs=np.flatnonzero(with_floor).astype(np.int32),
+        object_pairs=np.flatnonzero(~with_floor).astype(np.int32),
+        robot_bodies=robot, servos=np.arange(len(nao.ACTUATED_JOINTS), dtype=np.int32),
+        object_body=mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, body) if body else -1)
 
 
 def build_scene(obj: str | None, height_cm: float = 15.0, *,
@@ -282,37 +357,9 @@ def standing_qpos(scene: Scene, posture: str = "Stand", xy=(-0.5, 0.0), yaw: flo
 
 def posture_ctrl(scene: Scene, qpos: np.ndarray) -> np.ndarray:
     """All actuator targets ``[nu]``: the servos hold the joint angles of ``qpos``; the shake
-    table (box scenes) holds the box where it is."""
+    table (box scenes) holds the box where it is; the ball is not pushed."""
     ctrl = np.zeros(scene.mj_model.nu)
     ctrl[:len(nao.ACTUATED_JOINTS)] = scene.joints_to_ctrl(qpos[scene.ids.joint_qpos])
-    if scene.ids.table_actuator >= 0:
-        ctrl[scene.ids.table_actuator] = qpos[scene.ids.object_qpos]
+    if scene.object == "box":
+        ctrl[scene.ids.object_actuator] = qpos[scene.ids.object_qpos]
     return ctrl
-
-
-def seated_qpos(scene: Scene, joints, clearance_m: float = 0.002) -> np.ndarray:
-    """qpos with the hips centred over the object, the lowest seat geom just above its top.
-
-    Seat geoms are the pelvis and thigh capsules (``nao.SEAT_GEOMS``); other limbs may hang
-    below the top (in front of a box, beside a ball).
-
-    Host-side twin of the device placement (used for pictures and the MuJoCo C cross-check).
-
-    Args:
-      joints: ``[24]`` hinge angles [rad] (``nao.JOINT_NAMES`` order).
-      clearance_m: gap left between the lowest robot geom and the object's top [m].
-    """
-    m = scene.mj_model
-    d = mujoco.MjData(m)
-    qpos = m.qpos0.copy()
-    qpos[scene.ids.joint_qpos] = joints
-    b = scene.ids.base_qpos
-    qpos[b:b + 3] = (0.0, 0.0, 1.0)
-    qpos[b + 3:b + 7] = (1.0, 0.0, 0.0, 0.0)
-    d.qpos[:] = qpos
-    mujoco.mj_kinematics(m, d)
-    hips = d.site_xpos[scene.ids.sites["hips"]]
-    qpos[b:b + 2] -= hips[:2]
-    qpos[b + 2] += scene.height_m + clearance_m - lowest_robot_point(scene, d,
-                                                                      scene.ids.seat_geoms)
-    return qpos

@@ -23,6 +23,21 @@ def pytest_configure(config):
     runtime.enable_compilation_cache(CACHE_DIR)
 
 
+def genes(base, **degrees):
+    """A copy of genome ``base`` with the named genes set in degrees (Table I names; setting
+    LHipYawPitch sets its coupled RHipYawPitch too): gene lookups by name, never by index."""
+    import numpy as np
+
+    from nao_mjx import genome as genome_lib
+
+    out = np.array(base, np.float32, copy=True)
+    for name, value in degrees.items():
+        out[genome_lib.GENE_INDEX[name]] = np.deg2rad(value)
+        if name == "LHipYawPitch":
+            out[genome_lib.R_HIP_YAW_PITCH] = np.deg2rad(value)
+    return out
+
+
 @pytest.fixture(scope="session")
 def box_scene():
     return scene_lib.build_scene("box", 15.0)

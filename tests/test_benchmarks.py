@@ -1,69 +1,111 @@
-"""Benchmarks stay importable and runnable (tiny sizes; speed is never asserted here)."""
+"""Every benchmark script stays importable and runs end to end at tiny sizes (speed is never
+asserted here)."""
 
+import dataclasses
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
-import bench_fitness  # noqa: E402
+from nao_mjx.config import Config, VariationConfig  # noqa: E402
+
+SHORT = dataclasses.replace(Config(), fitness=dataclasses.replace(
+    Config().fitness, settle_s=0.2, drive_s=0.5, hold_s=0.2),
+    variation=VariationConfig(num_worlds=2))
+
+
+def test_bench_fitness_c_engine_both_pose_sets_and_full_rollout():
+    import bench_fitness
+
+    rows = bench_fitness.run_benchmark("box", 15.0, pops=(4,), engines=("c",),
+                                       sets=("random", "late"), repeats=1,
+                                       early_exit_off=True, config=SHORT)
+    assert [(r["engine"], r["poses"]) for r in rows] == [
+        ("c", "random"), ("c", "late"), ("c-full", "random"), ("c-full", "late")]
+    for r in rows:
+        for key in ("device", "host_cores", "jaxlib", "compile_s", "steady_s", "poses_per_s",
+                    "protocol_steps_per_s", "simulated_steps_per_s", "mean_F"):
+            assert key in r, key
+        assert r["worlds"] == 8 and r["steps_per_world"] == 50 + 6 * 175
+    early, full = rows[0], rows[2]
+    assert early["mean_F"] == full["mean_F"]  # early exit keeps F
+    assert early["simulated_steps_per_pose"] <= full["simulated_steps_per_pose"]
 
 
 @pytest.mark.slow
-def test_bench_fitness_smoke():
-    rows = bench_fitness.run_benchmark("box", 15.0, pops=(6,), repeats=1)
+def test_bench_fitness_mjx_with_bare_baseline():
+    import bench_fitness
+
+    rows = bench_fitness.run_benchmark("box", 15.0, pops=(6,), engines=("mjx",),
+                                       repeats=1, bare=True, config=SHORT)
     (row,) = rows
-    for key in ("device", "jax", "mujoco", "compile_s", "steady_s", "poses_per_s",
-                "steps_per_s", "bare_steps_per_s", "fitness_over_bare"):
-        assert key in row, key
-    assert row["worlds"] == 36 and row["steps_per_s"] > 0 and row["bare_steps_per_s"] > 0
+    assert row["engine"] == "mjx" and row["bare_steps_per_s"] > 0 and row["fitness_over_bare"]
 
 
-def test_mujoco_c_ladder_matches_the_reference_evaluator():
-    """The all-cores MuJoCo C ladder scores like nao_mjx.reference (same protocol)."""
-    import bench_mujoco_c
+def test_late_generation_is_near_its_parent_and_valid():
+    from _cli import late_generation
 
     from nao_mjx import genome as genome_lib
-    from nao_mjx import reference
-    from nao_mjx import scene as scene_lib
-    from nao_mjx.config import FitnessConfig
+    from nao_mjx import operators
 
-    cfg = FitnessConfig()
-    for obj in ("box", "ball"):
-        scene = scene_lib.build_scene(obj, 15.0)
-        genomes = bench_mujoco_c._random_genomes(5, 3, cfg.sitting_delta_deg)
-        genomes[0] = genome_lib.genome_from_degrees(genome_lib.SEATED_DEMO_DEG)
-        fitness, timing = bench_mujoco_c.ladder_in_c(scene, genomes, cfg, nthread=2)
-        expected, _ = reference.evaluate(scene, genomes, cfg)
-        assert fitness.tolist() == expected.tolist()
-        assert timing["worlds"] == 30 and timing["rollout_s"] > 0
-    rows = bench_mujoco_c.run_benchmark("box", 15.0, pops=(2,), nthread=2)
-    assert rows[0]["steps_per_s"] > 0 and rows[0]["nthread"] == 2
+    pop = np.asarray(late_generation(16, seed=3))
+    parent = genome_lib.genome_from_degrees(genome_lib.SEATED_DEMO_DEG)
+    assert pop.shape == (16, 22)
+    assert np.abs(pop - parent).max() <= np.deg2rad(10.0) + 1e-6  # 2 mutations of <= 5 deg
+    import jax
+
+    np.testing.assert_array_equal(np.asarray(jax.vmap(operators.repair)(pop)), pop)
+
+
+def test_calibrate_ladder_rows(tmp_path):
+    import calibrate_ladder
+
+    rows = calibrate_ladder.run_benchmark(poses=8, heights=(15.0,), box_peaks=(0.04, 0.06),
+                                          ball_peaks=(25.0,), engine="c", config=SHORT)
+    assert [(r["object"], r["peak"]) for r in rows] == [("box", 0.04), ("box", 0.06),
+                                                        ("ball", 25.0)]
+    assert all(sum(r[f"F={v:.1f}"] for v in np.linspace(0, 1, 6)) == 8 for r in rows)
+
+
+def test_discovery_table_runs():
+    import discovery_table
+
+    rows = discovery_table.run_table(objects=("box",), heights=(15.0,))
+    assert abs(rows[0]["mjx_err_mm"]) < 1 and abs(rows[0]["c_err_mm"]) < 1
 
 
 def test_physics_sweep_c_side_fixed_poses_and_rows():
     """The sweep's fixed pose set is placeable and the same on every call; the C side scores
     it under each variant (MuJoCo C only: MJX's side is the GPU's job)."""
-    import numpy as np
     import sweep_physics
 
-    rows, scores = sweep_physics.run_benchmark("box", 15.0, n_poses=3,
-                                               variants=("base", "ls8"), mjx=False, c=True,
-                                               c_variants=True)
+    rows, scores = sweep_physics.run_benchmark("box", 15.0, n_poses=3, variants=("base", "ls8"),
+                                               mjx=False, c=True, c_variants=True, config=SHORT)
     assert [r["variant"] for r in rows] == ["base", "ls8"]
     assert rows[1]["ls_iterations"] == 8 and rows[0]["ls_iterations"] == 4
     assert scores["poses"].shape == (3, 22)
-    assert scores["c:base"].shape == scores["c:ls8"].shape == (3,)
     assert rows[1]["c_differ_vs_c_base"] == int(np.sum(scores["c:ls8"] != scores["c:base"]))
-    again, _ = sweep_physics.run_benchmark("box", 15.0, n_poses=3, variants=("base",),
-                                           mjx=False, c=True)
-    assert again[0]["c_mean_F"] == rows[0]["c_mean_F"]
-    from nao_mjx import reference, scene as scene_lib
-    from nao_mjx.config import FitnessConfig
+    from nao_mjx import scene as scene_lib
 
-    scene = scene_lib.build_scene("box", 15.0)
-    for genome in scores["poses"]:
-        _, info = reference.place(scene, FitnessConfig(), genome)
-        assert info["is_sitting"] and info["placed"]
-    assert np.array_equal(sweep_physics.fixed_poses(scene, FitnessConfig(), 3), scores["poses"])
+    again = sweep_physics.fixed_poses(scene_lib.build_scene("box", 15.0), SHORT, 3)
+    np.testing.assert_array_equal(again, scores["poses"])
+
+
+def test_bench_ga_c_engine():
+    import bench_ga
+
+    (row,) = bench_ga.run_benchmark("box", 15.0, pops=(2,), sample_factor=2, repeats=1,
+                                    engine="c", config=SHORT)
+    assert row["engine"] == "c" and row["children"] == 4 and row["generation_s"] > 0
+
+
+@pytest.mark.slow
+def test_profile_step_phases():
+    import profile_step
+
+    rows = profile_step.run_benchmark("box", 15.0, pops=(2,), repeats=1)
+    phases = [r["phase"].strip() for r in rows]
+    assert "step" in phases and "solve" in phases and phases[-1] == "sum of parts"

@@ -63,6 +63,14 @@ def test_end_to_end_writes_every_output_consistently(full_run):
     assert abs(result["discovered_height_cm"] - 15.0) < 0.5
     assert result["preset"] == "cpu" and result["seed"] == 0
     assert result["device"].startswith("cpu") and result["versions"]["mujoco"] == "3.17.0"
+    assert result["engine"] == "c" and result["worlds_per_pose"] == 2  # auto on a CPU
+    v = result["verification"]
+    assert v["engine"] == "mujoco-c float64" and v["held_out_worlds"] == 2
+    assert len(v["held_out_fitness"]) == 2 and "picture_qpos" not in v
+    assert v["verified"] == (v["nominal"]["fitness"] >= result["best_fitness"]
+                             and v["held_out_survived"] == 2)
+    assert set(result["timings_s"]) == {"start_and_discovery", "initial_set_and_checkpoint",
+                                        "generations", "verification"}
     pose = result["best_pose"]
     assert list(pose) == list(nao.JOINT_NAMES)
     for name, q in pose.items():
@@ -77,6 +85,7 @@ def test_end_to_end_writes_every_output_consistently(full_run):
     for png in ("fitness.png", "best_pose.png"):
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "discovered height" in proc.stderr and "best fitness" in proc.stdout
+    assert "MuJoCo C check" in proc.stdout and "fitness: MuJoCo C on" in proc.stderr
 
 
 @pytest.mark.slow
@@ -130,6 +139,9 @@ def test_checkpoint_of_another_run_or_damaged_is_refused(full_run, tmp_path):
     (["--object", "box", "--height", "15", "--preset", "huge"], "unknown preset"),
     (["--object", "box", "--height", "15", "--bogus"], "unrecognized arguments: --bogus"),
     (["--object", "box"], "the following arguments are required: --height"),
+    (["--object", "box", "--height", "15", "--engine", "warp"], "--engine must be one of"),
+    (["--object", "box", "--height", "15", "--seed", "4294967296"], "must be <= 4294967295"),
+    (["--object", "box", "--height", "15", "--seed", "1_5"], "must be an integer"),
 ])
 def test_bad_input_exit_2_one_line_nothing_written(tmp_path, args, message):
     out = tmp_path / "out"
@@ -167,7 +179,8 @@ def test_help_lists_values_and_units():
     proc = evolve("--help")
     assert proc.returncode == 0
     for text in ("{box,ball}", "centimetres", "12 to 20", "{paper,cpu,gpu}", "--resume",
-                 "--population", "--generations", "--seed", "--out", "--config"):
+                 "--population", "--generations", "--seed", "--out", "--config",
+                 "{auto,mjx,c}"):
         assert text in proc.stdout, text
 
 

@@ -1,4 +1,7 @@
-"""The batched MJX fitness: contract, physics sanity, and agreement with MuJoCo C."""
+"""The fitness behind one signature: contract of both engines, MJX against MuJoCo C on the
+seated protocol, keys and recompiles."""
+
+import dataclasses
 
 import jax
 import jax.numpy as jnp
@@ -6,143 +9,154 @@ import numpy as np
 import pytest
 
 from nao_mjx import genome as genome_lib
-from nao_mjx import reference
-from nao_mjx.config import FitnessConfig
+from nao_mjx import operators, protocol
+from nao_mjx.config import Config, VariationConfig
 from nao_mjx.fitness import METRIC_DOC, make_fitness_fn
 
-POP = 6  # every test batch has this many genomes: one compile per scene
+from conftest import genes
 
-
-def _deg(values):
-    return genome_lib.genome_from_degrees(values)
-
-
-DEMO = _deg(genome_lib.SEATED_DEMO_DEG)
+POP = 7  # every MJX batch has this many genomes: one compile per scene and protocol
+DEMO = genome_lib.genome_from_degrees(genome_lib.SEATED_DEMO_DEG)
 STAND = genome_lib.posture_genome("Stand")
+# A random valid sitting pose that sits on the 15 cm ball (the GA's sampler, seed 0, draw 481
+# of 2048: one of the 9 of them that score there).
+BALL_SITTER = np.asarray(operators.random_sitting_poses(jax.random.PRNGKey(0), 2048,
+                                                        np.deg2rad(45.0))[481])
+# Poses for the cross-check: the demo seat, variants of it (deeper hips and knees, arms down,
+# arms up, legs forward), the ball sitter, and the standing pose (not sitting).
+POSES = np.stack([
+    DEMO,
+    genes(DEMO, LHipPitch=-88, RHipPitch=-88, LKneePitch=90, RKneePitch=90, LAnklePitch=10,
+          RAnklePitch=10),
+    genes(DEMO, LShoulderPitch=-60, RShoulderPitch=-60),
+    genes(DEMO, LShoulderPitch=100, RShoulderPitch=100),
+    genes(DEMO, LHipPitch=-85, RHipPitch=-85, LKneePitch=40, RKneePitch=40, LAnklePitch=20,
+          RAnklePitch=20, LShoulderPitch=0, RShoulderPitch=0),
+    BALL_SITTER,
+    STAND])
+# A short protocol (one shake cycle, 0.2 s holds) for the contract tests: the same program,
+# fewer steps.
+SHORT = dataclasses.replace(Config(), fitness=dataclasses.replace(
+    Config().fitness, settle_s=0.2, drive_s=0.5, hold_s=0.2),
+    variation=VariationConfig(num_worlds=2))
+FULL = dataclasses.replace(Config(), variation=VariationConfig(num_worlds=2))
 
 
-def _variant(hip, knee, ankle, shoulder):
-    v = np.array(genome_lib.SEATED_DEMO_DEG, float)
-    v[[11, 17]], v[[12, 18]], v[[13, 19]], v[[1, 6]] = hip, knee, ankle, shoulder
-    return _deg(v)
+@pytest.fixture(scope="module")
+def box_short(box_scene):
+    return make_fitness_fn(box_scene, SHORT, engine="mjx")
 
 
-# Hand-made poses for the cross-check: the demo seat, variants of it (deeper hips, arms down,
-# arms up, legs forward), and the standing pose (not sitting).
-POSES = np.stack([DEMO, _variant(-88, 90, 10, 40), _variant(-80, 75, 5, -60),
-                  _variant(-80, 75, 5, 100), _variant(-85, 40, 20, 0), STAND])
-
-
-@pytest.fixture(scope="session")
-def box_fitness(box_scene):
-    return make_fitness_fn(box_scene, FitnessConfig())
-
-
-@pytest.fixture(scope="session")
-def ball_fitness(ball_scene):
-    return make_fitness_fn(ball_scene, FitnessConfig())
-
-
-@pytest.fixture(scope="session")
-def box_result(box_fitness):
-    fitness, metrics = box_fitness(jnp.asarray(POSES), jax.random.PRNGKey(0))
+@pytest.fixture(scope="module")
+def box_short_result(box_short):
+    fitness, metrics = box_short(jnp.asarray(POSES), jax.random.PRNGKey(0))
     return np.asarray(fitness), jax.tree.map(np.asarray, metrics)
 
 
-@pytest.mark.slow
-def test_shapes_dtypes_and_metric_names(box_fitness, box_result):
-    fitness, metrics = box_result
-    levels = box_fitness.num_levels
+def _check_contract(fitness, metrics, levels):
     assert fitness.shape == (POP,) and fitness.dtype == np.float32
     assert set(metrics) == set(METRIC_DOC)
-    for name in ("survived", "min_head_height_m", "max_hip_object_m", "min_hip_floor_m"):
-        assert metrics[name].shape == (POP, levels), name
-    for name in ("levels_passed", "is_sitting", "placed", "lift_m", "penetration_m",
-                 "unstable"):
-        assert metrics[name].shape == (POP,), name
-    assert metrics["survived"].dtype == bool
+    for name, doc in METRIC_DOC.items():
+        shape = (POP, levels) if "pop, L" in doc else (POP,)
+        assert metrics[name].shape == shape, name
+    assert metrics["survived"].dtype == bool and metrics["fail_code"].dtype == np.int32
     allowed = np.arange(levels) / (levels - 1)
     assert np.all(np.isclose(fitness[:, None], allowed[None]).any(axis=1))
 
 
 @pytest.mark.slow
-def test_no_recompile_on_new_genomes(box_fitness, box_result):
-    before = box_fitness.evaluate._cache_size()
+def test_mjx_contract(box_short, box_short_result):
+    fitness, metrics = box_short_result
+    assert box_short.engine == "mjx" and box_short.num_worlds == 2
+    _check_contract(fitness, metrics, box_short.num_levels)
+    assert not metrics["is_sitting"][-1] and fitness[-1] == 0.0
+    assert metrics["fail_code"][-1] == protocol.FAIL_NOT_SITTING
+
+
+def test_c_contract(box_scene):
+    fitness_fn = make_fitness_fn(box_scene, SHORT, engine="c")
+    fitness, metrics = fitness_fn(jnp.asarray(POSES), jax.random.PRNGKey(0))
+    _check_contract(np.asarray(fitness), jax.tree.map(np.asarray, metrics),
+                    fitness_fn.num_levels)
+    assert fitness_fn.engine == "c"
+
+
+@pytest.mark.slow
+def test_no_recompile_on_new_genomes_and_keys(box_short, box_short_result):
+    before = box_short.evaluate._cache_size()
     rng = np.random.default_rng(1)
     noisy = POSES + rng.uniform(-0.02, 0.02, POSES.shape).astype(np.float32)
-    box_fitness(jnp.asarray(noisy), jax.random.PRNGKey(5))
-    assert box_fitness.evaluate._cache_size() == before == 1
+    noisy = np.asarray(jax.vmap(lambda g: g.at[genome_lib.R_HIP_YAW_PITCH].set(
+        g[genome_lib.L_HIP_YAW_PITCH]))(jnp.asarray(noisy)))
+    box_short(jnp.asarray(noisy), jax.random.PRNGKey(5))
+    params = box_short.params._replace(head_min_m=jnp.float32(0.3))  # traced: no recompile
+    box_short.evaluate(params, jnp.asarray(noisy), jax.random.PRNGKey(5))
+    assert box_short.evaluate._cache_size() == before == 1
 
 
 @pytest.mark.slow
-def test_same_key_same_result_and_key_drives_jitter(box_fitness, box_result):
-    params = box_fitness.params._replace(jitter_m=jnp.float32(0.01))
-    genomes = jnp.asarray(POSES)
-    a = box_fitness.evaluate(params, genomes, jax.random.PRNGKey(3))
-    b = box_fitness.evaluate(params, genomes, jax.random.PRNGKey(3))
-    c = box_fitness.evaluate(params, genomes, jax.random.PRNGKey(4))
-    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
-        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
-    # another key moves the placement, so the measured extrema differ
-    assert not np.array_equal(np.asarray(a[1]["min_head_height_m"]),
-                              np.asarray(c[1]["min_head_height_m"]))
-    assert box_fitness.evaluate._cache_size() == 1  # params are traced: no recompile
+def test_same_key_same_worlds(box_short, box_short_result):
+    fitness, metrics = box_short_result
+    again, m2 = box_short(jnp.asarray(POSES), jax.random.PRNGKey(0))
+    np.testing.assert_array_equal(np.asarray(again), fitness)
+    for k in metrics:
+        np.testing.assert_array_equal(np.asarray(m2[k]), metrics[k], err_msg=k)
 
 
 @pytest.mark.slow
-def test_seated_pose_survives_level0_standing_scores_zero(box_result):
-    fitness, metrics = box_result
-    assert metrics["is_sitting"][0] and metrics["placed"][0]
-    assert metrics["survived"][0, 0]
-    assert metrics["min_hip_floor_m"][0, 0] > 0.15  # stayed on the 15 cm box
-    assert not metrics["is_sitting"][-1] and fitness[-1] == 0.0
-
-
-@pytest.mark.slow
-def test_torso_behind_the_seat_scores_lower(box_fitness, box_result):
-    fitness, _ = box_result
-    # Same demo pose with the hips 6 cm behind the box centre (the back edge): the trunk
-    # overhangs the back of the seat.
-    params = box_fitness.params._replace(seat_offset_m=jnp.array([-0.06, 0.0], jnp.float32))
-    behind, metrics = box_fitness.evaluate(params, jnp.asarray(POSES), jax.random.PRNGKey(0))
-    assert float(behind[0]) < fitness[0]
-    assert not bool(metrics["survived"][0, 0])
-
-
-@pytest.mark.slow
-def test_placement_uses_the_discovered_height(box_fitness, box_result):
-    _, metrics = box_result
-    assert float(box_fitness.params.seat_height_m) == pytest.approx(0.15)
-    # A discovered height 2 cm under the true top puts the seat 1.8 cm inside the box:
-    # placement has to lift the robot out (it lifts nothing at the true height). Three lift
-    # rounds on MJX's capsule-box depths recover 1.35 cm of the 1.8 cm (measured).
-    params = box_fitness.params._replace(seat_height_m=jnp.float32(0.13))
-    _, low = box_fitness.evaluate(params, jnp.asarray(POSES), jax.random.PRNGKey(0))
-    assert float(metrics["lift_m"][0]) < 0.002
-    assert 0.010 < float(low["lift_m"][0]) < 0.025
-
-
-@pytest.mark.slow
-def test_nan_genome_scores_zero_and_stays_contained(box_fitness, box_result):
-    fitness, _ = box_result
+def test_invalid_genomes_score_zero_and_stay_contained(box_short, box_short_result):
+    fitness, _ = box_short_result
     poisoned = POSES.copy()
     poisoned[2, 5] = np.nan
-    f, m = box_fitness(jnp.asarray(poisoned), jax.random.PRNGKey(0))
+    poisoned[3, genome_lib.GENE_INDEX["RWristYaw"]] += 20 * np.pi
+    f, m = box_short(jnp.asarray(poisoned), jax.random.PRNGKey(0))
     f = np.asarray(f)
-    assert f[2] == 0.0 and bool(m["unstable"][2])
-    keep = np.arange(POP) != 2
+    assert f[2] == f[3] == 0.0 and bool(m["invalid"][2]) and bool(m["invalid"][3])
+    keep = [0, 1, 4, 5, 6]
     np.testing.assert_array_equal(f[keep], fitness[keep])
-    assert not np.asarray(m["unstable"])[keep].any()
+
+
+@pytest.mark.slow
+def test_placement_uses_the_discovered_height(box_scene, box_short, box_short_result):
+    _, metrics = box_short_result
+    assert float(box_short.params.seat_height_m) == pytest.approx(0.15)
+    # A discovered height 1 cm under the true top puts the seat inside the box: placement
+    # must move the robot out by about that (limited to max_shift_m: still placeable).
+    params = box_short.params._replace(seat_height_m=jnp.float32(0.14))
+    _, low = box_short.evaluate(params, jnp.asarray(POSES), jax.random.PRNGKey(0))
+    assert float(metrics["shift_m"][0]) < 0.01
+    assert float(low["shift_m"][0]) > float(metrics["shift_m"][0]) + 0.005
+
+
+@pytest.mark.slow
+def test_a_new_k_compiles_once(box_scene):
+    cfg = dataclasses.replace(SHORT, variation=VariationConfig(num_worlds=3))
+    fitness_fn = make_fitness_fn(box_scene, cfg, engine="mjx")
+    for seed in (0, 1):
+        f, m = fitness_fn(jnp.asarray(POSES), jax.random.PRNGKey(seed))
+        assert m["survived"].shape == (POP, 6)
+    assert fitness_fn.evaluate._cache_size() == 1
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["box", "ball"])
-def test_mjx_agrees_with_mujoco_c(name, request):
+def test_mjx_agrees_with_mujoco_c_on_the_seated_protocol(name, request):
+    """The full default protocol (19 s of physics a world) in 2 variation worlds a pose."""
     scene = request.getfixturevalue(f"{name}_scene")
-    fitness_fn = request.getfixturevalue(f"{name}_fitness")
-    f_mjx, m_mjx = fitness_fn(jnp.asarray(POSES), jax.random.PRNGKey(0))
-    f_c, m_c = reference.evaluate(scene, POSES, FitnessConfig())
-    np.testing.assert_array_equal(np.asarray(m_mjx["placed"]), m_c["placed"])
-    np.testing.assert_array_equal(np.asarray(m_mjx["levels_passed"]), m_c["levels_passed"])
-    np.testing.assert_array_equal(np.asarray(f_mjx), f_c)
-    np.testing.assert_allclose(np.asarray(m_mjx["lift_m"]), m_c["lift_m"], atol=2e-3)
+    key = jax.random.PRNGKey(0)
+    results = {}
+    for engine in ("mjx", "c"):
+        fitness_fn = make_fitness_fn(scene, FULL, engine=engine)
+        f, m = fitness_fn(jnp.asarray(POSES), key)
+        results[engine] = np.asarray(f), jax.tree.map(np.asarray, m)
+    (f_mjx, m_mjx), (f_c, m_c) = results["mjx"], results["c"]
+    for k in ("placed", "is_sitting", "levels_passed", "survived", "fail_code"):
+        np.testing.assert_array_equal(m_mjx[k], m_c[k], err_msg=k)
+    np.testing.assert_array_equal(f_mjx, f_c)
+    placed = m_c["placed"]  # deep penetrations of unplaceable poses differ by engine
+    np.testing.assert_allclose(m_mjx["shift_m"][placed], m_c["shift_m"][placed], atol=1e-3)
+    np.testing.assert_allclose(m_mjx["weight_share"], m_c["weight_share"], atol=0.02)
+    # A failing world diverges after a while (float32 vs float64): its time differs by
+    # tens of ms (seen: 14.40 s vs 14.46 s on the ball), its level does not.
+    np.testing.assert_allclose(m_mjx["fail_time_s"], m_c["fail_time_s"], atol=0.25)
+    assert f_c.max() > 0  # the comparison covers scoring poses too

@@ -111,30 +111,34 @@ def test_initial_set_prefers_valid_poses():
     assert not np.all(np.asarray(plain(jax.random.PRNGKey(0)).population)[:, 0] > -0.2)
 
 
-@pytest.mark.slow
-def test_real_fitness_mean_rises_from_generation_1_to_5():
-    """The GA on the real fitness (box 15 cm, the default ladder) at small sizes.
+def test_ga_runs_the_c_engine_inside_its_jitted_step(box_scene):
+    """The MuJoCo C fitness (a host callback inside the jitted GA step): scan equals the Python
+    loop, the same key gives the same run, the best's per-level survival matches its F."""
+    import dataclasses
 
-    Most random sitting poses score 0 (NOTES.md, calibration), so a small G1 is often all
-    zeros and then nothing can be selected; seed 1's G1 holds one pose that scores > 0
-    (checked first), and the GA must spread and keep it.
-    """
-    from nao_mjx import scene as scene_lib
-    from nao_mjx.config import FitnessConfig
+    from nao_mjx.config import Config, VariationConfig
     from nao_mjx.fitness import make_fitness_fn
 
-    scene = scene_lib.build_scene("box", 15.0)
-    fitness_fn = make_fitness_fn(scene, FitnessConfig())
-    cfg = GAConfig(population_size=8, sample_factor=1, generations=5, init_oversample=8)
-    init, _, run = make_ga(fitness_fn, cfg, DELTA, valid_fn=fitness_fn.placeable)
-    state = init(jax.random.PRNGKey(1))
-    assert float(jnp.max(state.fitness)) > 0.0  # the precondition stated above
-    state, _ = run(state, 4)
-    mean = np.asarray(state.history)[:, 2]
-    assert int(state.generation) == 5
-    assert mean[4] > mean[0]
-    # The best genome's per-level survival rides along in the state and matches its F.
-    survived = np.asarray(state.best_survived) > 0.5
+    cfg = dataclasses.replace(Config(), fitness=dataclasses.replace(
+        Config().fitness, settle_s=0.2, drive_s=0.5, hold_s=0.2),
+        variation=VariationConfig(num_worlds=2))
+    fitness_fn = make_fitness_fn(box_scene, cfg, engine="c")
+    ga_cfg = GAConfig(population_size=4, sample_factor=2, generations=4, init_oversample=4,
+                      target_fitness=1.1)
+    init, step, run = make_ga(fitness_fn, ga_cfg, DELTA, valid_fn=fitness_fn.placeable)
+    s0 = init(jax.random.PRNGKey(1))
+    scanned, _ = run(s0, 3)
+    looped = s0
+    for _ in range(3):
+        looped, _ = step(looped)
+    again, _ = run(init(jax.random.PRNGKey(1)), 3)
+    for a, b, c in zip(jax.tree.leaves(scanned), jax.tree.leaves(looped),
+                       jax.tree.leaves(again)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(c))
+    assert int(scanned.evaluations) == 4 + 3 * 8 and int(scanned.generation) == 4
+    placeable = np.asarray(fitness_fn.placeable(s0.population, jax.random.PRNGKey(0)))
+    assert placeable.all()  # G1 holds placeable poses only (4 of 16 candidates suffice)
+    survived = np.asarray(scanned.best_survived) > 0.5
     run_length = int(np.argmin(np.append(survived, False)))
-    assert survived.shape == (6,)
-    assert float(state.best_fitness) == pytest.approx(0.2 * max(run_length - 1, 0))
+    assert float(scanned.best_fitness) == pytest.approx(0.2 * max(run_length - 1, 0))

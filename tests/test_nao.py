@@ -78,7 +78,8 @@ def test_coupling_equality(box_scene):
 def test_servos_match_motor_limits(box_scene):
     m = box_scene.mj_model
     assert m.nu == len(nao.ACTUATED_JOINTS) + 1 == 24  # 23 robot servos + the shake table
-    assert box_scene.ids.table_actuator == 23
+    table = box_scene.ids.object_actuator
+    assert mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, table) == "box_drive"
     motors = FACTS["motors"]["per_joint"]
     for a in range(len(nao.ACTUATED_JOINTS)):
         joint = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, m.actuator_trnid[a, 0])

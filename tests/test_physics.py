@@ -67,11 +67,19 @@ def test_standing_posture_stays_upright_in_c_and_mjx(floor_scene):
 
 
 def test_dropped_onto_box_lands_on_it(box_scene):
+    from nao_mjx import mujoco_c, protocol
+    from nao_mjx.config import FitnessConfig
+
     m = box_scene.mj_model
     d = mujoco.MjData(m)
-    joints = genome_lib.genome_to_joints(genome_lib.genome_from_degrees(genome_lib.SEATED_DEMO_DEG))
-    d.qpos[:] = scene_lib.seated_qpos(box_scene, joints, clearance_m=0.05)  # 5 cm drop
-    d.ctrl[:] = scene_lib.posture_ctrl(box_scene, d.qpos)
+    engine = mujoco_c.CEngine(box_scene, FitnessConfig(), nthread=1)
+    placed = engine.place(genome_lib.genome_from_degrees(genome_lib.SEATED_DEMO_DEG),
+                          np.zeros(2), protocol.params_from_config("box", FitnessConfig(),
+                                                                   0.15))
+    engine.close()
+    mujoco.mj_setState(m, d, placed.state, mujoco_c.FULLPHYSICS)
+    d.qpos[box_scene.ids.base_qpos + 2] += 0.05  # 5 cm drop
+    d.ctrl[:] = placed.ctrl
     ids = box_scene.ids
     top = box_scene.height_m
     touched_floor = set()

@@ -20,3 +20,10 @@ def test_render_cli_rejects_bad_object(tmp_path, capsys):
                         str(tmp_path / "x.png")]) == 2
     assert "unknown object" in capsys.readouterr().err
     assert not (tmp_path / "x.png").exists()
+
+
+def test_render_seated_demo_through_the_c_placement(tmp_path):
+    out = tmp_path / "seated.png"
+    assert render.main(["--object", "ball", "--height", "15", "--pose", "seated", "--settle",
+                        "0", "--size", "160x120", "--out", str(out)]) == 0
+    assert np.asarray(Image.open(out)).std() > 10

@@ -79,3 +79,33 @@ def test_mjx_batched_step_runs(name, request):
     assert out.qpos.shape == (2, scene.mj_model.nq)
     assert bool(jnp.all(jnp.isfinite(out.qpos)))
     np.testing.assert_allclose(out.time, 2 * scene.mj_model.opt.timestep, rtol=1e-6)
+
+
+def test_ball_push_actuator_pushes_toward_the_hips(ball_scene):
+    """ctrl of the ball's push motor is a force [N] along -x (the robot faces +x)."""
+    m = ball_scene.mj_model
+    d = mujoco.MjData(m)
+    d.qpos[:] = scene_lib.standing_qpos(ball_scene, xy=(-0.6, 0.0))
+    d.ctrl[:] = scene_lib.posture_ctrl(ball_scene, d.qpos)
+    d.ctrl[ball_scene.ids.object_actuator] = 5.0
+    for _ in range(50):
+        mujoco.mj_step(m, d)
+    assert d.qpos[ball_scene.ids.object_qpos] < -0.01
+
+
+@pytest.mark.parametrize("name", ["box_scene", "ball_scene"])
+def test_c_model_has_the_same_physics(name, request):
+    """The MuJoCo C engine's model (no textures, with sensors) steps exactly as the scene's."""
+    scene = request.getfixturevalue(name)
+    a, b = scene.mj_model, scene.c_model
+    assert b.nbuffer < a.nbuffer / 4  # a copy per variation world stays small
+    qpos = scene_lib.standing_qpos(scene, xy=(-0.3, 0.0))
+    da, db = mujoco.MjData(a), mujoco.MjData(b)
+    for m, d in ((a, da), (b, db)):
+        d.qpos[:] = qpos
+        d.ctrl[:] = scene_lib.posture_ctrl(scene, qpos)
+        for _ in range(200):
+            mujoco.mj_step(m, d)
+    np.testing.assert_array_equal(da.qpos, db.qpos)
+    names = [mujoco.mj_id2name(b, mujoco.mjtObj.mjOBJ_SENSOR, i) for i in range(b.nsensor)]
+    assert names == [s[0] for s in scene_lib.C_SENSORS]

@@ -1,0 +1,534 @@
+"""The MuJoCo C engine: the fitness protocol in plain MuJoCo (float64) on every host core.
+
+Everything the project does in plain MuJoCo lives here: seated placement, the sequential shake
+ladder with early exit, the verification of a result on held-out worlds, and the height
+discovery motion. The protocol itself is ``nao_mjx.protocol``; this module reads MuJoCo's state
+for it, exactly as ``nao_mjx.rollout`` reads MJX's.
+
+Worlds (pose x variation world) roll out in chunks of at most ``chunk_steps`` steps with
+``mujoco.rollout`` (one ``MjData`` per thread, the GIL released), each world with its own
+``MjModel`` copy carrying its variation. Between chunks the survival test runs on the chunk's
+sensor data (vectorised), and with ``early_exit`` a world stops at its first failure and a pose
+at the level it can no longer pass; a pose that is invalid, not sitting or not placeable never
+rolls out. The chunk boundaries do not depend on ``early_exit``, so F is the same with and
+without it (``tests/test_mujoco_c.py``).
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+from typing import NamedTuple
+
+import mujoco
+import numpy as np
+from mujoco import rollout as mj_rollout
+
+from nao_mjx import genome as genome_lib
+from nao_mjx import nao, protocol
+from nao_mjx.protocol import ProtocolParams, Schedule, Variation
+from nao_mjx.scene import Scene
+
+FULLPHYSICS = mujoco.mjtState.mjSTATE_FULLPHYSICS
+
+
+def host_threads() -> int:
+    """The cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+class Placement(NamedTuple):
+    """One placed world (host, float64)."""
+
+    state: np.ndarray  # f64[nstate] FULLPHYSICS state
+    ctrl: np.ndarray  # f64[nu] servo targets (object actuator 0)
+    placed: bool
+    shift_m: float  # how far the robot was moved out of the floor/object
+    penetration_m: float
+
+
+class CEngine:
+    """The protocol for one scene in plain MuJoCo on ``nthread`` host threads.
+
+    Args:
+      scene: a box or ball ``Scene``; its ``c_model`` (no textures, with sensors) runs.
+      cfg: the ``FitnessConfig`` (windows; the numbers come as ``ProtocolParams``).
+      nthread: rollout threads (default: every core of this process).
+      chunk_steps: longest stretch rolled out between two survival tests.
+    """
+
+    def __init__(self, scene: Scene, cfg, nthread: int | None = None, chunk_steps: int = 50):
+        if scene.object not in ("box", "ball"):
+            raise ValueError("the fitness needs a box or ball scene")
+        self.scene, self.obj, self.ids = scene, scene.object, scene.ids
+        self.model = scene.c_model
+        m = self.model
+        self.schedule = protocol.make_schedule(m.opt.timestep, cfg)
+        self.nthread = max(1, int(nthread or host_threads()))
+        self.chunk_steps = int(chunk_steps)
+        self.datas = [mujoco.MjData(m) for _ in range(self.nthread)]
+        self._scratch = mujoco.MjData(m)
+        self._pool: list[mujoco.MjModel] = []
+        self._rollout = mj_rollout.Rollout(nthread=self.nthread if self.nthread > 1 else 0)
+        self.nstate = mujoco.mj_stateSize(m, FULLPHYSICS)
+        self.base_fields = {k: np.array(getattr(m, k)) for k in protocol.VARIED_FIELDS}
+        capsule = m.geom_type == mujoco.mjtGeom.mjGEOM_CAPSULE
+        self.radius = m.geom_size[:, 0].copy()
+        self.half_length = np.where(capsule, m.geom_size[:, 1], 0.0)
+        self.seat = self.ids.seat_geoms
+        self.object_half_xy = m.geom_size[self.ids.object_geom, :2].copy()
+        self.kv_over_kp = scene.object_kv_over_kp
+        self.robot_geoms = set(self.ids.robot_geoms.tolist())
+        self.hip_pitch = [genome_lib.GENE_INDEX["LHipPitch"], genome_lib.GENE_INDEX["RHipPitch"]]
+        names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_SENSOR, i) for i in range(m.nsensor)]
+        adr = {n: int(m.sensor_adr[i]) for i, n in enumerate(names)}
+        self.sensor = {n: slice(adr[n], adr[n] + 3) for n in ("head", "hips", "torso_z",
+                                                              "object")}
+        self.steps_simulated = 0  # mj_step calls so far (all worlds), for the benchmarks
+        self.early_exit = True  # the default of ``evaluate``
+
+    def close(self):
+        if self._rollout is not None:
+            self._rollout.close()
+            self._rollout = None
+
+    # -- placement ------------------------------------------------------------------------
+    def _penetration(self, d: mujoco.MjData) -> float:
+        dists = [c.dist for c in d.contact[:d.ncon]
+                 if c.geom1 in self.robot_geoms or c.geom2 in self.robot_geoms]
+        return max(0.0, -min(dists)) if dists else 0.0
+
+    def self_penetration(self, genome, params: ProtocolParams) -> float:
+        """``protocol.self_penetration`` of a genome's pose (kinematics only)."""
+        d = self._pose_kinematics(genome, params)
+        return float(protocol.self_penetration(
+            d.geom_xpos, d.geom_xmat.reshape(-1, 3, 3), self.radius, self.half_length,
+            self.ids.self_pairs, self.ids.self_allowance_m))
+
+    def _pose_kinematics(self, genome, params: ProtocolParams) -> mujoco.MjData:
+        m, d, ids, b = self.model, self._scratch, self.ids, self.ids.base_qpos
+        joints = genome_lib.genome_to_joints(np.asarray(genome, np.float64),
+                                             np.asarray(params.head_rad, np.float64))
+        mujoco.mj_resetData(m, d)
+        d.qpos[ids.joint_qpos] = joints
+        d.qpos[b:b + 7] = (0, 0, 1, 1, 0, 0, 0)
+        mujoco.mj_kinematics(m, d)
+        return d
+
+    def place(self, genome, hips_offset, params: ProtocolParams) -> Placement:
+        """Seated placement of one genome in one world, as ``rollout.MJXLadder.place``."""
+        m, ids, b = self.model, self.ids, self.ids.base_qpos
+        d = self._pose_kinematics(genome, params)
+        hips = d.site_xpos[ids.sites["hips"]].copy()
+        shift = (np.asarray(params.seat_offset_m, np.float64)
+                 + np.asarray(hips_offset, np.float64) - hips[:2])
+        xpos = d.geom_xpos.copy()
+        xpos[:, :2] += shift
+        dz, supported = protocol.seat_rest_lift(
+            xpos[self.seat], d.geom_xmat.reshape(-1, 3, 3)[self.seat], self.radius[self.seat],
+            self.half_length[self.seat], self.obj, self.object_half_xy,
+            _as_f64(params))
+        supported = bool(supported)
+        d.qpos[b:b + 2] += shift
+        d.qpos[b + 2] += float(dz) if supported else 0.0
+        moved = np.zeros(3)
+        for _ in range(protocol.PLACEMENT_ROUNDS):
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_collision(m, d)
+            robot = [c for c in d.contact[:d.ncon]
+                     if c.geom1 in self.robot_geoms or c.geom2 in self.robot_geoms]
+            if robot:
+                move = protocol.depenetration(
+                    np.array([c.dist for c in robot]), np.array([c.frame[:3] for c in robot]),
+                    np.array([c.geom1 in self.robot_geoms for c in robot]))
+                d.qpos[b:b + 3] += move
+                moved += move
+        joints = d.qpos[ids.joint_qpos].copy()
+        d.ctrl[:] = 0.0
+        d.ctrl[:len(nao.ACTUATED_JOINTS)] = joints[ids.actuator_joint]
+        mujoco.mj_forward(m, d)
+        residual = self._penetration(d)
+        state = np.empty(self.nstate)
+        mujoco.mj_getState(m, d, state, FULLPHYSICS)
+        shift = float(np.linalg.norm(moved))
+        placed = (supported and shift <= float(params.max_shift_m)
+                  and residual <= float(params.max_penetration_m))
+        return Placement(state, d.ctrl.copy(), placed, shift, residual)
+
+    def _world_model(self, slot: int, variation: Variation) -> mujoco.MjModel:
+        while len(self._pool) <= slot:
+            self._pool.append(copy.copy(self.model))
+        m = self._pool[slot]
+        for name, value in protocol.varied_fields(self.base_fields, self.ids.variation,
+                                                  variation).items():
+            getattr(m, name)[:] = value
+        return m
+
+    # -- the ladder -----------------------------------------------------------------------
+    def _segments(self, schedule: Schedule):
+        """(start, stop, level, ends_level): the chunks, settle (level -1) then each level,
+        never crossing a level's end."""
+        out = []
+        bounds = [(0, schedule.n_settle, -1)] + [
+            (schedule.level_start(lv), schedule.level_end(lv), lv)
+            for lv in range(schedule.num_levels)]
+        for start, stop, level in bounds:
+            for a in range(start, stop, self.chunk_steps):
+                b = min(a + self.chunk_steps, stop)
+                out.append((a, b, level, level >= 0 and b == stop))
+        return out
+
+    def _object_force_z(self, m: mujoco.MjModel, d: mujoco.MjData) -> float:
+        force = np.zeros(6)
+        total = 0.0
+        obj = self.ids.object_geom
+        for i in range(d.ncon):
+            c = d.contact[i]
+            if obj not in (c.geom1, c.geom2):
+                continue
+            other = c.geom2 if c.geom1 == obj else c.geom1
+            if other not in self.robot_geoms:
+                continue
+            mujoco.mj_contactForce(m, d, i, force)
+            # World-frame force on geom2 (the normal points from geom1 to geom2).
+            world = c.frame.reshape(3, 3).T @ force[:3]
+            total += -world[2] if c.geom1 in self.robot_geoms else world[2]
+        return total
+
+    def _hold_end(self, m, state, ctrl, params) -> tuple[int, float, float]:
+        """(hold failure code, weight share, torso speed) of a world's state at a hold's end."""
+        d, ids = self._scratch, self.ids
+        mujoco.mj_setState(m, d, state, FULLPHYSICS)
+        d.ctrl[:] = ctrl
+        d.qacc_warmstart[:] = 0.0
+        mujoco.mj_forward(m, d)
+        robot_mass = float(np.sum(m.body_mass[ids.variation.robot_bodies]))
+        share = protocol.weight_share(self._object_force_z(m, d), robot_mass)
+        qvel = d.qvel
+        speed = float(np.linalg.norm(qvel[ids.base_dof:ids.base_dof + 3]))
+        ang = float(np.linalg.norm(qvel[ids.base_dof + 3:ids.base_dof + 6]))
+        joint = float(np.max(np.abs(qvel[ids.joint_dof])))
+        code = int(protocol.hold_failure(share, speed, ang, joint, params))
+        return code, share, speed
+
+    def evaluate(self, genomes, variation: Variation, params: ProtocolParams,
+                 schedule: Schedule | None = None, *, required: int | None = None,
+                 early_exit: bool | None = None, record_level_qpos: bool = False,
+                 world_detail: bool = False, placement_only: bool = False):
+        """F and metrics of ``genomes [pop, 22]`` over their variation worlds.
+
+        Args:
+          variation: ``Variation`` with leading axes ``[pop, K]`` (``protocol.draw_variation``).
+          params: ``ProtocolParams`` (numpy or jax arrays).
+          schedule: step counts (the engine's from its config when None).
+          required: worlds of K that must pass a level (all when None).
+          early_exit: stop a world at its first failure, a pose at the level it cannot pass
+            (``self.early_exit`` when None: on unless a benchmark turns it off).
+          record_level_qpos: add ``level_qpos [pop, K, L, nq]``, the state at each level's end
+            (NaN where not reached), to the metrics.
+          placement_only: place, never roll out (``placed`` and the pose checks are what
+            counts; the GA's initial-set filter).
+          world_detail: add the raw per-world arrays (``world_code``, ``world_step`` and the
+            ``LEVEL_MEASURES`` as ``world_<name>``, ``[pop, K, L]``) to the metrics, unmasked
+            (calibration and diagnostics).
+        Returns:
+          (fitness ``f32[pop]``, metrics dict), as ``nao_mjx.fitness.METRIC_DOC``.
+        """
+        schedule = schedule or self.schedule
+        early_exit = self.early_exit if early_exit is None else early_exit
+        p = _as_f64(params)
+        genomes = np.asarray(genomes, np.float64)
+        variation = Variation(*(np.asarray(v, np.float64) for v in variation))
+        pop, num_worlds = variation.floor_friction.shape[:2]
+        levels = schedule.num_levels
+        required = num_worlds if required is None else int(required)
+        m = self.model
+        invalid = np.asarray(protocol.genome_invalid(
+            genomes, genome_lib.LOWER, genome_lib.UPPER, genome_lib.L_HIP_YAW_PITCH,
+            genome_lib.R_HIP_YAW_PITCH), bool)
+        sitting = np.all(genomes[:, self.hip_pitch] < -float(p.sitting_delta_rad), axis=1)
+        self_pen = np.full(pop, np.nan)
+        placed = np.zeros((pop, num_worlds), bool)
+        shift = np.full((pop, num_worlds), np.nan)
+        pen = np.full((pop, num_worlds), np.nan)
+        code = np.full((pop, num_worlds, levels), protocol.NOT_REACHED, np.int32)
+        step = np.full((pop, num_worlds, levels), -1, np.int32)
+        measures = {k: np.full((pop, num_worlds, levels), np.nan)
+                    for k in protocol.LEVEL_MEASURES}
+        level_qpos = (np.full((pop, num_worlds, levels, m.nq), np.nan) if record_level_qpos
+                      else None)
+
+        worlds = []  # (pose, world, placement)
+        for i in range(pop):
+            if invalid[i]:
+                continue
+            self_pen[i] = self.self_penetration(genomes[i], p)
+            placements = [self.place(genomes[i], variation.hips_offset_m[i, k], p)
+                          for k in range(num_worlds)]
+            for k, pl in enumerate(placements):
+                placed[i, k], shift[i, k], pen[i, k] = pl.placed, pl.shift_m, pl.penetration_m
+            runs = (sitting[i] and self_pen[i] <= float(p.self_penetration_max_m)
+                    and placed[i].all()) or not early_exit
+            if runs:
+                worlds += [(i, k, pl) for k, pl in enumerate(placements)]
+
+        if worlds and not placement_only:
+            self._ladder(worlds, variation, p, schedule, required, early_exit, code, step,
+                         measures, level_qpos)
+        fitness, metrics = protocol.score(
+            invalid, sitting, np.nan_to_num(self_pen, nan=np.inf), placed,
+            np.nan_to_num(shift, nan=0.0), np.nan_to_num(pen, nan=0.0), code, step, measures,
+            p, schedule, required)
+        metrics = {k: np.asarray(v) for k, v in metrics.items()}
+        for name in ("self_penetration_m", "shift_m", "penetration_m"):
+            metrics[name] = np.where(invalid, np.nan, metrics[name]).astype(np.float32)
+        if record_level_qpos:
+            metrics["level_qpos"] = level_qpos
+        if world_detail:
+            metrics.update(world_code=code, world_step=step,
+                           **{f"world_{k}": v for k, v in measures.items()})
+        return fitness, metrics
+
+    def _ladder(self, worlds, variation, p, schedule, required, early_exit, code, step,
+                measures, level_qpos):
+        """Roll the placed ``worlds`` through the schedule, filling the per-level arrays."""
+        m, ids, dt = self.model, self.ids, schedule.dt
+        n = len(worlds)
+        pose = np.array([w[0] for w in worlds])
+        world = np.array([w[1] for w in worlds])
+        models = [self._world_model(j, Variation(*(v[i, k] for v in variation)))
+                  for j, (i, k, _) in enumerate(worlds)]
+        state = np.stack([w[2].state for w in worlds])
+        ctrl = np.stack([w[2].ctrl for w in worlds])
+        alive = np.ones(n, bool)  # still rolling out
+        failed = np.zeros(n, bool)
+        head_sl, hips_sl = self.sensor["head"], self.sensor["hips"]
+        zz_at, obj_sl = self.sensor["torso_z"].start + 2, self.sensor["object"]
+        act = ids.object_actuator
+        amplitudes = np.asarray(p.amplitudes, np.float64)
+        level_fail = np.zeros(n, bool)  # failed inside the current level
+        for start, stop, level, ends in self._segments(schedule):
+            if level >= 0 and start == schedule.level_start(level):
+                level_fail[:] = False
+                code[pose[alive], world[alive], level] = protocol.OK
+            run = np.flatnonzero(alive)
+            if run.size == 0:
+                break
+            length = stop - start
+            control = np.repeat(ctrl[run][:, None, :], length, axis=1)
+            if level >= 0:
+                tau = (np.arange(start, stop) - schedule.level_start(level)) * dt
+                control[:, :, act] = protocol.drive(self.obj, tau, amplitudes[level], p,
+                                                    self.kv_over_kp)
+            states, sens = self._rollout.rollout([models[j] for j in run], self.datas,
+                                                 state[run], control)
+            self.steps_simulated += run.size * length
+            # MuJoCo resets a diverging world (and the rollout then repeats that state):
+            # its time jumps back.
+            expected = (np.arange(start, stop) + 1) * dt
+            reset = np.abs(states[:, :, 0] - expected) > 0.5 * dt
+            state[run] = states[:, -1]
+            if level < 0:
+                continue
+            finite = np.all(np.isfinite(sens), axis=-1) & ~np.cumsum(reset, axis=1).astype(bool)
+            c = protocol.step_failure(sens[..., head_sl.start + 2], sens[..., hips_sl],
+                                      sens[..., obj_sl], sens[..., zz_at], finite, self.obj,
+                                      self.object_half_xy, p)
+            margin = protocol.seat_margin(sens[..., hips_sl], sens[..., obj_sl], self.obj,
+                                          self.object_half_xy, p)
+            i_w, k_w = pose[run], world[run]
+            for name, values, how in (("min_head_height_m", sens[..., head_sl.start + 2], "min"),
+                                      ("min_torso_zz", sens[..., zz_at], "min"),
+                                      ("min_seat_margin_m", margin, "min")):
+                chunk = values.min(axis=1)
+                old = measures[name][i_w, k_w, level]
+                measures[name][i_w, k_w, level] = np.where(np.isnan(old), chunk,
+                                                           np.minimum(old, chunk))
+            bad = c != protocol.OK
+            new = bad.any(axis=1) & ~level_fail[run]
+            first = np.argmax(bad, axis=1)
+            for r in np.flatnonzero(new):
+                j = run[r]
+                code[pose[j], world[j], level] = c[r, first[r]]
+                step[pose[j], world[j], level] = start + first[r]
+                level_fail[j] = True
+            if ends:
+                for r, j in enumerate(run):
+                    hold, share, speed = self._hold_end(models[j], states[r, -1], control[r, -1],
+                                                        p)
+                    measures["weight_share"][pose[j], world[j], level] = share
+                    measures["rest_speed_m_s"][pose[j], world[j], level] = speed
+                    if hold != protocol.OK and not level_fail[j] and not reset[r].any():
+                        code[pose[j], world[j], level] = hold
+                        step[pose[j], world[j], level] = stop - 1
+                        level_fail[j] = True
+                    if level_qpos is not None:
+                        level_qpos[pose[j], world[j], level] = states[r, -1, 1:1 + m.nq]
+            failed |= level_fail
+            if early_exit:
+                alive &= ~failed
+                if ends or level_fail.any():
+                    # A pose that can no longer pass this level needs none of its worlds.
+                    lost = np.zeros(code.shape[0], int)
+                    np.add.at(lost, pose, failed.astype(int))
+                    capped = lost > code.shape[1] - required
+                    alive &= ~capped[pose]
+
+
+def _as_f64(params: ProtocolParams) -> ProtocolParams:
+    return ProtocolParams(*(np.asarray(v, np.float64) for v in params))
+
+
+# ---------------------------------------------------------------------------------------------
+# Verification of a result: held-out worlds, a long final hold, float64.
+# ---------------------------------------------------------------------------------------------
+
+# Folded into the run's root key for the verification worlds: a stream the GA never draws
+# from (it only splits the root key), so the worlds are held out.
+VERIFY_STREAM = 0x5EED_C0DE
+
+
+def verification_key(seed: int):
+    """The key of the held-out verification worlds of a run with ``seed``."""
+    import jax
+
+    return jax.random.fold_in(jax.random.PRNGKey(seed), VERIFY_STREAM)
+
+
+def verify(scene: Scene, config, genome, reported_fitness: float, key,
+           seat_height_cm: float | None = None, nthread: int | None = None) -> dict:
+    """Re-run one pose in plain MuJoCo on the nominal world and on held-out variation worlds,
+    with a hold of ``config.verify.final_hold_s`` after the strongest level.
+
+    Args:
+      config: a ``Config`` (fitness, variation ranges, verify).
+      genome: ``[22]`` the pose; reported_fitness: the F the search reported for it.
+      key: the held-out worlds' key (``verification_key``).
+    Returns:
+      A JSON-ready dict: ``verified`` (the nominal world and every held-out world reach the
+      reported F), the nominal world's F, levels, first failure and whether it sits at rest
+      at the end, the held-out worlds survived, and ``picture_qpos`` (the nominal world's state
+      at the end of its last survived level's hold; None if level 0 fails).
+    """
+    import jax
+
+    from nao_mjx import fitness as fitness_lib
+
+    cfg, vcfg = config.fitness, config.variation
+    engine = CEngine(scene, cfg, nthread=nthread)
+    try:
+        schedule = protocol.make_schedule(engine.model.opt.timestep, cfg,
+                                          final_hold_s=config.verify.final_hold_s)
+        seat = scene.height_cm if seat_height_cm is None else float(seat_height_cm)
+        params = protocol.params_from_config(scene.object, cfg, seat / 100.0)
+        layout = scene.ids.variation
+        n = config.verify.num_worlds
+        drawn = protocol.draw_variation(key, n + 1, len(layout.robot_bodies),
+                                        len(layout.servos), vcfg)
+        drawn = Variation(*(np.asarray(jax.device_get(v))[:, None] for v in drawn))
+        genomes = np.repeat(np.asarray(genome, np.float64)[None], n + 1, axis=0)
+        fitness, metrics = engine.evaluate(genomes, drawn, params, schedule, required=1,
+                                           record_level_qpos=True)
+    finally:
+        engine.close()
+    nominal_f, held = float(fitness[0]), fitness[1:]
+    passed = int(metrics["levels_passed"][0])
+    tolerance = 1e-6
+    survived = int(np.sum(held >= reported_fitness - tolerance))
+    verified = bool(nominal_f >= reported_fitness - tolerance and survived == n)
+    picture = (metrics["level_qpos"][0, 0, passed - 1] if passed > 0 else None)
+    code = int(metrics["fail_code"][0])
+    time_s = float(metrics["fail_time_s"][0])
+    return {
+        "engine": "mujoco-c float64",
+        "verified": verified,
+        "reported_fitness": float(reported_fitness),
+        "final_hold_s": float(config.verify.final_hold_s),
+        "nominal": {"fitness": nominal_f, "levels_passed": passed,
+                    "first_failure": protocol.FAIL_NAMES[code],
+                    "first_failure_time_s": None if np.isnan(time_s) else round(time_s, 3),
+                    "seated_at_rest_at_end": bool(passed == cfg.num_levels)},
+        "held_out_worlds": n,
+        "held_out_survived": survived,
+        "held_out_fitness": [float(f) for f in held],
+        "metric_names": sorted(fitness_lib.METRIC_DOC),
+        "picture_qpos": None if picture is None else picture.tolist(),
+    }
+
+
+def seated_state(scene: Scene, config, genome, seat_height_cm: float | None = None,
+                 settle: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """(qpos, ctrl) of a pose placed seated in the nominal world, after the settle when
+    ``settle`` (pictures)."""
+    cfg = config.fitness
+    engine = CEngine(scene, cfg, nthread=1)
+    try:
+        seat = scene.height_cm if seat_height_cm is None else float(seat_height_cm)
+        params = protocol.params_from_config(scene.object, cfg, seat / 100.0)
+        placement = engine.place(genome, np.zeros(2), params)
+        m, d = engine.model, mujoco.MjData(engine.model)
+        mujoco.mj_setState(m, d, placement.state, FULLPHYSICS)
+        d.ctrl[:] = placement.ctrl
+        if settle:
+            mujoco.mj_step(m, d, nstep=engine.schedule.n_settle)
+        return d.qpos.copy(), placement.ctrl
+    finally:
+        engine.close()
+
+
+# ---------------------------------------------------------------------------------------------
+# Height discovery in plain MuJoCo (the twin of ``nao_mjx.discover.discover``).
+# ---------------------------------------------------------------------------------------------
+
+def discover(scene: Scene, cfg=None, *, check: bool = True, frame_times_s=()):
+    """The lowering motion with ``mj_step`` (float64). Returns (``Discovery``, qpos at the
+    ``frame_times_s``); raises ``DiscoveryError`` as ``nao_mjx.discover.discover`` does."""
+    from nao_mjx import discover as discover_lib
+    from nao_mjx.config import DiscoveryConfig
+
+    cfg = DiscoveryConfig() if cfg is None else cfg
+    static = discover_lib.Static(scene, cfg)
+    path = discover_lib.motion_path(cfg)
+    m, ids = scene.mj_model, scene.ids
+    d = mujoco.MjData(m)
+    d.qpos[:] = discover_lib.start_qpos(scene, cfg)
+    d.ctrl[:static.nu_robot] = path[0][ids.actuator_joint]
+    mujoco.mj_forward(m, d)
+    seat, non_sole = set(ids.seat_geoms.tolist()), set(static.non_sole.tolist())
+    touched, fallen, phase = False, False, 0.0
+    z = nz = t_c = float("nan")
+    frames, wanted = [], sorted(frame_times_s)
+    for k in range(static.n_steps):
+        t = k * static.dt
+        while wanted and t >= wanted[0] - 1e-9:
+            frames.append(d.qpos.copy())
+            wanted.pop(0)
+        if not touched:
+            phase = float(discover_lib.ease(t, cfg.duration_s))
+        d.ctrl[:static.nu_robot] = discover_lib.path_at(path, phase)[ids.actuator_joint]
+        mujoco.mj_step(m, d)
+        best = None
+        for c in d.contact[:d.ncon]:
+            pair = {c.geom1, c.geom2}
+            if c.dist < 0 and ids.object_geom in pair and pair & seat:
+                if best is None or c.dist < best.dist:
+                    best = c
+            if c.dist < 0 and ids.floor_geom in pair and pair & non_sole:
+                fallen = True
+        if best is not None and not touched:
+            touched, z, nz, t_c = True, float(best.pos[2]), float(best.frame[2]), t
+        head = d.site_xpos[ids.sites["head"], 2]
+        fallen = fallen or head < cfg.head_min_m or not np.all(np.isfinite(d.qpos))
+    frames += [d.qpos.copy() for _ in wanted]
+    result = discover_lib.Discovery(
+        object=scene.object, true_height_cm=scene.height_cm,
+        height_cm=float(discover_lib.height_from_contact(scene.object, z, nz)) * 100.0
+        if touched else float("nan"),
+        touched=touched, fallen=fallen, contact_time_s=t_c, phase=phase,
+        joints=discover_lib.path_at(path, phase), qpos=d.qpos.copy(), engine="mujoco")
+    if check:
+        result.check()
+    return result, frames

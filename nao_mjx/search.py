@@ -1,0 +1,139 @@
+"""Search strategies behind one interface: ``make_search(fitness_fn, cfg, delta, valid_fn)``.
+
+Every strategy returns a ``ga.Search`` of jitted ``init / step / run`` over the same ``GAState``
+(pure JAX on the device, scan-able, the same key the same run, one history row per
+generation), so the CLI, checkpoints and history treat them alike. Each spends
+``cfg.num_children`` evaluations a generation; the GA's initial set has ``population_size``
+poses, the sampling strategies' (whose population is their last batch) ``num_children``:
+
+- ``paper``: Algorithm 1 of the paper, ranking by F (``nao_mjx.ga``).
+- ``graded``: the same GA ranking by the fitness's ``progress`` (``nao_mjx.ga``).
+- ``random``: each generation, fresh random valid sitting poses that pass ``valid_fn``
+  (placement only); the baseline every strategy is measured against.
+- ``cmaes``: CMA-ES from evosax on ``progress``, in the box of valid sitting poses (each gene
+  scaled to its joint range, both hip pitches up to -delta, HipYawPitch one gene), started at
+  the mean of the initial set; samples outside the box are clipped and pay a small penalty.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from nao_mjx import genome as genome_lib
+from nao_mjx import operators as ops
+from nao_mjx.config import STRATEGIES, GAConfig
+from nao_mjx.ga import (GAState, Search, finish, first_state, initial_set, make_ga, make_step,
+                        scan_run, score_fn, with_best)
+from nao_mjx.types import FitnessFn, ValidFn
+
+# The 21 free genes: RHipYawPitch follows LHipYawPitch (one motor).
+FREE = np.array([i for i in range(genome_lib.NUM_GENES) if i != genome_lib.R_HIP_YAW_PITCH])
+_HIP_PITCH = np.array([genome_lib.GENE_INDEX["LHipPitch"], genome_lib.GENE_INDEX["RHipPitch"]])
+# Weight of the squared distance outside the box in CMA-ES's objective (progress is in [0, 1]).
+BOX_PENALTY = 1.0
+
+
+def make_search(fitness_fn: FitnessFn, cfg: GAConfig, sitting_delta_rad: float,
+                valid_fn: ValidFn | None = None) -> Search:
+    """The strategy ``cfg.strategy`` on ``fitness_fn`` (see the module docstring)."""
+    if cfg.strategy in ("paper", "graded"):
+        return make_ga(fitness_fn, cfg, sitting_delta_rad, valid_fn)
+    if cfg.strategy == "random":
+        return _random_search(fitness_fn, cfg, sitting_delta_rad, valid_fn)
+    if cfg.strategy == "cmaes":
+        return _cmaes(fitness_fn, cfg, sitting_delta_rad, valid_fn)
+    raise ValueError(f"strategy must be one of {', '.join(STRATEGIES)}; got {cfg.strategy!r}")
+
+
+def _random_search(fitness_fn, cfg: GAConfig, delta: float, valid_fn) -> Search:
+    n = m = cfg.num_children
+    rank = score_fn("random")
+
+    def init(key):
+        key_init, key_eval, key_next = jax.random.split(key, 3)
+        population, checks = initial_set(key_init, n, cfg.init_oversample, delta, valid_fn)
+        fitness, metrics = fitness_fn(population, key_eval)
+        return first_state(population, fitness, metrics, rank(fitness, metrics), key_next,
+                           checks, cfg)
+
+    def sample(state: GAState) -> GAState:
+        key, key_draw, key_eval = jax.random.split(state.key, 3)
+        batch, checks = initial_set(key_draw, m, cfg.init_oversample, delta, valid_fn)
+        fitness, metrics = fitness_fn(batch, key_eval)
+        score = rank(fitness, metrics)
+        improved = with_best(state, batch, fitness, metrics, score)
+        return finish(improved._replace(
+            population=batch, fitness=fitness, score=score, generation=state.generation + 1,
+            evaluations=state.evaluations + m, placement_checks=state.placement_checks + checks,
+            key=key), cfg)
+
+    step = make_step(sample, cfg)
+    return Search(jax.jit(init), jax.jit(step), jax.jit(scan_run(step), static_argnums=1))
+
+
+def box_bounds(delta: float):
+    """(lower, upper) ``f32[21]`` of the free genes of a valid sitting pose."""
+    lower = np.asarray(genome_lib.LOWER, np.float32)[FREE]
+    upper = np.asarray(genome_lib.UPPER, np.float32).copy()
+    upper[_HIP_PITCH] = np.minimum(upper[_HIP_PITCH], -delta)
+    return jnp.asarray(lower), jnp.asarray(upper[FREE])
+
+
+def to_genome(u, lower, upper):
+    """Unit-box coordinates ``[..., 21]`` (clipped to [0, 1]) -> valid sitting genomes."""
+    free = lower + jnp.clip(u, 0.0, 1.0) * (upper - lower)
+    genome = jnp.zeros(u.shape[:-1] + (genome_lib.NUM_GENES,), free.dtype).at[..., FREE].set(free)
+    return jax.vmap(ops.repair)(genome.reshape(-1, genome_lib.NUM_GENES)).reshape(genome.shape)
+
+
+def from_genome(genome, lower, upper):
+    """Valid sitting genomes -> unit-box coordinates ``[..., 21]``."""
+    return (genome[..., FREE] - lower) / (upper - lower)
+
+
+def _cmaes(fitness_fn, cfg: GAConfig, delta: float, valid_fn) -> Search:
+    from evosax.algorithms import CMA_ES
+
+    n = m = cfg.num_children
+    rank = score_fn("cmaes")
+    lower, upper = box_bounds(delta)
+    es = CMA_ES(population_size=m, solution=jnp.zeros(len(FREE), jnp.float32))
+    params = es.default_params.replace(std_init=jnp.float32(cfg.cmaes_std_init))
+    shape = jax.eval_shape(es.init, jax.random.PRNGKey(0), jnp.zeros(len(FREE)), params)
+    treedef = jax.tree.structure(shape)
+
+    def pack(es_state) -> dict:
+        # Strong-typed leaves: evosax's init leaves some weak-typed, which would make the
+        # second generation's step compile again.
+        return {f"cma{i:02d}": jax.lax.convert_element_type(leaf, leaf.dtype)
+                for i, leaf in enumerate(jax.tree.leaves(es_state))}
+
+    def unpack(extra: dict):
+        return jax.tree.unflatten(treedef, [extra[f"cma{i:02d}"] for i in range(len(extra))])
+
+    def init(key):
+        key_init, key_eval, key_es, key_next = jax.random.split(key, 4)
+        population, checks = initial_set(key_init, n, cfg.init_oversample, delta, valid_fn)
+        fitness, metrics = fitness_fn(population, key_eval)
+        mean = jnp.mean(from_genome(population, lower, upper), axis=0)
+        es_state = es.init(key_es, mean, params)
+        return first_state(population, fitness, metrics, rank(fitness, metrics), key_next,
+                           checks, cfg, pack(es_state))
+
+    def generation(state: GAState) -> GAState:
+        key, key_ask, key_tell, key_eval = jax.random.split(state.key, 4)
+        u, es_state = es.ask(key_ask, unpack(state.extra), params)
+        genomes = to_genome(u, lower, upper)
+        fitness, metrics = fitness_fn(genomes, key_eval)
+        score = rank(fitness, metrics)
+        outside = jnp.sum((u - jnp.clip(u, 0.0, 1.0)) ** 2, axis=-1)
+        es_state, _ = es.tell(key_tell, u, -score + BOX_PENALTY * outside, es_state, params)
+        improved = with_best(state, genomes, fitness, metrics, score)
+        return finish(improved._replace(
+            population=genomes, fitness=fitness, score=score, generation=state.generation + 1,
+            evaluations=state.evaluations + m, key=key, extra=pack(es_state)), cfg)
+
+    step = make_step(generation, cfg)
+    return Search(jax.jit(init), jax.jit(step), jax.jit(scan_run(step), static_argnums=1))

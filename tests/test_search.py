@@ -1,0 +1,129 @@
+"""Every search strategy keeps the GA's guarantees: same key same run, scan = Python loop,
+valid poses only, checkpoint and bit-identical resume, the stop rule, and it climbs an
+analytic fitness."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from nao_mjx import operators as ops
+from nao_mjx.checkpoint import Checkpointer
+from nao_mjx.config import STRATEGIES, GAConfig
+from nao_mjx.search import box_bounds, from_genome, make_search, to_genome
+
+DELTA = np.deg2rad(45.0)
+TARGET = ops.random_sitting_pose(jax.random.PRNGKey(123), DELTA)
+
+
+def analytic_fitness(genomes, key):
+    """Graded closeness to TARGET (1 - rms distance / 1.5 rad); ``progress`` = F, so every
+    strategy climbs the same landscape; per-level survival for the best's record."""
+    del key
+    dist = jnp.sqrt(jnp.mean((genomes - TARGET) ** 2, axis=-1))
+    f = jnp.clip(1.0 - dist / 1.5, 0.0, 1.0)
+    return f, {"progress": f, "survived": f[:, None] > jnp.array([0.2, 0.5, 0.8])}
+
+
+def _cfg(strategy, **kw):
+    return GAConfig(**{"strategy": strategy, "population_size": 16, "sample_factor": 2,
+                       "generations": 40, "target_fitness": 1.1, **kw})
+
+
+def _equal(a, b, atol=0.0):
+    for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
+        if atol:
+            np.testing.assert_allclose(np.asarray(x), np.asarray(y), atol=atol, rtol=0)
+        else:
+            np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+@pytest.mark.parametrize("strategy", STRATEGIES)
+def test_same_key_same_run_scan_equals_loop_valid_poses(strategy):
+    search = make_search(analytic_fitness, _cfg(strategy), DELTA)
+    s0 = search.init(jax.random.PRNGKey(1))
+    scanned, stats = search.run(s0, 4)
+    again, _ = search.run(search.init(jax.random.PRNGKey(1)), 4)
+    looped = s0
+    for _ in range(4):
+        looped, _ = search.step(looped)
+    _equal(scanned, again)
+    # CMA-ES's eigendecomposition compiles with other fusions inside scan than alone: the two
+    # agree to float32 round-off. The CLI steps one generation a call, so a resumed run makes
+    # exactly the calls of an uninterrupted one (bit-identical; test_checkpoint_... below).
+    _equal(scanned, looped, atol=1e-5 if strategy == "cmaes" else 0.0)
+    assert search.step._cache_size() == 1
+    other, _ = search.run(search.init(jax.random.PRNGKey(2)), 4)
+    assert not np.array_equal(np.asarray(other.population), np.asarray(scanned.population))
+    pop = np.asarray(scanned.population)
+    np.testing.assert_array_equal(np.asarray(jax.vmap(ops.repair)(scanned.population)), pop)
+    history = np.asarray(scanned.history)
+    np.testing.assert_array_equal(history[1:5], np.asarray(stats))
+    assert int(scanned.evaluations) == int(s0.evaluations) + 4 * 32
+    assert np.all(np.diff(history[:5, 6]) >= 0)  # best ever never drops
+    assert float(scanned.best_fitness) == pytest.approx(float(history[4, 6]))
+
+
+@pytest.mark.parametrize("strategy", STRATEGIES)
+def test_checkpoint_and_resume_bit_identical(strategy, tmp_path):
+    search = make_search(analytic_fitness, _cfg(strategy), DELTA)
+    s0 = search.init(jax.random.PRNGKey(3))
+    straight, _ = search.run(s0, 4)
+    half, _ = search.run(s0, 2)
+    ck = Checkpointer(tmp_path / "ck", {"strategy": strategy})
+    ck.save(half)
+    ck.close()
+    template = jax.tree.map(lambda a: np.zeros(a.shape, a.dtype), jax.eval_shape(
+        search.init, jax.random.PRNGKey(3)))
+    restored = Checkpointer(tmp_path / "ck", {"strategy": strategy}).restore(template)
+    resumed, _ = search.run(restored, 2)
+    _equal(resumed, straight)
+
+
+@pytest.mark.parametrize("strategy", ["paper", "graded", "cmaes"])
+def test_reaches_the_optimum_of_an_analytic_fitness_and_stops(strategy):
+    cfg = _cfg(strategy, population_size=32, sample_factor=4, generations=400,
+               target_fitness=0.9)
+    search = make_search(analytic_fitness, cfg, DELTA)
+    state, _ = search.run(search.init(jax.random.PRNGKey(0)), cfg.generations)
+    assert float(state.best_fitness) >= 0.9 and bool(state.done)
+    assert int(state.generation) < cfg.generations
+    assert state.best_survived.tolist() == [1.0, 1.0, 1.0]
+
+
+def test_random_search_draws_fresh_placeable_poses_and_counts_the_checks():
+    def valid(genomes, key):
+        del key
+        return genomes[:, 0] > -0.2  # about 1 in 3 random poses
+
+    cfg = _cfg("random", init_oversample=8)
+    search = make_search(analytic_fitness, cfg, DELTA, valid_fn=valid)
+    s0 = search.init(jax.random.PRNGKey(0))
+    s1, _ = search.step(s0)
+    assert np.all(np.asarray(s1.population)[:, 0] > -0.2)
+    assert not np.array_equal(np.asarray(s1.population), np.asarray(s0.population))
+    assert int(s0.placement_checks) == 32 * 8 and int(s1.placement_checks) == 2 * 32 * 8
+    assert int(s1.evaluations) == 64
+
+
+def test_cmaes_box_round_trip_and_bounds():
+    lower, upper = box_bounds(DELTA)
+    genomes = ops.random_sitting_poses(jax.random.PRNGKey(0), 64, DELTA)
+    u = from_genome(genomes, lower, upper)
+    assert float(jnp.min(u)) >= -1e-6 and float(jnp.max(u)) <= 1 + 1e-6
+    np.testing.assert_allclose(np.asarray(to_genome(u, lower, upper)), np.asarray(genomes),
+                               atol=1e-5)
+    far = to_genome(jnp.full((1, 21), 7.0), lower, upper)  # outside the box: clipped, valid
+    np.testing.assert_array_equal(np.asarray(jax.vmap(ops.repair)(far)), np.asarray(far))
+    from nao_mjx import genome as genome_lib
+
+    hips = np.asarray(far)[0, [genome_lib.GENE_INDEX["LHipPitch"],
+                               genome_lib.GENE_INDEX["RHipPitch"]]]
+    assert np.all(hips <= -DELTA + 1e-6)  # still a sitting pose
+
+
+def test_unknown_strategy_is_a_config_error():
+    from nao_mjx.config import ConfigError
+
+    with pytest.raises(ConfigError, match="strategy"):
+        GAConfig(strategy="annealing")
