@@ -1,6 +1,6 @@
 """Throughput of the fitness, engine by engine, on the same poses and the same protocol.
 
-For each engine (``--engines mjx c``), population kind (``--sets random late``: the GA's random
+For each engine (``--engines c mjx mjx-warp``: MuJoCo C, MJX-JAX, MJX on MuJoCo Warp), population kind (``--sets random late``: the GA's random
 initial set, or a converged late generation: mutants of one seated pose) and population size P,
 the fitness scores P poses in K variation worlds each (P x K worlds of ``steps_per_world``
 steps when nothing stops early). Reported: compile time apart from steady state, poses/s,
@@ -64,7 +64,13 @@ def run_benchmark(obj="box", height_cm=15.0, pops=(8,), engines=("c",), sets=("r
     rows = []
     variants = [(e, True) for e in engines] + ([("c", False)] if early_exit_off else [])
     for engine, early in variants:
-        fitness_fn = make_fitness_fn(scene, cfg, engine=engine)
+        run_cfg = cfg
+        if engine == "mjx-warp":  # MJX on MuJoCo Warp (an NVIDIA GPU and warp-lang)
+            run_cfg = dataclasses.replace(cfg, physics=dataclasses.replace(cfg.physics,
+                                                                           impl="warp"))
+            scene = scene_lib.build_scene(obj, height_cm, physics=run_cfg.physics,
+                                          config=cfg.scene)
+        fitness_fn = make_fitness_fn(scene, run_cfg, engine=engine.split("-")[0])
         host = fitness_fn.host
         if host is not None:
             host.early_exit = early
@@ -97,7 +103,7 @@ def run_benchmark(obj="box", height_cm=15.0, pops=(8,), engines=("c",), sets=("r
                     simulated = (host.steps_simulated - before) / (repeats + 2)
                     row.update({"simulated_steps_per_pose": round(simulated / pop),
                                 "simulated_steps_per_s": round(simulated / steady)})
-                if bare and engine == "mjx":
+                if bare and engine.startswith("mjx"):
                     bare_fn = _bare_step_fn(scene, schedule.total_steps)
                     batch = seated_worlds(scene, cfg, genomes)
                     b_first, b_steady = timed(bare_fn, batch, repeats=repeats)
@@ -121,7 +127,7 @@ def print_table(rows):
 
 def main(argv=None):
     ap = scene_parser(__doc__, [8, 32])
-    ap.add_argument("--engines", nargs="+", default=["c"], choices=("c", "mjx"))
+    ap.add_argument("--engines", nargs="+", default=["c"], choices=("c", "mjx", "mjx-warp"))
     ap.add_argument("--sets", nargs="+", default=["random"], choices=("random", "late"))
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--no-early-exit", action="store_true",

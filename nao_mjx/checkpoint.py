@@ -66,27 +66,12 @@ class Checkpointer:
             self._mgr = _manager(self.directory)
         return self._mgr
 
-    def save(self, state: GAState) -> int:
-        """Write ``state`` under its generation number (blocking until it is on disk).
+    def check_meta(self) -> None:
+        """Raise ``CheckpointError`` now unless the latest checkpoint is this run's (before
+        minutes of work that a mismatched --resume would waste)."""
+        self._latest_meta()
 
-        With several processes every process calls this (the state is gathered), and only
-        process 0 writes."""
-        import orbax.checkpoint as ocp
-
-        host = sharding.to_host(state)
-        step = int(host.generation)
-        if not sharding.is_primary():
-            return step
-        if self.mgr.latest_step() == step:  # already on disk (a finished run's last save)
-            return step
-        self.mgr.save(step, args=ocp.args.Composite(
-            state=ocp.args.StandardSave(host._asdict()), meta=ocp.args.JsonSave(self.meta)),
-            force=True)
-        self.mgr.wait_until_finished()
-        return step
-
-    def restore(self, template: GAState) -> GAState:
-        """The latest checkpoint's state, checked against this run's meta and shapes."""
+    def _latest_meta(self) -> int:
         import orbax.checkpoint as ocp
 
         try:
@@ -105,6 +90,48 @@ class Checkpointer:
         if differences:
             raise CheckpointError("checkpoint was written by another run: "
                                   + "; ".join(differences[:4]))
+        return step
+
+    def save(self, state: GAState) -> int:
+        """Write ``state`` under its generation number (blocking until it is on disk).
+
+        With several processes every process calls this (the state is gathered), and only
+        process 0 writes."""
+        import orbax.checkpoint as ocp
+
+        host = sharding.to_host(state)
+        step = int(host.generation)
+        if not sharding.is_primary():
+            return step
+        try:
+            if self.mgr.latest_step() == step:  # already on disk (a finished run's last save)
+                return step
+            self.mgr.save(step, args=ocp.args.Composite(
+                state=ocp.args.StandardSave(host._asdict()), meta=ocp.args.JsonSave(self.meta)),
+                force=True)
+            self.mgr.wait_until_finished()
+        except Exception as err:  # noqa: BLE001 - a full disk shows as many orbax errors
+            self._mgr = None  # a manager that failed mid-save is not reused
+            self.drop_unfinished()
+            cause = _os_cause(err)
+            raise CheckpointError(f"cannot write checkpoint {step} in {self.directory}: "
+                                  f"{cause}; --out stays resumable from its last finished checkpoint, "
+                                  "if any") from None
+        return step
+
+    def drop_unfinished(self):
+        """Remove a save orbax could not finish (its temporary folder), so that the folder
+        stays resumable from the previous checkpoint."""
+        import shutil
+
+        for tmp in self.directory.glob("*.orbax-checkpoint-tmp*"):
+            shutil.rmtree(tmp, ignore_errors=True)
+
+    def restore(self, template: GAState) -> GAState:
+        """The latest checkpoint's state, checked against this run's meta and shapes."""
+        import orbax.checkpoint as ocp
+
+        step = self._latest_meta()
         host_template = jax.tree.map(np.asarray, template)._asdict()
         try:
             restored = self.mgr.restore(step, args=ocp.args.Composite(
@@ -134,5 +161,19 @@ class Checkpointer:
 
     def close(self):
         if self._mgr is not None:
-            self._mgr.close()
+            try:
+                self._mgr.close()
+            except Exception:  # noqa: BLE001 - closing after a failed save: nothing to keep
+                pass
             self._mgr = None
+
+
+def _os_cause(err: BaseException) -> str:
+    """The OS error behind an orbax/tensorstore exception chain, in words."""
+    seen = err
+    while seen is not None:
+        if isinstance(seen, OSError) and seen.strerror:
+            return seen.strerror
+        seen = seen.__cause__ or seen.__context__
+    text = str(err).splitlines()[0] if str(err) else type(err).__name__
+    return text[:160]

@@ -7,6 +7,7 @@ field names. One section per concept: physics, scene, fitness, variation, verify
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 import typing
 from pathlib import Path
@@ -21,6 +22,15 @@ def _check_positive(obj, names):
         if not getattr(obj, name) > 0:
             raise ConfigError(f"{type(obj).__name__}.{name} must be > 0, got "
                               f"{getattr(obj, name)!r}")
+
+
+def _check_finite(obj):
+    """Every float field finite (inf or NaN would only fail later, after minutes of work)."""
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ConfigError(f"{type(obj).__name__}.{f.name} must be a finite number, got "
+                              f"{value!r}")
 
 
 def _check_choice(obj, name, choices):
@@ -39,14 +49,17 @@ class PhysicsConfig:
     iterations: int = 4
     ls_iterations: int = 4  # was 8: 1.21x on the GPU, same F (NOTES.md, "Speed levers")
     cone: str = "pyramidal"
-    impl: str = "jax"  # MJX backend; 'warp' needs warp-lang, not available here
+    # MJX back end: jax; warp (MuJoCo Warp: needs warp-lang and an NVIDIA GPU); auto (warp
+    # where it runs, else jax). Placement and discovery always run on jax.
+    impl: str = "jax"
 
     def __post_init__(self):
+        _check_finite(self)
         _check_positive(self, ("timestep_s", "iterations", "ls_iterations"))
         _check_choice(self, "integrator", ("Euler", "implicitfast", "RK4"))  # what MJX runs
         _check_choice(self, "solver", ("Newton", "CG"))
         _check_choice(self, "cone", ("pyramidal", "elliptic"))
-        _check_choice(self, "impl", ("jax", "warp"))
+        _check_choice(self, "impl", ("jax", "warp", "auto"))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -63,6 +76,7 @@ class SceneConfig:
     object_friction: float = 0.8
 
     def __post_init__(self):
+        _check_finite(self)
         _check_positive(self, ("box_depth_m", "box_width_m", "box_mass_kg", "box_drive_kp",
                                "ball_mass_kg", "floor_friction", "object_friction"))
         if self.ball_damping < 0:
@@ -115,6 +129,7 @@ class FitnessConfig:
     head_pitch_rad: float = 0.0
 
     def __post_init__(self):
+        _check_finite(self)
         if self.num_levels < 2:
             raise ConfigError("fitness.num_levels must be >= 2")
         _check_positive(self, ("settle_s", "drive_s", "hold_s", "box_frequency_hz",
@@ -159,6 +174,7 @@ class VariationConfig:
     object_mass_max: float = 2.0
 
     def __post_init__(self):
+        _check_finite(self)
         _check_positive(self, ("num_worlds", "required_fraction", "friction_min",
                                "link_mass_min", "servo_kp_min", "object_mass_min"))
         if self.required_fraction > 1.0:
@@ -180,6 +196,7 @@ class VerifyConfig:
     final_hold_s: float = 5.0  # still after the strongest level (longer than the GA's hold)
 
     def __post_init__(self):
+        _check_finite(self)
         _check_positive(self, ("num_worlds", "final_hold_s"))
 
 
@@ -197,6 +214,7 @@ class DiscoveryConfig:
     head_min_m: float = 0.25  # fallen if the head top comes lower than this
 
     def __post_init__(self):
+        _check_finite(self)
         _check_positive(self, ("duration_s", "hold_s", "knee_max_deg", "path_points",
                                "head_min_m"))
         if not 0.0 <= self.ankle_share <= 1.0:
@@ -232,6 +250,7 @@ class GAConfig:
     cmaes_std_init: float = 0.2  # CMA-ES step size in units of each gene's range
 
     def __post_init__(self):
+        _check_finite(self)
         _check_choice(self, "strategy", STRATEGIES)
         _check_positive(self, ("population_size", "sample_factor", "generations",
                                "mutation_max_deg", "init_oversample", "cmaes_std_init"))
@@ -263,12 +282,22 @@ class Config:
     ga: GAConfig = dataclasses.field(default_factory=GAConfig)
 
 
+# Integers must fit the int32 the device state holds them in.
+INT_LIMIT = 2**31 - 1
+# Config files are small: refuse anything larger (a device or a wrong file, read unbounded).
+CONFIG_MAX_BYTES = 1 << 20
+
+
 def _coerce(value, hint, where: str):
     if hint is float and isinstance(value, int) and not isinstance(value, bool):
-        return float(value)
+        value = float(value)
     if hint in (int, float, str, bool) and not isinstance(value, hint) or (
             hint in (int, float) and isinstance(value, bool)):
         raise ConfigError(f"{where} must be {hint.__name__}, got {value!r}")
+    if hint is float and not math.isfinite(value):
+        raise ConfigError(f"{where} must be a finite number, got {value!r}")
+    if hint is int and abs(value) > INT_LIMIT:
+        raise ConfigError(f"{where} = {value} is out of range (at most {INT_LIMIT})")
     return value
 
 
@@ -315,10 +344,21 @@ def merge(base, overrides: dict):
 def load_toml(path: str | Path, base: Config | None = None) -> Config:
     """Read a TOML file over ``base`` (defaults when None)."""
     path = Path(path)
+    if not path.exists():
+        raise ConfigError(f"config file not found: {path}")
+    if not path.is_file():
+        raise ConfigError(f"config {path} is not a regular file")
     try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"config file not found: {path}") from None
+        with open(path, "rb") as f:
+            raw = f.read(CONFIG_MAX_BYTES + 1)
+    except OSError as err:
+        raise ConfigError(f"cannot read config {path}: {err.strerror or err}") from None
+    if len(raw) > CONFIG_MAX_BYTES:
+        raise ConfigError(f"config {path} is larger than {CONFIG_MAX_BYTES // 1024} KiB")
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise ConfigError(f"config {path} is not UTF-8 text") from None
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"malformed TOML in {path}: {err}") from None
     return merge(base or Config(), data)
@@ -329,16 +369,19 @@ def to_dict(config) -> dict:
     return dataclasses.asdict(config)
 
 
-# Named presets: TOML files in the repository's configs/ folder, applied over the defaults.
-CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
+# Named presets: TOML files shipped in the package (nao_mjx/configs/, also the repository's
+# top-level configs/), applied over the defaults.
 PRESETS = ("paper", "cpu", "gpu")
 
 
 def load_preset(name: str, base: Config | None = None) -> Config:
-    """``configs/<name>.toml`` over ``base`` (defaults when None)."""
+    """``configs/<name>.toml`` (package data) over ``base`` (defaults when None)."""
+    from importlib import resources
+
     if name not in PRESETS:
         raise ConfigError(f"unknown preset {name!r}; choose one of: {', '.join(PRESETS)}")
-    return load_toml(CONFIG_DIR / f"{name}.toml", base)
+    with resources.as_file(resources.files("nao_mjx").joinpath("configs", f"{name}.toml")) as path:
+        return load_toml(path, base)
 
 
 def default_preset(backend: str) -> str:

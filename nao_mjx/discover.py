@@ -254,8 +254,10 @@ def _stack_models(scenes):
     """
     if len({s.object for s in scenes}) != 1:
         raise ValueError("discover_batch needs scenes of one object type")
-    leaves0, treedef = jax.tree.flatten(scenes[0].mjx_model)
-    others = [jax.tree.leaves(s.mjx_model) for s in scenes[1:]]
+    # Discovery reads MJX-JAX's contact list: it runs on the jax implementation whatever
+    # physics.impl says (one rollout per scene; its speed does not matter).
+    leaves0, treedef = jax.tree.flatten(scenes[0].mjx_model_of("jax"))
+    others = [jax.tree.leaves(s.mjx_model_of("jax")) for s in scenes[1:]]
     if any(len(o) != len(leaves0) for o in others):
         raise ValueError("discover_batch needs scenes built with the same settings")
     return jax.tree.unflatten(treedef, [jnp.stack(xs) for xs in zip(leaves0, *others)])

@@ -13,6 +13,7 @@ an accelerator, see configs/), then --config TOML, then the flags.
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import time
@@ -81,6 +82,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint-every", default="5", metavar="K",
                    help="generations between checkpoints (default 5)")
     p.add_argument("--interrupt-after", default=None, help=argparse.SUPPRESS)  # tests
+    p.add_argument("--startup-timeout", default=None, help=argparse.SUPPRESS)  # tests
     return p
 
 
@@ -94,18 +96,6 @@ def _positive_int(text, name, minimum=1, maximum=None):
     if maximum is not None and value > maximum:
         raise UsageError(f"{name} must be <= {maximum}, got {value}")
     return value
-
-
-def _writable_folder(path: Path) -> Path:
-    """Create ``path`` if needed and prove it is writable (nothing else is written yet)."""
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-        probe = path / ".nao_mjx_write_test"
-        probe.write_text("")
-        probe.unlink()
-    except OSError as err:
-        raise UsageError(f"cannot write to --out {str(path)!r}: {err.strerror or err}") from None
-    return path
 
 
 class RunSpec(NamedTuple):
@@ -209,18 +199,6 @@ def _devices(args, jax):
     return (sharding.population_mesh(n, local) if n > 1 else None), n
 
 
-def _checkpoint_policy(args, out: Path) -> Path:
-    checkpoints_dir = out / "checkpoints"
-    if args.resume and args.overwrite:
-        raise UsageError("--resume and --overwrite exclude each other")
-    if args.resume and not checkpoints_dir.is_dir():
-        raise UsageError(f"--resume: no checkpoint in {str(out)!r}")
-    if not args.resume and not args.overwrite and checkpoints_dir.is_dir():
-        raise UsageError(f"{str(out)!r} holds a checkpoint: pass --resume to continue it, "
-                         "--overwrite to start afresh, or another --out")
-    return checkpoints_dir
-
-
 def _discover(spec: RunSpec, scene, console):
     """The discovered height (MJX or its MuJoCo C twin, as the engine), or None on failure."""
     from nao_mjx import discover as discover_lib
@@ -234,7 +212,7 @@ def _discover(spec: RunSpec, scene, console):
         else:
             found = discover_lib.discover(scene, spec.config.discovery)
     except discover_lib.DiscoveryError as err:
-        console.print(f"error: {err}", style="bold red", highlight=False)
+        console.print(f"error: {err}", style="bold red", highlight=False, soft_wrap=True)
         return None
     console.print(f"discovered height {found.height_cm:.2f} cm (true {spec.height_cm:g} cm, "
                   f"error {10 * found.error_cm:+.2f} mm, hips touched at "
@@ -242,20 +220,50 @@ def _discover(spec: RunSpec, scene, console):
     return found
 
 
-def _evolve(spec: RunSpec, state, step, checkpointer, console, interrupt_after, primary):
+class _Signals:
+    """SIGINT/SIGTERM at any moment. Before the generation loop (discovery, compiles, the
+    initial set) a signal ends the run at once: one line, exit 128 + signal, and the run's
+    marker and lock taken away again where nothing else was written. From the first
+    checkpoint on it is deferred to the end of the running generation (``pending``), which is
+    then checkpointed. A second signal while one is pending ends the process at once (the last
+    checkpoint stays valid). Never a traceback: nothing is raised from the handler."""
+
+    def __init__(self):
+        self.pending = None
+        self.deferred = False
+        self.folder = None  # the claimed rundir.RunDir
+        self.resume = False
+        self._previous = {s: signal.signal(s, self._on) for s in (signal.SIGINT,
+                                                                   signal.SIGTERM)}
+
+    def _on(self, signum, _frame):
+        if self.pending is not None:
+            print("stopped at once (second signal); the last checkpoint stays valid",
+                  file=sys.stderr, flush=True)
+            os._exit(128 + signum)
+        self.pending = signum
+        if not self.deferred:
+            if self.folder is not None:
+                self.folder.release(remove_if_unused=True)
+            print("interrupted before this run's first checkpoint: "
+                  + ("the earlier checkpoints stay; --resume continues them" if self.resume
+                     else "nothing to resume"), file=sys.stderr, flush=True)
+            os._exit(128 + signum)
+
+    def restore(self):
+        for s, handler in self._previous.items():
+            signal.signal(s, handler)
+
+
+def _evolve(spec: RunSpec, state, step, checkpointer, console, interrupt_after, primary,
+            signals: _Signals):
     """The generation loop: progress, checkpoints, signals. Returns (state, exit status or
     None when finished)."""
+    import numpy as np
+
     from nao_mjx import results as results_lib
     from nao_mjx import sharding
 
-    import numpy as np
-
-    stop = {"signal": None}
-
-    def on_signal(signum, _frame):
-        stop["signal"] = signum
-
-    previous = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     host = sharding.to_host  # also gathers what other processes hold
     ga = spec.config.ga
     progress = _Progress(ga.generations, int(host(state.generation)), enabled=primary)
@@ -274,37 +282,78 @@ def _evolve(spec: RunSpec, state, step, checkpointer, console, interrupt_after, 
             left = float(np.median(gen_times[-5:])) * (ga.generations - row["generation"])
             progress.update(row, ga.num_children / dt, left)
             if interrupt_after is not None and generations_run >= interrupt_after:
-                stop["signal"] = signal.SIGINT
-            if stop["signal"] is not None or row["generation"] % spec.checkpoint_every == 0:
+                signals.pending = signal.SIGINT
+            if signals.pending is not None or row["generation"] % spec.checkpoint_every == 0:
                 checkpointer.save(state)
-            if stop["signal"] is not None and not bool(host(state.done)):
+            if signals.pending is not None and not bool(host(state.done)):
                 progress.close()
                 console.print(f"interrupted: checkpoint at generation {row['generation']} in "
                               f"{checkpointer.directory}; continue with --resume",
                               highlight=False)
-                return state, 128 + int(stop["signal"])  # 130 SIGINT, 143 SIGTERM
+                return state, 128 + int(signals.pending)  # 130 SIGINT, 143 SIGTERM
         checkpointer.save(state)
     finally:
         progress.close()
         checkpointer.close()
-        for s, handler in previous.items():
-            signal.signal(s, handler)
     return state, None
 
 
-def run(args) -> int:
+def _memory_check(spec: RunSpec, scene, jax) -> None:
+    """Refuse a population that cannot fit: the MuJoCo C engine keeps one model copy per
+    world of an evaluation; MJX about 100 KB of device memory per world (NOTES.md, "CLI")."""
+    import os as _os
+
+    cfg = spec.config
+    worlds = max(cfg.ga.num_children, cfg.ga.population_size) * cfg.variation.num_worlds
+    if spec.engine == "c":
+        need = worlds * (scene.c_model.nbuffer + 64 * 1024)
+        have = _os.sysconf("SC_PHYS_PAGES") * _os.sysconf("SC_PAGE_SIZE")
+        where = "host memory"
+    else:
+        need = worlds * 100 * 1024
+        stats = jax.local_devices()[0].memory_stats() or {}
+        have = stats.get("bytes_limit") or (_os.sysconf("SC_PHYS_PAGES")
+                                            * _os.sysconf("SC_PAGE_SIZE"))
+        where = "device memory"
+    if need > 0.8 * have:
+        raise UsageError(f"--population {cfg.ga.population_size}: {worlds:,} worlds an "
+                         f"evaluation need about {need / 2**30:.1f} GiB, more than this "
+                         f"machine's {have / 2**30:.1f} GiB of {where} allows")
+
+
+def run(args, signals: _Signals) -> int:
     """The pipeline; returns the exit status. User mistakes raise ``UsageError``."""
     from nao_mjx import runtime
 
     runtime.prepare_xla_env()
-    from nao_mjx import sharding
+    from nao_mjx import rundir, sharding
 
     try:
         settings = sharding.distributed_settings(args.coordinator, args.num_processes,
                                                  args.process_id)
     except ValueError as err:
         raise UsageError(str(err)) from None
-    sharding.initialize_distributed(settings)  # before any other JAX call
+    # Every flag, the config and --out are checked before any JAX work, distributed start-up
+    # or writing (the backend only picks the default preset: check with the CPU's first).
+    resolve(args, "cpu")
+    interrupt_after = (None if args.interrupt_after is None
+                       else _positive_int(args.interrupt_after, "--interrupt-after"))
+    if args.devices is not None:
+        _positive_int(args.devices, "--devices")
+    if args.engine == "c" and settings is not None and settings[1] > 1:
+        raise UsageError("--engine c runs on one host's cores: several processes need "
+                         "--engine mjx (or auto)")
+    try:
+        rundir.inspect(resolve(args, "cpu").out, resume=args.resume, overwrite=args.overwrite)
+    except rundir.RunDirError as err:
+        raise UsageError(str(err)) from None
+    timeout = (sharding.STARTUP_TIMEOUT_S if args.startup_timeout is None
+               else _positive_int(args.startup_timeout, "--startup-timeout"))
+    try:
+        sharding.initialize_distributed(settings, timeout)  # before any other JAX call
+    except sharding.DistributedError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_FAILED
     import jax
 
     spec = resolve(args, jax.default_backend())
@@ -315,34 +364,78 @@ def run(args) -> int:
     if spec.engine == "c" and mesh is not None:
         raise UsageError("--engine c runs on the host's cores: it takes no device mesh (pass "
                          "--devices 1 or --engine mjx)")
-    checkpoints_dir = _checkpoint_policy(args, spec.out)
+    if spec.config.physics.impl == "warp" and spec.engine == "mjx":
+        import importlib.util
+
+        if importlib.util.find_spec("warp") is None:
+            raise UsageError("physics.impl = \"warp\" needs warp-lang (pip install "
+                             "'nao_mjx[warp]'); or impl = \"jax\"")
+        if jax.default_backend() != "gpu":
+            raise UsageError("physics.impl = \"warp\" runs on an NVIDIA GPU only; here the "
+                             f"backend is {jax.default_backend()}: use impl = \"jax\"")
     primary = sharding.is_primary()
-    if primary:  # the only process that writes
-        _writable_folder(spec.out)
-    interrupt_after = (None if args.interrupt_after is None
-                       else _positive_int(args.interrupt_after, "--interrupt-after"))
-    if jax.process_count() == 1:
-        # Not with several processes: only process 0 writes the cache, so the others would
-        # compile what it loads, reach the first collective late, and gloo allows 30 s.
-        runtime.enable_compilation_cache()
     import contextlib
     import io
-
-    import numpy as np
-    from rich.console import Console
 
     # MJX prints "Failed to import warp" (its optional Warp back end) on import: not news.
     with contextlib.redirect_stdout(io.StringIO()):
         from mujoco import mjx  # noqa: F401
     from nao_mjx import checkpoint as ckpt_lib
     from nao_mjx import config as config_lib
-    from nao_mjx import mujoco_c
-    from nao_mjx import results as results_lib
     from nao_mjx import scene as scene_lib
+
+    cfg = spec.config
+    scene = scene_lib.build_scene(args.object, spec.height_cm, physics=cfg.physics,
+                                  config=cfg.scene)
+    _memory_check(spec, scene, jax)
+    meta = {"object": args.object, "true_height_cm": spec.height_cm, "seed": spec.seed,
+            "engine": spec.engine, "config": config_lib.to_dict(cfg)}
+    checkpointer = ckpt_lib.Checkpointer(spec.out / rundir.CHECKPOINTS, meta)
+    if args.resume:
+        try:
+            checkpointer.check_meta()  # another run's checkpoint: say so before discovery
+        except ckpt_lib.CheckpointError as err:
+            raise UsageError(str(err)) from None
+    folder = None
+    signals.resume = bool(args.resume)
+    if primary:  # the only process that writes
+        try:
+            folder = rundir.claim(spec.out, resume=args.resume, overwrite=args.overwrite)
+        except rundir.RunDirError as err:
+            raise UsageError(str(err)) from None
+        signals.folder = folder
+    try:
+        return _pipeline(args, spec, scene, mesh, n_devices, primary, checkpointer, meta,
+                         interrupt_after, signals, folder)
+    except BaseException:
+        if folder is not None:
+            folder.release(remove_if_unused=True)
+            folder = None
+        raise
+    finally:
+        if folder is not None:
+            folder.release()
+
+
+def _pipeline(args, spec, scene, mesh, n_devices, primary, checkpointer, meta,
+              interrupt_after, signals, folder) -> int:
+    """Discovery, the search, verification and the results of a claimed run."""
+    import jax
+    import numpy as np
+    from rich.console import Console
+
+    from nao_mjx import checkpoint as ckpt_lib
+    from nao_mjx import config as config_lib
+    from nao_mjx import mujoco_c, runtime, sharding
+    from nao_mjx import results as results_lib
     from nao_mjx.fitness import make_fitness_fn
     from nao_mjx.search import make_search
 
     cfg = spec.config
+    if jax.process_count() == 1:
+        # Not with several processes: only process 0 writes the cache, so the others would
+        # compile what it loads, reach the first collective late, and gloo allows 30 s.
+        runtime.enable_compilation_cache()
     console = Console(stderr=True, quiet=not primary)
     t_start = time.perf_counter()
     device = jax.local_devices()[0]
@@ -356,17 +449,8 @@ def run(args) -> int:
                   f"pose), seed {spec.seed}, fitness: {engine_name}"
                   + (f" over {jax.process_count()} processes" if jax.process_count() > 1
                      else ""), highlight=False, soft_wrap=True)
-    if args.overwrite and checkpoints_dir.is_dir() and primary:
-        import shutil
-
-        shutil.rmtree(checkpoints_dir)
-
-    scene = scene_lib.build_scene(args.object, spec.height_cm, physics=cfg.physics,
-                                  config=cfg.scene)
     found = _discover(spec, scene, console)
     if found is None:
-        if primary and not any(spec.out.iterdir()):
-            spec.out.rmdir()  # nothing was written: leave no empty folder behind
         return EXIT_FAILED
 
     t_found = time.perf_counter()
@@ -374,9 +458,6 @@ def run(args) -> int:
                                  seat_height_cm=found.height_cm, mesh=mesh)
     delta = float(np.deg2rad(cfg.fitness.sitting_delta_deg))
     init, step, _ = make_search(fitness_fn, cfg.ga, delta, valid_fn=fitness_fn.placeable)
-    meta = {"object": args.object, "true_height_cm": spec.height_cm, "seed": spec.seed,
-            "engine": spec.engine, "config": config_lib.to_dict(cfg)}
-    checkpointer = ckpt_lib.Checkpointer(checkpoints_dir, meta)
     key = jax.random.PRNGKey(spec.seed)
     if args.resume:
         template = jax.tree.map(lambda a: np.zeros(a.shape, a.dtype), jax.eval_shape(init, key))
@@ -388,9 +469,20 @@ def run(args) -> int:
                       highlight=False)
     else:
         state = init(key)
-        checkpointer.save(state)
-    t_ga = time.perf_counter()
-    state, status = _evolve(spec, state, step, checkpointer, console, interrupt_after, primary)
+    signals.deferred = True  # from here on a signal ends the running generation first
+    try:
+        if not args.resume:
+            checkpointer.save(state)
+        t_ga = time.perf_counter()
+        state, status = _evolve(spec, state, step, checkpointer, console, interrupt_after,
+                                primary, signals)
+    except ckpt_lib.CheckpointError as err:
+        console.print(f"error: {err}", style="bold red", highlight=False, soft_wrap=True)
+        # orbax's writer threads may still touch the failed save and its closed event loop
+        # while Python shuts down (tracebacks): drop the unfinished save and leave at once.
+        checkpointer.drop_unfinished()
+        sys.stderr.flush()
+        os._exit(EXIT_FAILED)
     if status is not None:
         return status
     ga_seconds = time.perf_counter() - t_ga
@@ -429,14 +521,22 @@ def run(args) -> int:
                    height=480, ctrl=ctrl)
 
     rows = results_lib.history_rows(np.asarray(state.history))
-    names = results_lib.write_results(spec.out, result, rows, config_lib.to_dict(cfg), joints,
-                                      render=render)
+    try:
+        names = results_lib.write_results(spec.out, result, rows, config_lib.to_dict(cfg),
+                                          joints, render=render)
+    except OSError as err:
+        console.print(f"error: cannot write the results to {spec.out}: "
+                      f"{err.strerror or err}; the checkpoints stay (--resume writes them "
+                      "again)", style="bold red", highlight=False, soft_wrap=True)
+        return EXIT_FAILED
     if not verification["verified"]:
         console.print(f"warning: the best pose (F = {float(state.best_fitness):.1f}) did not "
                       "hold in the MuJoCo C verification: "
                       f"{results_lib.verification_line(verification)}", style="bold yellow",
-                      highlight=False)
+                      highlight=False, soft_wrap=True)
     Console().print(results_lib.summary_table(result, names, spec.out))
+    if signals.pending is not None:
+        return 128 + int(signals.pending)
     return 0
 
 
@@ -444,12 +544,19 @@ def main(argv=None) -> int:
     from nao_mjx import runtime
 
     runtime.default_gl_backend()
+    runtime.quiet_library_logs()
+    signals = _Signals()
     try:
         args = build_parser().parse_args(argv)
-        return run(args)
+        return run(args, signals)
     except UsageError as err:
         print(f"error: {err}", file=sys.stderr)
         return EXIT_USAGE
+    except KeyboardInterrupt:  # a SIGINT that came before the handler was installed
+        print("interrupted", file=sys.stderr)
+        return 128 + int(signal.SIGINT)
+    finally:
+        signals.restore()
 
 
 if __name__ == "__main__":

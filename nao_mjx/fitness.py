@@ -43,6 +43,8 @@ METRIC_DOC = {
     "fail_time_s": "f32[pop] time after placement of the first failure in the ladder (NaN "
                    "none)",
     "unstable": "bool[pop] the first failure is a non-finite (MJX) or reset (C) simulation",
+    "overflow": "bool[pop] MuJoCo Warp ran out of contact or constraint room in a world (its "
+                "levels then count as failed); always false for MJX-JAX and MuJoCo C",
     "invalid": "bool[pop] a gene outside its limits, HipYawPitch uncoupled or not finite "
                "(scored 0, never repaired)",
     "is_sitting": "bool[pop] both hip pitches flexed past delta",
@@ -59,7 +61,7 @@ METRIC_DOC = {
     "weight_share": "f32[pop, L] smallest share of the weight on the object at the hold's end",
     "rest_speed_m_s": "f32[pop, L] largest torso speed at the hold's end",
 }
-_BOOL = ("survived", "unstable", "invalid", "is_sitting", "placed")
+_BOOL = ("survived", "unstable", "overflow", "invalid", "is_sitting", "placed")
 _INT = ("levels_passed", "fail_code")
 
 class Fitness(NamedTuple):
@@ -158,16 +160,21 @@ def _mjx_evaluate(scene: Scene, cfg: Config, schedule, batching: str, mesh):
         # Invalid genomes still run (fixed shapes) but on a clipped copy: their score is 0.
         safe = jnp.where(jnp.isfinite(genomes), genomes, 0.0)
         worlds = jnp.repeat(safe, num_worlds, axis=0)
-        info, out = world_map(ladder.world, params, (worlds, Variation(*flat)))
+        roll_data = ladder.roll_data(pop * num_worlds)  # Warp's buffers for this batch
+        info, out = world_map(lambda p, g, v: ladder.world(p, g, v, roll_data), params,
+                              (worlds, Variation(*flat)))
         info = jax.tree.map(lambda x: x.reshape((pop, num_worlds) + x.shape[1:]), info)
         out = jax.tree.map(lambda x: x.reshape((pop, num_worlds) + x.shape[1:]), out)
         invalid = _invalid(genomes)
         sitting = jnp.all(safe[:, hip_pitch] < -params.sitting_delta_rad, axis=-1)
         measures = {k: out[k] for k in protocol.LEVEL_MEASURES}
-        return protocol.score(invalid, sitting, info["self_penetration_m"][:, 0],
-                              info["placed"], info["shift_m"], info["penetration_m"],
-                              out["code"], out["fail_step"], measures, params, schedule,
-                              required, jnp)
+        overflow = jnp.any(out["overflow"], axis=(1, 2))  # MuJoCo Warp lost contacts
+        code = jnp.where(out["overflow"], protocol.FAIL_UNSTABLE, out["code"])
+        fitness, metrics = protocol.score(
+            invalid, sitting, info["self_penetration_m"][:, 0], info["placed"],
+            info["shift_m"], info["penetration_m"], code, out["fail_step"], measures, params,
+            schedule, required, jnp)
+        return fitness, {**metrics, "overflow": overflow}
 
     def placeable_keys(params, genomes, keys):
         del keys
@@ -206,6 +213,7 @@ def _c_evaluate(scene: Scene, cfg: Config, schedule, nthread):
     def host_evaluate(params, genomes, variation):
         fitness, metrics = engine.evaluate(genomes, variation, params, schedule,
                                            required=required)
+        metrics["overflow"] = np.zeros(genomes.shape[0], bool)  # C allocates as it goes
         shapes = _metric_shapes(genomes.shape[0], levels)
         return (np.asarray(fitness, np.float32),
                 {k: np.asarray(metrics[k], shapes[k].dtype) for k in METRIC_DOC})

@@ -86,7 +86,7 @@ class CEngine:
         names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_SENSOR, i) for i in range(m.nsensor)]
         adr = {n: int(m.sensor_adr[i]) for i, n in enumerate(names)}
         self.sensor = {n: slice(adr[n], adr[n] + 3) for n in ("head", "hips", "torso_z",
-                                                              "object")}
+                                                              "object", "seat_force")}
         self.steps_simulated = 0  # mj_step calls so far (all worlds), for the benchmarks
         self.early_exit = True  # the default of ``evaluate``
 
@@ -181,23 +181,6 @@ class CEngine:
                 out.append((a, b, level, level >= 0 and b == stop))
         return out
 
-    def _object_force_z(self, m: mujoco.MjModel, d: mujoco.MjData) -> float:
-        force = np.zeros(6)
-        total = 0.0
-        obj = self.ids.object_geom
-        for i in range(d.ncon):
-            c = d.contact[i]
-            if obj not in (c.geom1, c.geom2):
-                continue
-            other = c.geom2 if c.geom1 == obj else c.geom1
-            if other not in self.robot_geoms:
-                continue
-            mujoco.mj_contactForce(m, d, i, force)
-            # World-frame force on geom2 (the normal points from geom1 to geom2).
-            world = c.frame.reshape(3, 3).T @ force[:3]
-            total += -world[2] if c.geom1 in self.robot_geoms else world[2]
-        return total
-
     def _hold_end(self, m, state, ctrl, params) -> tuple[int, float, float]:
         """(hold failure code, weight share, torso speed) of a world's state at a hold's end."""
         d, ids = self._scratch, self.ids
@@ -206,7 +189,9 @@ class CEngine:
         d.qacc_warmstart[:] = 0.0
         mujoco.mj_forward(m, d)
         robot_mass = float(np.sum(m.body_mass[ids.variation.robot_bodies]))
-        share = protocol.weight_share(self._object_force_z(m, d), robot_mass)
+        # The model's contact sensor: the net force of the robot on the object (world frame).
+        share = protocol.weight_share(-float(d.sensordata[self.sensor["seat_force"]][2]),
+                                      robot_mass)
         qvel = d.qvel
         speed = float(np.linalg.norm(qvel[ids.base_dof:ids.base_dof + 3]))
         ang = float(np.linalg.norm(qvel[ids.base_dof + 3:ids.base_dof + 6]))

@@ -89,6 +89,8 @@ class Schedule(NamedTuple):
 
 
 def _steps(seconds: float, dt: float, what: str) -> int:
+    if not math.isfinite(seconds):
+        raise ValueError(f"{what} = {seconds!r} s must be finite")
     n = int(round(seconds / dt))
     if n < MIN_WINDOW_STEPS:
         raise ValueError(f"{what} = {seconds:g} s is {n} steps of {dt:g} s; at least "

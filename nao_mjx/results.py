@@ -126,6 +126,8 @@ def write_results(out: Path, result: dict, rows: list[dict], config: dict, joint
         if render is not None:
             try:
                 render(tmp / "best_pose.png")
+            except OSError:
+                raise  # a full or read-only disk is a fault of the run's folder, not of GL
             except Exception as err:  # noqa: BLE001 - a missing GL stack must not lose a run
                 result = {**result, "best_pose_png": f"not rendered: {err}"}
         (tmp / "result.json").write_text(json.dumps(result, indent=2) + "\n")

@@ -4,6 +4,12 @@
 ``Scene``; ``place`` and ``rollout`` are pure functions of one (genome, variation world), to be
 vmapped. The protocol itself (drive signals, checks, placement geometry, variation) is
 ``nao_mjx.protocol``; this module only reads MJX's state for it.
+
+Two MJX implementations roll out (``PhysicsConfig.impl``): ``jax`` and ``warp`` (MuJoCo Warp).
+Placement always runs on ``jax`` (it reads MJX-JAX's contact list; a one-off per world); the
+rollout reads only implementation-neutral fields (site, body and joint state) and, for the
+weight on the seat, decodes MJX-JAX's constraint forces or reads the model's contact sensor
+(Warp, as MuJoCo C does).
 """
 
 from __future__ import annotations
@@ -19,6 +25,20 @@ from nao_mjx import genome as genome_lib
 from nao_mjx import nao, protocol, runtime
 from nao_mjx.protocol import ProtocolParams, Variation
 from nao_mjx.scene import Scene
+
+
+def _overflow_mask() -> int:
+    """Warp's overflow bits that mean lost contacts or constraints (not the solver's
+    iteration count)."""
+    try:
+        from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType
+    except Exception:  # noqa: BLE001 - no warp-lang: the bits are never read
+        return 0
+    return int(OverflowType.NEFC | OverflowType.NARROWPHASE | OverflowType.BROADPHASE
+               | OverflowType.NJMAX_NNZ | OverflowType.CONTACT_MATCH)
+
+
+OVERFLOW_MASK = _overflow_mask()
 
 
 class SeatGeoms:
@@ -37,12 +57,16 @@ class MJXLadder:
     """Placement + sequential ladder for one scene in MJX (static structure only)."""
 
     def __init__(self, scene: Scene, cfg, schedule: protocol.Schedule):
+        from nao_mjx.scene import resolve_impl
+
         if scene.object not in ("box", "ball"):
             raise ValueError("the fitness needs a box or ball scene")
         m = scene.mj_model
         self.scene, self.obj, self.ids = scene, scene.object, scene.ids
         self.schedule = schedule
-        self.mjx_model = scene.mjx_model
+        self.impl = resolve_impl(scene.physics.impl)
+        self.mjx_model = scene.mjx_model_of("jax")  # placement
+        self.roll_model = scene.mjx_model_of(self.impl)  # the ladder
         self.seat = SeatGeoms(m, scene.ids.seat_geoms)
         g = scene.ids.object_geom
         self.object_half_xy = m.geom_size[g, :2].astype(np.float32)  # box half sizes
@@ -51,7 +75,11 @@ class MJXLadder:
                                    genome_lib.GENE_INDEX["RHipPitch"]])
         self.data0 = mjx.make_data(m, device=runtime.local_device())
         self.qpos0 = jnp.asarray(m.qpos0, jnp.float32)
-        self.base_fields = {k: getattr(self.mjx_model, k) for k in protocol.VARIED_FIELDS}
+        self.base_fields = {k: getattr(self.roll_model, k) for k in protocol.VARIED_FIELDS}
+        if self.impl == "warp":
+            c = scene.c_model
+            sensor = mujoco.mj_name2id(c, mujoco.mjtObj.mjOBJ_SENSOR, "seat_force")
+            self.seat_force = slice(int(c.sensor_adr[sensor]), int(c.sensor_adr[sensor]) + 3)
         layout = scene.ids.variation
         self.layout = layout
         self.robot_bodies = layout.robot_bodies
@@ -129,8 +157,29 @@ class MJXLadder:
         margin = protocol.seat_margin(hips, centre, self.obj, self.object_half_xy, params, jnp)
         return code, head, torso_zz, margin
 
+    def roll_data(self, num_worlds: int):
+        """An initial ``mjx.Data`` of the rollout's implementation for a batch of
+        ``num_worlds`` worlds (MuJoCo Warp sizes its contact and constraint buffers: contacts
+        over all worlds, constraint rows per world; ``MJXLadder.contact_room``)."""
+        if self.impl == "jax":
+            return None
+        naconmax, njmax = self.contact_room(num_worlds)
+        return mjx.make_data(self.scene.c_model, impl="warp", naconmax=naconmax, njmax=njmax,
+                             device=runtime.local_device())
+
+    # MuJoCo Warp's buffers: up to this many active contacts a world (the seated robot has
+    # 3-12; a fallen one up to ~30) and constraint rows a world (4 per pyramidal contact,
+    # plus joint limits and the coupling).
+    WARP_CONTACTS_PER_WORLD = 48
+    WARP_ROWS_PER_WORLD = 240
+
+    def contact_room(self, num_worlds: int):
+        return (self.WARP_CONTACTS_PER_WORLD * num_worlds, self.WARP_ROWS_PER_WORLD)
+
     def _object_force_z(self, mx, d) -> jax.Array:
         """Vertical force [N] of all robot-object contacts on the robot."""
+        if self.impl == "warp":  # the model's contact sensor: force of the robot on the object
+            return -d.sensordata[self.seat_force][2]
         contact = d._impl.contact
         force, index = mjx_support.contact_force_dim(mx, d, 3)  # every contact is condim 3
         geom = contact.geom[index]
@@ -144,7 +193,7 @@ class MJXLadder:
         on_robot = jnp.where(robot0, -world[:, 2], world[:, 2])
         return jnp.sum(jnp.where(with_object, on_robot, 0.0))
 
-    def rollout(self, params: ProtocolParams, fields: dict, d):
+    def rollout(self, params: ProtocolParams, fields: dict, d, roll_data=None):
         """One world (its model ``fields``, its placed ``d``): settle, then every level's drive
         and hold under ``lax.scan``.
 
@@ -153,20 +202,35 @@ class MJXLadder:
         ``min_seat_margin_m``, ``weight_share`` and ``rest_speed_m_s`` (end of the hold).
         """
         sch, ids = self.schedule, self.ids
-        mx = self.mjx_model.replace(**fields)
+        mx = self.roll_model.replace(**fields)
         robot_mass = jnp.sum(fields["body_mass"][self.robot_bodies])
         act = ids.object_actuator
+        if roll_data is not None:  # another implementation: its own Data, the placed state
+            d = roll_data.replace(qpos=d.qpos, qvel=jnp.zeros_like(roll_data.qvel),
+                                  ctrl=d.ctrl)
 
-        def settle(d, _):
-            return mjx.step(mx, d), None
+        warp = self.impl == "warp"
 
-        d, _ = jax.lax.scan(settle, d, None, length=sch.n_settle)
+        def overflowed(d, acc):
+            # Warp drops contacts or constraint rows that do not fit its buffers and says so
+            # in a per-world bitmask: never score such a world.
+            if not warp:
+                return acc
+            return acc | ((d._impl.overflow & OVERFLOW_MASK) != 0)
 
-        def level(d, xs):
+        def settle(carry, _):
+            d, flag = carry
+            d = mjx.step(mx, d)
+            return (d, overflowed(d, flag)), None
+
+        (d, flag), _ = jax.lax.scan(settle, (d, jnp.bool_(False)), None, length=sch.n_settle)
+
+        def level(carry, xs):
+            d, flag = carry
             amplitude, start = xs
 
             def step(carry, k):
-                d, code, fail_step, head_min, zz_min, margin_min = carry
+                d, flag, code, fail_step, head_min, zz_min, margin_min = carry
                 tau = k.astype(jnp.float32) * sch.dt
                 ctrl_obj = protocol.drive(self.obj, tau, amplitude, params, self.kv_over_kp,
                                           jnp)
@@ -175,12 +239,12 @@ class MJXLadder:
                 new = (code == protocol.OK) & (c != protocol.OK)
                 code = jnp.where(new, c, code)
                 fail_step = jnp.where(new, start + k, fail_step)
-                return (d, code, fail_step, jnp.minimum(head_min, head),
+                return (d, overflowed(d, flag), code, fail_step, jnp.minimum(head_min, head),
                         jnp.minimum(zz_min, zz), jnp.minimum(margin_min, margin)), None
 
             inf = jnp.float32(jnp.inf)
-            init = (d, jnp.int32(protocol.OK), jnp.int32(-1), inf, inf, inf)
-            (d, code, fail_step, head_min, zz_min, margin_min), _ = jax.lax.scan(
+            init = (d, flag, jnp.int32(protocol.OK), jnp.int32(-1), inf, inf, inf)
+            (d, flag, code, fail_step, head_min, zz_min, margin_min), _ = jax.lax.scan(
                 step, init, jnp.arange(sch.n_window))
             # End of the hold: the final state's contact forces and speeds.
             df = mjx.forward(mx, d)
@@ -196,15 +260,17 @@ class MJXLadder:
             fail_step = jnp.where(new, end_step, fail_step)
             out = {"code": code, "fail_step": fail_step, "min_head_height_m": head_min,
                    "min_torso_zz": zz_min, "min_seat_margin_m": margin_min,
-                   "weight_share": share, "rest_speed_m_s": speed}
-            return d, out
+                   "weight_share": share, "rest_speed_m_s": speed, "overflow": flag}
+            return (d, flag), out
 
         starts = jnp.asarray([sch.level_start(lv) for lv in range(sch.num_levels)], jnp.int32)
-        _, out = jax.lax.scan(level, d, (params.amplitudes, starts))
+        _, out = jax.lax.scan(level, (d, flag), (params.amplitudes, starts))
         return out
 
-    def world(self, params: ProtocolParams, genome: jax.Array, variation: Variation):
-        """Place and roll out one (genome, variation world): (placement info, rollout out)."""
+    def world(self, params: ProtocolParams, genome: jax.Array, variation: Variation,
+              roll_data=None):
+        """Place and roll out one (genome, variation world): (placement info, rollout out).
+        ``roll_data``: the rollout implementation's initial Data (``roll_data``) for Warp."""
         fields = protocol.varied_fields(self.base_fields, self.layout, variation, jnp)
         d, info = self.place(params, genome, variation.hips_offset_m)
-        return info, self.rollout(params, fields, d)
+        return info, self.rollout(params, fields, d, roll_data)

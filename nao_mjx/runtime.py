@@ -63,3 +63,11 @@ def local_device():
     if isinstance(device, str):
         return jax.local_devices(backend=device)[0]
     return device if device is not None else jax.local_devices()[0]
+
+
+def quiet_library_logs() -> None:
+    """Silence absl's ERROR lines (orbax logs each unreadable file before raising, and the CLI
+    reports the error in one line of its own)."""
+    import logging
+
+    logging.getLogger("absl").setLevel(logging.CRITICAL)

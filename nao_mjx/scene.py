@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import re
 
 import mujoco
 import numpy as np
@@ -18,11 +19,16 @@ import numpy as np
 from nao_mjx import nao, protocol, runtime
 from nao_mjx.config import PhysicsConfig, SceneConfig
 
-# Sensors of the MuJoCo C engine's model (``Scene.c_model``), in sensordata order: what the
-# survival test reads at every step (MJX reads the same quantities from its Data).
+# Sensors of the physics model (``Scene.c_model``: MuJoCo C and MJX-Warp), in sensordata
+# order: what the survival test reads at every step (MJX-JAX reads the same quantities from its
+# Data), and the net force between the robot (its root's subtree) and the object, whose
+# negated z is the weight the object carries (MJX-JAX, which has no subtree or net-force
+# contact sensor, decodes its constraint forces instead: rollout.MJXLadder).
 C_SENSORS = (("head", "framepos", "site", "head"), ("hips", "framepos", "site", "hips"),
              ("torso_z", "framezaxis", "xbody", nao.ROOT_BODY),
              ("object", "framepos", "xbody", None))
+SEAT_FORCE_SENSOR = "seat_force"  # f64[3]: force of the robot on the object, world frame
+MJX_IMPLS = ("jax", "warp")
 
 OBJECTS = ("box", "ball")
 # Accepted object heights [cm]. The height-discovery crouch (feet flat, CoM over them) reaches
@@ -36,6 +42,19 @@ class SceneError(ValueError):
     """Bad scene request (unknown object, height out of range)."""
 
 
+def resolve_impl(impl: str) -> str:
+    """``auto`` -> ``warp`` where warp-lang imports and JAX runs on a CUDA GPU, else ``jax``."""
+    if impl != "auto":
+        return impl
+    import importlib.util
+
+    import jax
+
+    if jax.default_backend() == "gpu" and importlib.util.find_spec("warp") is not None:
+        return "warp"
+    return "jax"
+
+
 def check_object(name) -> str:
     """Validate an object name; returns it."""
     if name not in OBJECTS:
@@ -43,8 +62,14 @@ def check_object(name) -> str:
     return name
 
 
+_NUMBER = re.compile(r"[+-]?([0-9]+(\.[0-9]*)?|\.[0-9]+)([eE][+-]?[0-9]+)?")
+
+
 def check_height_cm(height_cm) -> float:
-    """Validate an object height in cm; returns it as float."""
+    """Validate an object height in cm; returns it as float. Text must be a plain decimal
+    number (no underscores, no non-ASCII digits: Python's float() would take those)."""
+    if isinstance(height_cm, str) and not _NUMBER.fullmatch(height_cm.strip()):
+        raise SceneError(f"height must be a number of centimetres, got {height_cm!r}")
     try:
         value = float(height_cm)
     except (TypeError, ValueError):
@@ -95,12 +120,21 @@ class Scene:
     def height_m(self) -> float:
         return self.height_cm / 100.0
 
-    @functools.cached_property
+    @property
     def mjx_model(self):
-        """The MJX model (device side), built once per scene."""
-        from mujoco import mjx  # device side stays an import away from model building
-        return mjx.put_model(self.mj_model, impl=self.physics.impl,
-                             device=runtime.local_device())
+        """The MJX model of ``physics.impl`` (device side), built once per scene."""
+        return self.mjx_model_of(resolve_impl(self.physics.impl))
+
+    def mjx_model_of(self, impl: str):
+        """The MJX model for implementation ``jax`` (from ``mj_model``) or ``warp`` (from
+        ``c_model``, whose contact sensor Warp computes), built once per scene and impl."""
+        cache = self.__dict__.setdefault("_mjx_models", {})
+        if impl not in cache:
+            from mujoco import mjx  # device side stays an import away from model building
+
+            source = self.mj_model if impl == "jax" else self.c_model
+            cache[impl] = mjx.put_model(source, impl=impl, device=runtime.local_device())
+        return cache[impl]
 
     @functools.cached_property
     def c_model(self) -> mujoco.MjModel:
@@ -174,7 +208,9 @@ def _scene_xml(obj: str | None, height_m: float, physics: PhysicsConfig,
         body = "box" if obj == "box" else "ball"
         sensor_xml = "<sensor>" + "".join(
             f'<{kind} name="{n}" objtype="{t}" objname="{o or body}"/>'
-            for n, kind, t, o in C_SENSORS) + "</sensor>"
+            for n, kind, t, o in C_SENSORS) + (
+            f'<contact name="{SEAT_FORCE_SENSOR}" subtree1="{nao.ROOT_BODY}" body2="{body}" '
+            'data="force" reduce="netforce"/>') + "</sensor>"
     xml = f"""<mujoco model="{name}">
 <compiler angle="radian" autolimits="true"/>
 <option timestep="{physics.timestep_s:.9g}" integrator="{physics.integrator}"

@@ -89,15 +89,46 @@ def distributed_settings(coordinator: str | None = None, num_processes: int | No
     return str(values[0]), num, pid
 
 
-def initialize_distributed(settings: tuple | None) -> bool:
+# How long a process waits for the coordinator and its peers at start-up [s].
+STARTUP_TIMEOUT_S = 120
+
+
+class DistributedError(RuntimeError):
+    """The processes of a run could not join (a fault of the environment: exit 1)."""
+
+
+def initialize_distributed(settings: tuple | None, timeout_s: int = STARTUP_TIMEOUT_S) -> bool:
     """Join the multi-process run (``jax.distributed.initialize``) before any other JAX call;
     every process then sees all processes' devices in ``jax.devices()``. On the CPU the
-    cross-process collectives are gloo's (jax's default)."""
+    cross-process collectives are gloo's (jax's default). Raises ``DistributedError`` naming
+    the coordinator when the processes do not join within ``timeout_s``."""
     if settings is None or settings[1] == 1:
         return False
+    import os
+    import sys
+    import threading
+
     coordinator, num, pid = settings
-    jax.distributed.initialize(coordinator_address=coordinator, num_processes=num,
-                               process_id=pid)
+    message = (f"error: process {pid} of {num} could not join the run at coordinator "
+               f"{coordinator} within {timeout_s} s (is every process started, the "
+               "coordinator's address right and its port open?)")
+
+    def give_up():
+        # JAX's own timeout ends the process with a C++ abort and a stack trace: end first,
+        # with one line (initialize blocks in C++ with the GIL released, so this runs).
+        print(message, file=sys.stderr, flush=True)
+        os._exit(1)
+
+    watchdog = threading.Timer(timeout_s, give_up)
+    watchdog.daemon = True
+    watchdog.start()
+    try:
+        jax.distributed.initialize(coordinator_address=coordinator, num_processes=num,
+                                   process_id=pid, initialization_timeout=timeout_s + 60)
+    except Exception as err:  # noqa: BLE001 - jax raises XlaRuntimeError kinds here
+        raise DistributedError(message[len("error: "):] + f" ({type(err).__name__})") from None
+    finally:
+        watchdog.cancel()
     # Per-process work (discovery, host arrays) stays on this process's own device; the
     # default would be global device 0, which only process 0 can address.
     jax.config.update("jax_default_device", jax.local_devices()[0])

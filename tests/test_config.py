@@ -60,3 +60,52 @@ def test_presets_load_and_differ_in_sizes():
     assert config_lib.default_preset("gpu") == "gpu"
     with pytest.raises(config_lib.ConfigError, match="unknown preset"):
         config_lib.load_preset("huge")
+
+
+def test_wheel_ships_the_presets(tmp_path):
+    """A non-editable install (the built wheel in a fresh virtual environment, outside the
+    source tree) loads every preset."""
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parents[1]
+    subprocess.run([sys.executable, "-m", "pip", "wheel", str(root), "--no-deps", "-q", "-w",
+                    str(tmp_path)], check=True, capture_output=True, timeout=600)
+    (wheel,) = tmp_path.glob("nao_mjx-*.whl")
+    subprocess.run([sys.executable, "-m", "venv", str(tmp_path / "venv")], check=True,
+                   timeout=300)
+    py = tmp_path / "venv" / "bin" / "python"
+    subprocess.run([str(py), "-m", "pip", "install", "-q", "--no-deps", str(wheel)],
+                   check=True, capture_output=True, timeout=300)
+    code = ("import nao_mjx, pathlib; from nao_mjx import config; "
+            "assert 'site-packages' in nao_mjx.__file__; "
+            "print([config.load_preset(p).ga.population_size for p in config.PRESETS])")
+    out = subprocess.run([str(py), "-c", code], check=True, capture_output=True, text=True,
+                         cwd=tmp_path, timeout=120)
+    assert out.stdout.strip() == "[12, 12, 1024]"
+
+
+@pytest.mark.parametrize("text,message", [
+    ("[fitness]\nsettle_s = inf\n", "must be a finite number"),
+    ("[discovery]\nduration_s = nan\n", "must be a finite number"),
+    ("[ga]\npopulation_size = 1180591620717411303424\n", "out of range"),
+])
+def test_non_finite_and_huge_values_are_errors(tmp_path, text, message):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(config_lib.ConfigError, match=message):
+        config_lib.load_toml(path)
+
+
+def test_config_files_must_be_small_utf8_regular_files(tmp_path):
+    latin = tmp_path / "latin.toml"
+    latin.write_bytes("[ga]\n# caf\xe9\n".encode("latin-1"))
+    for path, message in ((tmp_path, "not a regular file"), (Path("/dev/zero"),
+                                                             "not a regular file"),
+                          (latin, "not UTF-8")):
+        with pytest.raises(config_lib.ConfigError, match=message):
+            config_lib.load_toml(path)
+    big = tmp_path / "big.toml"
+    big.write_text("# " + "x" * (config_lib.CONFIG_MAX_BYTES + 10) + "\n")
+    with pytest.raises(config_lib.ConfigError, match="larger than"):
+        config_lib.load_toml(big)

@@ -114,19 +114,21 @@ def test_checkpoint_of_another_run_or_damaged_is_refused(full_run, tmp_path):
     other = evolve("--object", "box", "--height", "15", "--config", TINY, "--out", out_a,
                    "--resume", "--seed", "7")
     assert other.returncode == 2 and "another run" in other.stderr and "seed" in other.stderr
-    assert "Traceback" not in other.stderr
+    # one line, and before the minutes of discovery and compiles
+    assert other.stderr.strip().count("\n") == 0 and "discovering" not in other.stderr
     # A damaged copy: every file of the checkpoints truncated.
     import shutil
 
     broken = tmp_path / "broken"
-    shutil.copytree(out_a / "checkpoints", broken / "checkpoints")
+    shutil.copytree(out_a, broken)
+    (broken / "result.json").unlink()
     for path in (broken / "checkpoints").rglob("*"):
         if path.is_file():
             path.write_bytes(b"")
     damaged = evolve("--object", "box", "--height", "15", "--config", TINY, "--out", broken,
                      "--resume")
     assert damaged.returncode == 2 and "damaged" in damaged.stderr, damaged.stderr[-2000:]
-    assert "Traceback" not in damaged.stderr
+    assert damaged.stderr.strip().count("\n") == 0 and "discovering" not in damaged.stderr
     assert not (broken / "result.json").exists()
 
 
@@ -142,6 +144,11 @@ def test_checkpoint_of_another_run_or_damaged_is_refused(full_run, tmp_path):
     (["--object", "box", "--height", "15", "--engine", "warp"], "--engine must be one of"),
     (["--object", "box", "--height", "15", "--seed", "4294967296"], "must be <= 4294967295"),
     (["--object", "box", "--height", "15", "--seed", "1_5"], "must be an integer"),
+    (["--object", "box", "--height", "1_5"], "height must be a number"),
+    (["--object", "box", "--height", "\uff11\uff15"], "height must be a number"),
+    (["--object", "box", "--height", "15", "--population", "1000000000"], "GiB"),
+    (["--object", "box", "--height", "99", "--coordinator", "127.0.0.1:9",
+      "--num-processes", "2", "--process-id", "0"], "outside the accepted range"),
 ])
 def test_bad_input_exit_2_one_line_nothing_written(tmp_path, args, message):
     out = tmp_path / "out"
@@ -157,13 +164,30 @@ def test_bad_config_files_exit_2(tmp_path):
     malformed.write_text("[ga\npopulation_size = 3\n")
     unknown = tmp_path / "unknown.toml"
     unknown.write_text("[ga]\npopulation = 3\n")
+    infinite = tmp_path / "inf.toml"
+    infinite.write_text("[fitness]\nsettle_s = inf\n")
+    huge = tmp_path / "huge.toml"
+    huge.write_text("[ga]\npopulation_size = 1180591620717411303424\n")
+    one_step = tmp_path / "dt.toml"
+    one_step.write_text("[physics]\ntimestep_s = 1.0\n")
+    warp = tmp_path / "warp.toml"
+    warp.write_text('[physics]\nimpl = "warp"\n')
+    latin = tmp_path / "latin.toml"
+    latin.write_bytes("[ga]\n# caf\xe9\n".encode("latin-1"))
     cases = ((malformed, "malformed TOML"), (unknown, "unknown config key ga.population"),
-             (tmp_path / "missing.toml", "config file not found"))
+             (tmp_path / "missing.toml", "config file not found"),
+             (infinite, "must be a finite number"), (huge, "out of range"),
+             (one_step, "at least 10 are needed"), (tmp_path, "not a regular file"),
+             (latin, "not UTF-8"), ("/dev/zero", "not a regular file"))
     for path, message in cases:
         proc = evolve("--object", "ball", "--height", "15", "--config", path,
                       "--out", tmp_path / "o")
         assert proc.returncode == 2 and message in proc.stderr, proc.stderr
         assert proc.stderr.strip().count("\n") == 0
+    assert not (tmp_path / "o").exists()
+    proc = evolve("--object", "ball", "--height", "15", "--config", warp, "--engine", "mjx",
+                  "--out", tmp_path / "o")  # no warp-lang here, or no GPU
+    assert proc.returncode == 2 and "physics.impl" in proc.stderr, proc.stderr
     assert not (tmp_path / "o").exists()
 
 
@@ -256,3 +280,121 @@ def test_two_processes_on_loopback_equal_one_process(full_run, tmp_path):
                  "--resume")
     assert one.returncode == 0, one.stderr[-3000:]
     assert _history(out) == _history(out_a)
+
+
+def _marker_and_files(path):
+    return sorted(p.name for p in path.iterdir())
+
+
+def test_never_destroys_a_users_files(tmp_path):
+    """--out without the nao_mjx marker is refused, with or without --overwrite, untouched."""
+    mine = tmp_path / "mine"
+    (mine / "checkpoints").mkdir(parents=True)
+    (mine / "checkpoints" / "model_epoch90.pt").write_text("weights")
+    (mine / "config.toml").write_text("my own")
+    for extra in ((), ("--overwrite",)):
+        proc = evolve("--object", "box", "--height", "15", "--config", TINY, "--out", mine,
+                      *extra)
+        assert proc.returncode == 2 and "holds no nao_mjx run" in proc.stderr, proc.stderr
+        assert proc.stderr.strip().count("\n") == 0
+    assert (mine / "checkpoints" / "model_epoch90.pt").read_text() == "weights"
+    assert (mine / "config.toml").read_text() == "my own"
+    assert _marker_and_files(mine) == ["checkpoints", "config.toml"]
+
+
+@pytest.mark.slow
+def test_a_second_run_on_the_same_out_is_refused(tmp_path):
+    out = tmp_path / "run"
+    env = {**os.environ, "NAO_MJX_JAX_CACHE": str(CACHE_DIR), "MUJOCO_GL": "egl"}
+    first = subprocess.Popen([sys.executable, "-m", "nao_mjx.evolve", "--object", "box",
+                              "--height", "15", "--config", str(TINY), "--out", str(out)],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             env=env)
+    try:
+        import time
+
+        for _ in range(600):
+            if (out / ".nao_mjx_run").exists():
+                break
+            time.sleep(0.1)
+        second = evolve("--object", "box", "--height", "15", "--config", TINY, "--out", out,
+                        "--overwrite")
+        assert second.returncode == 2 and "another nao_mjx run is using" in second.stderr, \
+            second.stderr
+    finally:
+        _, err = first.communicate(timeout=900)
+    assert first.returncode == 0, err[-2000:]
+    assert (out / "result.json").exists()
+
+
+@pytest.mark.slow
+def test_overwrite_clears_the_old_results_before_the_new_checkpoints(full_run, tmp_path):
+    import shutil
+
+    out_a, _ = full_run
+    out = tmp_path / "again"
+    shutil.copytree(out_a, out)
+    (out / ".nao_mjx.lock").unlink(missing_ok=True)
+    (out / "notes.txt").write_text("mine")  # not ours: kept
+    proc = evolve("--object", "box", "--height", "15", "--config", TINY, "--out", out,
+                  "--overwrite", "--seed", "5", "--interrupt-after", "1")
+    assert proc.returncode == 130, proc.stderr[-2000:]
+    names = set(_marker_and_files(out))
+    assert not names & OUTPUTS  # no result of the old run beside the new checkpoints
+    assert {"checkpoints", "notes.txt", ".nao_mjx_run"} <= names
+    resumed = evolve("--object", "box", "--height", "15", "--config", TINY, "--out", out,
+                     "--resume", "--seed", "5")
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+
+
+def test_a_missing_coordinator_ends_with_one_line(tmp_path):
+    port = _free_port()
+    proc = evolve("--object", "box", "--height", "15", "--config", TINY, "--out",
+                  tmp_path / "o", "--coordinator", f"127.0.0.1:{port}", "--num-processes", "2",
+                  "--process-id", "1", "--startup-timeout", "3")
+    assert proc.returncode == 1, proc.stderr[-2000:]
+    lines = [x for x in proc.stderr.strip().splitlines() if not x.startswith("[Gloo]")]
+    assert len(lines) == 1 and f"coordinator 127.0.0.1:{port}" in lines[0]
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.slow
+def test_ctrl_c_before_the_first_checkpoint_one_line_and_no_leftovers(tmp_path):
+    import signal
+
+    out = tmp_path / "run"
+    env = {**os.environ, "NAO_MJX_JAX_CACHE": str(CACHE_DIR), "MUJOCO_GL": "egl"}
+    proc = subprocess.Popen([sys.executable, "-m", "nao_mjx.evolve", "--object", "box",
+                             "--height", "15", "--config", str(TINY), "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    for line in proc.stderr:  # interrupt during the height discovery
+        if line.startswith("discovering"):
+            proc.send_signal(signal.SIGINT)
+            break
+    rest = proc.stderr.read()
+    assert proc.wait(timeout=600) == 130
+    assert "Traceback" not in rest and rest.strip().splitlines()[-1].startswith("interrupted")
+    assert not out.exists()
+
+
+@pytest.mark.slow
+def test_a_full_disk_ends_with_one_line_and_stays_resumable(tmp_path):
+    import resource
+    import signal
+
+    def small_files():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # writes fail with EFBIG instead
+        resource.setrlimit(resource.RLIMIT_FSIZE, (300, 300))
+
+    out = tmp_path / "run"
+    env = {**os.environ, "NAO_MJX_JAX_CACHE": str(CACHE_DIR), "MUJOCO_GL": "egl"}
+    proc = subprocess.run([sys.executable, "-m", "nao_mjx.evolve", "--object", "box",
+                           "--height", "15", "--config", str(TINY), "--out", str(out)],
+                          capture_output=True, text=True, env=env, preexec_fn=small_files,
+                          timeout=900)
+    assert proc.returncode == 1, proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr
+    assert proc.stderr.strip().splitlines()[-1].startswith("error: cannot write checkpoint 1")
+    assert not list((out / "checkpoints").glob("*tmp*"))  # no unfinished save left
+    again = evolve("--object", "box", "--height", "15", "--config", TINY, "--out", out)
+    assert again.returncode == 0, again.stderr[-2000:]  # nothing finished: start afresh
