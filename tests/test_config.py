@@ -28,6 +28,9 @@ def test_override_and_int_to_float(tmp_path):
     ("[physics]\ntimestep_s = -1.0\n", "must be > 0"),
     ("[physics]\nsolver = 'PGS'\n", "must be one of"),
     ("[physics\n", "malformed TOML"),
+    ("[fitness]\nsettle_s = inf\n", "must be a finite number"),
+    ("[discovery]\nduration_s = nan\n", "must be a finite number"),
+    ("[ga]\npopulation_size = 1180591620717411303424\n", "out of range"),
 ])
 def test_bad_config_raises(tmp_path, text, message):
     path = tmp_path / "bad.toml"
@@ -83,18 +86,6 @@ def test_wheel_ships_the_presets(tmp_path):
     out = subprocess.run([str(py), "-c", code], check=True, capture_output=True, text=True,
                          cwd=tmp_path, timeout=120)
     assert out.stdout.strip() == "[12, 12, 1024]"
-
-
-@pytest.mark.parametrize("text,message", [
-    ("[fitness]\nsettle_s = inf\n", "must be a finite number"),
-    ("[discovery]\nduration_s = nan\n", "must be a finite number"),
-    ("[ga]\npopulation_size = 1180591620717411303424\n", "out of range"),
-])
-def test_non_finite_and_huge_values_are_errors(tmp_path, text, message):
-    path = tmp_path / "bad.toml"
-    path.write_text(text)
-    with pytest.raises(config_lib.ConfigError, match=message):
-        config_lib.load_toml(path)
 
 
 def test_config_files_must_be_small_utf8_regular_files(tmp_path):
