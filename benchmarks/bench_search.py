@@ -150,11 +150,26 @@ def main(argv=None):
     ap.add_argument("--engine", default="c", choices=("c", "mjx"))
     ap.add_argument("--plot", default=None, help="PNG of best F against evaluations")
     ap.add_argument("--log", default=None, help="append every run (JSON lines) here")
+    ap.add_argument("--from-logs", nargs="+", default=None,
+                    help="summarise and plot the runs of these JSON-lines logs (no new runs; "
+                         "the last run of a (strategy, seed) counts)")
     args = ap.parse_args(argv)
     seeds = range(args.first_seed, args.first_seed + args.seeds)
-    runs, rows = run_benchmark(args.object, args.height, tuple(args.strategies), seeds,
-                               args.budget, args.engine, args.population, args.children,
-                               log=args.log)
+    if args.from_logs:
+        runs = {}
+        for path in args.from_logs:
+            with open(path) as f:
+                for line in f:
+                    r = json.loads(line)
+                    if r["strategy"] in args.strategies and r["seed"] in seeds:
+                        runs[(r["strategy"], r["seed"])] = r
+        runs = [runs[k] for k in sorted(runs, key=lambda k: (args.strategies.index(k[0]),
+                                                           k[1]))]
+        rows = summarise(runs, args.budget)
+    else:
+        runs, rows = run_benchmark(args.object, args.height, tuple(args.strategies), seeds,
+                                   args.budget, args.engine, args.population, args.children,
+                                   log=args.log)
     info = device_info()
     for r in rows:
         r.update(object=args.object, height_cm=args.height, budget=args.budget,

@@ -47,7 +47,7 @@ class PhysicsConfig:
     integrator: str = "implicitfast"  # position servos with kv: damping handled implicitly
     solver: str = "Newton"
     iterations: int = 4
-    ls_iterations: int = 4  # was 8: 1.21x on the GPU, same F (NOTES.md, "Speed levers")
+    ls_iterations: int = 4  # 4, not 8: 1.21x in MJX, the same F (NOTES.md, "Speed levers")
     cone: str = "pyramidal"
     # MJX back end: jax; warp (MuJoCo Warp: needs warp-lang and an NVIDIA GPU); auto (warp
     # where it runs, else jax). Placement and discovery always run on jax.

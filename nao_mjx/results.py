@@ -125,7 +125,11 @@ def write_results(out: Path, result: dict, rows: list[dict], config: dict, joint
                      f"preset {result['preset']}, seed {result['seed']}")
         if render is not None:
             try:
-                render(tmp / "best_pose.png")
+                import warnings
+
+                with warnings.catch_warnings():  # GLFW's "no DISPLAY" where no EGL loads
+                    warnings.simplefilter("ignore")
+                    render(tmp / "best_pose.png")
             except OSError:
                 raise  # a full or read-only disk is a fault of the run's folder, not of GL
             except Exception as err:  # noqa: BLE001 - a missing GL stack must not lose a run

@@ -42,6 +42,17 @@ class SceneError(ValueError):
     """Bad scene request (unknown object, height out of range)."""
 
 
+def _quiet_solver_iterations(mx):
+    """MuJoCo Warp prints a line per world and step where Newton stops at its iteration cap
+    (4, as in MuJoCo C and MJX-JAX, by choice: NOTES.md, "Speed levers"); keep its other
+    overflow warnings (lost contacts or constraint rows), which the fitness also flags."""
+    from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType
+
+    impl = mx.opt._impl
+    quiet = int(impl.warn_overflow) & ~int(OverflowType.ITERATIONS)
+    return mx.replace(opt=mx.opt.replace(_impl=impl.replace(warn_overflow=quiet)))
+
+
 def resolve_impl(impl: str) -> str:
     """``auto`` -> ``warp`` where warp-lang imports and JAX runs on a CUDA GPU, else ``jax``."""
     if impl != "auto":
@@ -133,7 +144,10 @@ class Scene:
             from mujoco import mjx  # device side stays an import away from model building
 
             source = self.mj_model if impl == "jax" else self.c_model
-            cache[impl] = mjx.put_model(source, impl=impl, device=runtime.local_device())
+            mx = mjx.put_model(source, impl=impl, device=runtime.local_device())
+            if impl == "warp":
+                mx = _quiet_solver_iterations(mx)
+            cache[impl] = mx
         return cache[impl]
 
     @functools.cached_property
@@ -327,19 +341,21 @@ def _variation_layout(m: mujoco.MjModel, obj: str | None) -> protocol.VariationL
 
 
 def build_scene(obj: str | None, height_cm: float = 15.0, *,
-                physics: PhysicsConfig = PhysicsConfig(),
-                config: SceneConfig = SceneConfig()) -> Scene:
+                physics: PhysicsConfig | None = None,
+                config: SceneConfig | None = None) -> Scene:
     """Compile floor + NAO + object.
 
     Args:
       obj: ``"box"``, ``"ball"``, or None for the floor alone.
       height_cm: the object's top above the floor [cm], inside ``HEIGHT_RANGE_CM``.
-      physics, config: solver and scene settings.
+      physics, config: solver and scene settings (the defaults when None).
     Returns:
       A ``Scene`` with the compiled ``mj_model`` and resolved ids.
     Raises:
       SceneError: unknown object or height out of range.
     """
+    physics = PhysicsConfig() if physics is None else physics
+    config = SceneConfig() if config is None else config
     if obj is not None:
         check_object(obj)
         height_cm = check_height_cm(height_cm)

@@ -13,6 +13,10 @@ poses, the sampling strategies' (whose population is their last batch) ``num_chi
 - ``cmaes``: CMA-ES from evosax on ``progress``, in the box of valid sitting poses (each gene
   scaled to its joint range, both hip pitches up to -delta, HipYawPitch one gene), started at
   the mean of the initial set; samples outside the box are clipped and pay a small penalty.
+  Like ``random``, it spends evaluations only on placeable poses: it draws
+  ``init_oversample`` batches from its distribution and keeps the first placeable ones
+  (placement-only checks, counted apart; resampling is CMA-ES's usual way with infeasible
+  points).
 """
 
 from __future__ import annotations
@@ -122,9 +126,22 @@ def _cmaes(fitness_fn, cfg: GAConfig, delta: float, valid_fn) -> Search:
         return first_state(population, fitness, metrics, rank(fitness, metrics), key_next,
                            checks, cfg, pack(es_state))
 
+    rounds = cfg.init_oversample if valid_fn is not None else 1
+
     def generation(state: GAState) -> GAState:
-        key, key_ask, key_tell, key_eval = jax.random.split(state.key, 4)
-        u, es_state = es.ask(key_ask, unpack(state.extra), params)
+        key, key_ask, key_tell, key_eval, key_valid = jax.random.split(state.key, 5)
+        es_state = unpack(state.extra)
+        draws = []
+        for key_round in jax.random.split(key_ask, rounds):
+            u_round, asked = es.ask(key_round, es_state, params)
+            draws.append(u_round)
+        es_state = asked  # ask only refreshes the decomposition: the same for every round
+        u = jnp.concatenate(draws)
+        checks = 0
+        if rounds > 1:
+            ok = valid_fn(to_genome(u, lower, upper), key_valid)
+            u = u[jnp.argsort(~ok, stable=True)[:m]]  # placeable first, in draw order
+            checks = rounds * m
         genomes = to_genome(u, lower, upper)
         fitness, metrics = fitness_fn(genomes, key_eval)
         score = rank(fitness, metrics)
@@ -133,7 +150,8 @@ def _cmaes(fitness_fn, cfg: GAConfig, delta: float, valid_fn) -> Search:
         improved = with_best(state, genomes, fitness, metrics, score)
         return finish(improved._replace(
             population=genomes, fitness=fitness, score=score, generation=state.generation + 1,
-            evaluations=state.evaluations + m, key=key, extra=pack(es_state)), cfg)
+            evaluations=state.evaluations + m, placement_checks=state.placement_checks + checks,
+            key=key, extra=pack(es_state)), cfg)
 
     step = make_step(generation, cfg)
     return Search(jax.jit(init), jax.jit(step), jax.jit(scan_run(step), static_argnums=1))

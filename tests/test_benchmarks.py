@@ -109,3 +109,26 @@ def test_profile_step_phases():
     rows = profile_step.run_benchmark("box", 15.0, pops=(2,), repeats=1)
     phases = [r["phase"].strip() for r in rows]
     assert "step" in phases and "solve" in phases and phases[-1] == "sum of parts"
+
+
+def test_bench_search_runs_and_summarises(tmp_path):
+    import bench_search
+
+    runs, rows = bench_search.run_benchmark("box", 15.0, strategies=("random", "cmaes"),
+                                            seeds=(0, 1), budget=8, population=4, children=4,
+                                            config=SHORT, log=str(tmp_path / "runs.jsonl"))
+    assert [r["strategy"] for r in runs] == ["random", "random", "cmaes", "cmaes"]
+    assert all(r["evaluations"] >= 8 or r["reached"] for r in runs)
+    assert {r["strategy"] for r in rows} == {"random", "cmaes"}
+    cma = next(r for r in rows if r["strategy"] == "cmaes")
+    assert cma["seeds"] == 2 and cma["p_vs_random"] is not None
+    bench_search.plot(runs, 8, str(tmp_path / "p.png"), "smoke")
+    assert (tmp_path / "p.png").read_bytes()[:4] == b"\x89PNG"
+    assert len((tmp_path / "runs.jsonl").read_text().splitlines()) == 4
+
+
+def test_engines_agree_c_only():
+    import engines_agree
+
+    rows = engines_agree.run_benchmark("box", 15.0, poses=2, impls=(), worlds=1)
+    assert rows[0]["engine"] == "mujoco-c" and rows[0]["poses"] == 5

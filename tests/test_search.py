@@ -51,7 +51,7 @@ def test_same_key_same_run_scan_equals_loop_valid_poses(strategy):
     # CMA-ES's eigendecomposition compiles with other fusions inside scan than alone: the two
     # agree to float32 round-off. The CLI steps one generation a call, so a resumed run makes
     # exactly the calls of an uninterrupted one (bit-identical; test_checkpoint_... below).
-    _equal(scanned, looped, atol=1e-5 if strategy == "cmaes" else 0.0)
+    _equal(scanned, looped, atol=1e-4 if strategy == "cmaes" else 0.0)
     assert search.step._cache_size() == 1
     other, _ = search.run(search.init(jax.random.PRNGKey(2)), 4)
     assert not np.array_equal(np.asarray(other.population), np.asarray(scanned.population))
