@@ -1,7 +1,8 @@
 """Throughput of the fitness, engine by engine, on the same poses and the same protocol.
 
-For each engine (``--engines c mjx mjx-warp``: MuJoCo C, MJX-JAX, MJX on MuJoCo Warp), population kind (``--sets random late``: the GA's random
-initial set, or a converged late generation: mutants of one seated pose) and population size P,
+For each engine (``--engines c mjx mjx-warp``: MuJoCo C, MJX-JAX, MJX on MuJoCo Warp),
+population kind (``--sets random late``: the GA's random initial set, or a converged late
+generation: mutants of one seated pose) and population size P,
 the fitness scores P poses in K variation worlds each (P x K worlds of ``steps_per_world``
 steps when nothing stops early). Reported: compile time apart from steady state, poses/s,
 protocol steps/s (P x K x steps_per_world per second: what a full rollout would have

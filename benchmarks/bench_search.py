@@ -24,7 +24,7 @@ import numpy as np
 from _cli import device_info, print_markdown, scene_parser, write_csv
 
 from nao_mjx import scene as scene_lib
-from nao_mjx.config import Config, GAConfig
+from nao_mjx.config import Config
 from nao_mjx.fitness import make_fitness_fn
 from nao_mjx.search import make_search
 

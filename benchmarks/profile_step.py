@@ -1,8 +1,9 @@
 """Where one batched ``mjx.step`` of the seated NAO spends its time, phase by phase.
 
 The batch is the fitness's own: P random sitting poses placed on the object, each repeated for
-its K variation worlds (P x K worlds), after one ``mjx.forward`` so every phase has its inputs. Each phase
-(MJX's own functions, as ``mjx.step`` calls them for the implicitfast integrator) is jitted and
+its K variation worlds (P x K worlds), after one ``mjx.forward`` so every phase has its inputs.
+Each phase (MJX's own functions, as ``mjx.step`` calls them for the implicitfast integrator) is
+jitted and
 vmapped alone over the batch and timed (median of ``--repeats`` calls, compile apart); the
 phases' sum is shown against the full step. A phase profile, not a trace: it names the cost
 without a trace viewer.
@@ -52,21 +53,22 @@ def run_benchmark(obj="box", height_cm=15.0, pops=(8,), repeats=10) -> list[dict
         batch = jax.jit(lambda b: world_map(lambda _, d: mjx.forward(mx, d), None,
                                             (b,)))(batch)
         worlds = pop * cfg.variation.num_worlds
-        timed = {}
+        seconds_of = {}
         for name, fn in PHASES:
             phase = jax.jit(lambda b, fn=fn: world_map(lambda _, d: fn(mx, d), None, (b,)))
             first, seconds = timed(phase, batch, repeats=repeats, stat="median")
             compile_s = first - seconds
-            timed[name.strip()] = seconds
+            seconds_of[name.strip()] = seconds
             rows.append({**info, "object": obj, "pop": pop, "worlds": worlds, "phase": name,
                          "compile_s": round(compile_s, 2), "ms": round(1e3 * seconds, 3)})
             print(rows[-1], flush=True)
-        step = timed["step"]
+        step = seconds_of["step"]
         for row in rows[-len(PHASES):]:
-            row["share_of_step"] = round(timed[row["phase"].strip()] / step, 3)
+            row["share_of_step"] = round(seconds_of[row["phase"].strip()] / step, 3)
+        parts = sum(seconds_of[p] for p in PARTS)
         rows.append({**info, "object": obj, "pop": pop, "worlds": worlds,
-                     "phase": "sum of parts", "ms": round(1e3 * sum(timed[p] for p in PARTS), 3),
-                     "share_of_step": round(sum(timed[p] for p in PARTS) / step, 3)})
+                     "phase": "sum of parts", "ms": round(1e3 * parts, 3),
+                     "share_of_step": round(parts / step, 3)})
     return rows
 
 

@@ -115,8 +115,8 @@ class Checkpointer:
             self.drop_unfinished()
             cause = _os_cause(err)
             raise CheckpointError(f"cannot write checkpoint {step} in {self.directory}: "
-                                  f"{cause}; --out stays resumable from its last finished checkpoint, "
-                                  "if any") from None
+                                  f"{cause}; --out stays resumable from its last finished "
+                                  "checkpoint, if any") from None
         return step
 
     def drop_unfinished(self):

@@ -202,7 +202,7 @@ def _devices(args, jax):
 def _discover(spec: RunSpec, scene, console):
     """The discovered height (MJX or its MuJoCo C twin, as the engine), or None on failure."""
     from nao_mjx import discover as discover_lib
-    from nao_mjx import mujoco_c
+    from nao_mjx import motion, mujoco_c
 
     name = "MuJoCo C" if spec.engine == "c" else "MJX"
     console.print(f"discovering the height (lowering motion, {name})...", highlight=False)
@@ -211,7 +211,7 @@ def _discover(spec: RunSpec, scene, console):
             found, _ = mujoco_c.discover(scene, spec.config.discovery)
         else:
             found = discover_lib.discover(scene, spec.config.discovery)
-    except discover_lib.DiscoveryError as err:
+    except motion.DiscoveryError as err:
         console.print(f"error: {err}", style="bold red", highlight=False, soft_wrap=True)
         return None
     console.print(f"discovered height {found.height_cm:.2f} cm (true {spec.height_cm:g} cm, "

@@ -469,17 +469,18 @@ def seated_state(scene: Scene, config, genome, seat_height_cm: float | None = No
 # ---------------------------------------------------------------------------------------------
 
 def discover(scene: Scene, cfg=None, *, check: bool = True, frame_times_s=()):
-    """The lowering motion with ``mj_step`` (float64). Returns (``Discovery``, qpos at the
-    ``frame_times_s``); raises ``DiscoveryError`` as ``nao_mjx.discover.discover`` does."""
-    from nao_mjx import discover as discover_lib
+    """The lowering motion (``nao_mjx.motion``) with ``mj_step`` (float64). Returns
+    (``Discovery``, qpos at the ``frame_times_s``); raises ``DiscoveryError`` as
+    ``nao_mjx.discover.discover`` does."""
+    from nao_mjx import motion
     from nao_mjx.config import DiscoveryConfig
 
     cfg = DiscoveryConfig() if cfg is None else cfg
-    static = discover_lib.Static(scene, cfg)
-    path = discover_lib.motion_path(cfg)
+    static = motion.Static(scene, cfg)
+    path = motion.motion_path(cfg)
     m, ids = scene.mj_model, scene.ids
     d = mujoco.MjData(m)
-    d.qpos[:] = discover_lib.start_qpos(scene, cfg)
+    d.qpos[:] = motion.start_qpos(scene, cfg)
     d.ctrl[:static.nu_robot] = path[0][ids.actuator_joint]
     mujoco.mj_forward(m, d)
     seat, non_sole = set(ids.seat_geoms.tolist()), set(static.non_sole.tolist())
@@ -492,8 +493,8 @@ def discover(scene: Scene, cfg=None, *, check: bool = True, frame_times_s=()):
             frames.append(d.qpos.copy())
             wanted.pop(0)
         if not touched:
-            phase = float(discover_lib.ease(t, cfg.duration_s))
-        d.ctrl[:static.nu_robot] = discover_lib.path_at(path, phase)[ids.actuator_joint]
+            phase = float(motion.ease(t, cfg.duration_s))
+        d.ctrl[:static.nu_robot] = motion.path_at(path, phase)[ids.actuator_joint]
         mujoco.mj_step(m, d)
         best = None
         for c in d.contact[:d.ncon]:
@@ -508,12 +509,12 @@ def discover(scene: Scene, cfg=None, *, check: bool = True, frame_times_s=()):
         head = d.site_xpos[ids.sites["head"], 2]
         fallen = fallen or head < cfg.head_min_m or not np.all(np.isfinite(d.qpos))
     frames += [d.qpos.copy() for _ in wanted]
-    result = discover_lib.Discovery(
+    result = motion.Discovery(
         object=scene.object, true_height_cm=scene.height_cm,
-        height_cm=float(discover_lib.height_from_contact(scene.object, z, nz)) * 100.0
+        height_cm=float(motion.height_from_contact(scene.object, z, nz)) * 100.0
         if touched else float("nan"),
         touched=touched, fallen=fallen, contact_time_s=t_c, phase=phase,
-        joints=discover_lib.path_at(path, phase), qpos=d.qpos.copy(), engine="mujoco")
+        joints=motion.path_at(path, phase), qpos=d.qpos.copy(), engine="mujoco")
     if check:
         result.check()
     return result, frames

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from nao_mjx import discover as discover_lib
+from nao_mjx import motion
 from nao_mjx import mujoco_c
 from nao_mjx import nao
 from nao_mjx import scene as scene_lib
@@ -63,27 +64,27 @@ def test_initial_sitting_pose_is_the_held_crouch(discovered):
 def test_absent_object_is_a_clear_error(floor_scene):
     result = mujoco_c.discover(floor_scene, check=False)[0]
     assert not result.touched and np.isnan(result.height_cm)
-    with pytest.raises(discover_lib.DiscoveryError, match="touched nothing"):
+    with pytest.raises(motion.DiscoveryError, match="touched nothing"):
         result.check()
-    with pytest.raises(discover_lib.DiscoveryError, match="without an object"):
+    with pytest.raises(motion.DiscoveryError, match="without an object"):
         mujoco_c.discover(floor_scene)
 
 
 def test_fall_is_a_clear_error():
-    r = discover_lib.Discovery("box", 15.0, 15.0, True, True, 2.0, 0.5, np.zeros(24),
+    r = motion.Discovery("box", 15.0, 15.0, True, True, 2.0, 0.5, np.zeros(24),
                                np.zeros(7), "mjx")
-    with pytest.raises(discover_lib.DiscoveryError, match="fell"):
+    with pytest.raises(motion.DiscoveryError, match="fell"):
         r.check()
 
 
 def test_path_keeps_the_com_over_the_soles_and_joints_in_limits():
     cfg = DiscoveryConfig()
-    path = discover_lib.motion_path(cfg)
+    path = motion.motion_path(cfg)
     assert path.shape == (cfg.path_points, nao.NUM_JOINTS)
     lo = np.array([nao.joint_limits_rad(n)[0] for n in nao.JOINT_NAMES])
     hi = np.array([nao.joint_limits_rad(n)[1] for n in nao.JOINT_NAMES])
     assert np.all(path >= lo - 1e-9) and np.all(path <= hi + 1e-9)
-    kin = discover_lib._Kinematics()
+    kin = motion._Kinematics()
     com = np.array([kin.com_x(q) for q in path])  # relative to the ankles [m]
     # Soles' pressure points span x -30..+70 mm around the ankle (reference sheet).
     assert np.all(com > -0.030) and np.all(com < 0.070)

@@ -252,12 +252,23 @@ def _evolve_processes(n, *args):
     return [(p.returncode, o, e) for p, (o, e) in zip(procs, outs)]
 
 
+@pytest.fixture(scope="module")
+def full_run_mjx(tmp_path_factory):
+    """The tiny run on MJX in one process (the engine several processes use)."""
+    out = tmp_path_factory.mktemp("full_mjx") / "run"
+    proc = evolve("--object", "box", "--height", "15", "--config", TINY, "--out", out,
+                  "--engine", "mjx")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return out
+
+
 @pytest.mark.slow
-def test_two_processes_on_loopback_equal_one_process(full_run, tmp_path):
-    """jax.distributed with 2 local processes (one CPU device each, a 2-device global mesh):
-    the same history and best pose as the single-process run; process 0 alone writes. Then
-    a checkpoint the 2 processes wrote is resumed by one process to the same end."""
-    out_a, _ = full_run
+def test_two_processes_on_loopback_equal_one_process(full_run_mjx, tmp_path):
+    """jax.distributed with 2 local processes (one CPU device each, a 2-device global mesh,
+    MJX): the same history and best pose as the single-process MJX run; process 0 alone
+    writes. Then a checkpoint the 2 processes wrote is resumed by one process to the same
+    end."""
+    out_a = full_run_mjx
     a = json.loads((out_a / "result.json").read_text())
     out = tmp_path / "two"
     runs = _evolve_processes(2, "--object", "box", "--height", "15", "--config", TINY,
@@ -277,7 +288,7 @@ def test_two_processes_on_loopback_equal_one_process(full_run, tmp_path):
                              "--out", out, "--interrupt-after", "1")
     assert [rc for rc, _, _ in runs] == [130, 130], runs[0][2][-3000:]
     one = evolve("--object", "box", "--height", "15", "--config", TINY, "--out", out,
-                 "--resume")
+                 "--resume", "--engine", "mjx")
     assert one.returncode == 0, one.stderr[-3000:]
     assert _history(out) == _history(out_a)
 
