@@ -194,6 +194,7 @@ def run_result(spec: dict, obj: str, found, state, config, verification: dict,
         "reached_target": bool(float(state.best_fitness) >= config.ga.target_fitness),
         "seed": spec["seed"], "preset": spec["preset"], "strategy": config.ga.strategy,
         "engine": spec["engine"], "placement_checks": int(state.placement_checks),
+        "engine_detail": _engine_detail(spec["engine"], config, device),
         "worlds_per_pose": config.variation.num_worlds,
         "steps_per_world": protocol.make_schedule(config.physics.timestep_s,
                                                   config.fitness).total_steps,
@@ -205,6 +206,16 @@ def run_result(spec: dict, obj: str, found, state, config, verification: dict,
         "timings_s": {k: round(v, 2) for k, v in timings.items()},
         "resumed": resumed,
     }
+
+
+def _engine_detail(engine: str, config, device: str) -> str:
+    if engine == "c":
+        from nao_mjx import mujoco_c
+
+        return f"MuJoCo C, float64, {mujoco_c.host_threads()} cores"
+    from nao_mjx.scene import resolve_impl
+
+    return f"MJX-{resolve_impl(config.physics.impl)} on {device}"
 
 
 def summary_table(result: dict, names: list[str], out: Path):
@@ -224,7 +235,7 @@ def summary_table(result: dict, names: list[str], out: Path):
     table.add_row("evaluations", f"{result['evaluations']:,}")
     table.add_row("preset / strategy / seed",
                   f"{result['preset']} / {result['strategy']} / {result['seed']}")
-    table.add_row("fitness engine", f"{result['engine']} ({result['device']})")
+    table.add_row("fitness engine", result["engine_detail"])
     table.add_row("wall time", f"{result['wall_time_s']:.1f} s (GA {result['ga_time_s']:.1f} s)")
     table.add_row("results", f"{out}/ ({', '.join(names)})")
     return table

@@ -55,10 +55,12 @@ def test_lazy_import_surface():
 def test_presets_load_and_differ_in_sizes():
     paper = config_lib.load_preset("paper")
     assert (paper.ga.population_size, paper.ga.num_children, paper.ga.num_elites) == (12, 48, 2)
+    assert paper.ga.strategy == "paper"  # the faithful reproduction
     gpu = config_lib.load_preset("gpu")
-    assert gpu.ga.population_size >= 1024 and gpu.ga.num_children == 4 * gpu.ga.population_size
+    assert gpu.ga.num_children == 1024 and gpu.variation.num_worlds == 8
     cpu = config_lib.load_preset("cpu")
-    assert cpu.ga.num_children < paper.ga.num_children
+    assert cpu.ga.num_children == 48 and cpu.ga.generations == 20  # the benchmark's budget
+    assert cpu.ga.strategy == gpu.ga.strategy == "cmaes"  # measured best (NOTES.md, "Search")
     assert config_lib.default_preset("cpu") == "cpu"
     assert config_lib.default_preset("gpu") == "gpu"
     with pytest.raises(config_lib.ConfigError, match="unknown preset"):
@@ -85,7 +87,7 @@ def test_wheel_ships_the_presets(tmp_path):
             "print([config.load_preset(p).ga.population_size for p in config.PRESETS])")
     out = subprocess.run([str(py), "-c", code], check=True, capture_output=True, text=True,
                          cwd=tmp_path, timeout=120)
-    assert out.stdout.strip() == "[12, 12, 1024]"
+    assert out.stdout.strip() == "[12, 12, 256]"
 
 
 def test_config_files_must_be_small_utf8_regular_files(tmp_path):

@@ -49,7 +49,7 @@ def test_end_to_end_writes_every_output_consistently(full_run):
     assert cfg == config_lib.merge(config_lib.load_toml(TINY, config_lib.load_preset("cpu")), {})
     assert len(rows) == result["generations"] == cfg.ga.generations == 3
     assert [int(r["generation"]) for r in rows] == [1, 2, 3]
-    assert int(rows[-1]["evaluations"]) == result["evaluations"] == 4 + 2 * 4
+    assert int(rows[-1]["evaluations"]) == result["evaluations"] == 4 + 2 * 4  # cmaes: 4 a batch
     assert max(float(r["best"]) for r in rows) <= result["best_fitness"]
     assert float(rows[-1]["best_ever"]) == result["best_fitness"]
     assert len(result["levels_survived"]) == 6
