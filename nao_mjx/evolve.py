@@ -335,7 +335,7 @@ def run(args, signals: _Signals) -> int:
         raise UsageError(str(err)) from None
     # Every flag, the config and --out are checked before any JAX work, distributed start-up
     # or writing (the backend only picks the default preset: check with the CPU's first).
-    resolve(args, "cpu")
+    checked = resolve(args, "cpu")
     interrupt_after = (None if args.interrupt_after is None
                        else _positive_int(args.interrupt_after, "--interrupt-after"))
     if args.devices is not None:
@@ -344,7 +344,7 @@ def run(args, signals: _Signals) -> int:
         raise UsageError("--engine c runs on one host's cores: several processes need "
                          "--engine mjx (or auto)")
     try:
-        rundir.inspect(resolve(args, "cpu").out, resume=args.resume, overwrite=args.overwrite)
+        rundir.inspect(checked.out, resume=args.resume, overwrite=args.overwrite)
     except rundir.RunDirError as err:
         raise UsageError(str(err)) from None
     timeout = (sharding.STARTUP_TIMEOUT_S if args.startup_timeout is None
@@ -405,8 +405,8 @@ def run(args, signals: _Signals) -> int:
             raise UsageError(str(err)) from None
         signals.folder = folder
     try:
-        return _pipeline(args, spec, scene, mesh, n_devices, primary, checkpointer, meta,
-                         interrupt_after, signals, folder)
+        return _pipeline(args, spec, scene, mesh, n_devices, primary, checkpointer,
+                         interrupt_after, signals)
     except BaseException:
         if folder is not None:
             folder.release(remove_if_unused=True)
@@ -417,8 +417,8 @@ def run(args, signals: _Signals) -> int:
             folder.release()
 
 
-def _pipeline(args, spec, scene, mesh, n_devices, primary, checkpointer, meta,
-              interrupt_after, signals, folder) -> int:
+def _pipeline(args, spec, scene, mesh, n_devices, primary, checkpointer, interrupt_after,
+              signals) -> int:
     """Discovery, the search, verification and the results of a claimed run."""
     import jax
     import numpy as np
@@ -440,8 +440,10 @@ def _pipeline(args, spec, scene, mesh, n_devices, primary, checkpointer, meta,
     t_start = time.perf_counter()
     device = jax.local_devices()[0]
     device_name = f"{device.platform}:{getattr(device, 'device_kind', '?')}"
-    engine_name = ("MuJoCo C on %d cores" % mujoco_c.host_threads() if spec.engine == "c"
-                   else f"MJX on {device_name} x{n_devices}")
+    from nao_mjx.scene import resolve_impl
+
+    engine_name = (f"MuJoCo C, float64, {mujoco_c.host_threads()} cores" if spec.engine == "c"
+                   else f"MJX-{resolve_impl(cfg.physics.impl)} on {device_name} x{n_devices}")
     console.print(f"nao_mjx evolve: {args.object} {spec.height_cm:g} cm, preset {spec.preset} "
                   f"(strategy {cfg.ga.strategy}, |G| {cfg.ga.population_size}, "
                   f"{cfg.ga.num_children} children, "
@@ -503,7 +505,8 @@ def _pipeline(args, spec, scene, mesh, n_devices, primary, checkpointer, meta,
                "verification": t_done - t_verify}
     result = results_lib.run_result(
         spec._asdict(), args.object, found, state, cfg, verification, timings,
-        wall_s=t_done - t_start, device=device_name, device_count=n_devices,
+        wall_s=t_done - t_start, device=device_name, engine_detail=engine_name,
+        device_count=n_devices,
         process_count=jax.process_count(), resumed=bool(args.resume))
     joints = results_lib.best_pose_result(best, (cfg.fitness.head_yaw_rad,
                                                  cfg.fitness.head_pitch_rad))

@@ -400,8 +400,6 @@ def verify(scene: Scene, config, genome, reported_fitness: float, key,
     """
     import jax
 
-    from nao_mjx import fitness as fitness_lib
-
     cfg, vcfg = config.fitness, config.variation
     engine = CEngine(scene, cfg, nthread=nthread)
     try:
@@ -439,7 +437,6 @@ def verify(scene: Scene, config, genome, reported_fitness: float, key,
         "held_out_worlds": n,
         "held_out_survived": survived,
         "held_out_fitness": [float(f) for f in held],
-        "metric_names": sorted(fitness_lib.METRIC_DOC),
         "picture_qpos": None if picture is None else picture.tolist(),
     }
 

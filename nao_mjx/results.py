@@ -162,8 +162,8 @@ def verification_line(v: dict) -> str:
 
 
 def run_result(spec: dict, obj: str, found, state, config, verification: dict,
-               timings: dict, *, wall_s: float, device: str, device_count: int,
-               process_count: int, resumed: bool) -> dict:
+               timings: dict, *, wall_s: float, device: str, engine_detail: str,
+               device_count: int, process_count: int, resumed: bool) -> dict:
     """The ``result.json`` content of a finished run.
 
     Args:
@@ -193,8 +193,8 @@ def run_result(spec: dict, obj: str, found, state, config, verification: dict,
         "evaluations": int(state.evaluations),
         "reached_target": bool(float(state.best_fitness) >= config.ga.target_fitness),
         "seed": spec["seed"], "preset": spec["preset"], "strategy": config.ga.strategy,
-        "engine": spec["engine"], "placement_checks": int(state.placement_checks),
-        "engine_detail": _engine_detail(spec["engine"], config, device),
+        "engine": spec["engine"], "engine_detail": engine_detail,
+        "placement_checks": int(state.placement_checks),
         "worlds_per_pose": config.variation.num_worlds,
         "steps_per_world": protocol.make_schedule(config.physics.timestep_s,
                                                   config.fitness).total_steps,
@@ -206,16 +206,6 @@ def run_result(spec: dict, obj: str, found, state, config, verification: dict,
         "timings_s": {k: round(v, 2) for k, v in timings.items()},
         "resumed": resumed,
     }
-
-
-def _engine_detail(engine: str, config, device: str) -> str:
-    if engine == "c":
-        from nao_mjx import mujoco_c
-
-        return f"MuJoCo C, float64, {mujoco_c.host_threads()} cores"
-    from nao_mjx.scene import resolve_impl
-
-    return f"MJX-{resolve_impl(config.physics.impl)} on {device}"
 
 
 def summary_table(result: dict, names: list[str], out: Path):

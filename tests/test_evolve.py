@@ -85,7 +85,7 @@ def test_end_to_end_writes_every_output_consistently(full_run):
     for png in ("fitness.png", "best_pose.png"):
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "discovered height" in proc.stderr and "best fitness" in proc.stdout
-    assert "MuJoCo C check" in proc.stdout and "fitness: MuJoCo C on" in proc.stderr
+    assert "MuJoCo C check" in proc.stdout and "fitness: MuJoCo C, float64" in proc.stderr
 
 
 @pytest.mark.slow
