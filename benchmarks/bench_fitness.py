@@ -66,9 +66,10 @@ def run_benchmark(obj="box", height_cm=15.0, pops=(8,), engines=("c",), sets=("r
     variants = [(e, True) for e in engines] + ([("c", False)] if early_exit_off else [])
     for engine, early in variants:
         run_cfg = cfg
-        if engine == "mjx-warp":  # MJX on MuJoCo Warp (an NVIDIA GPU and warp-lang)
+        if engine.startswith("mjx"):  # mjx: MJX-JAX; mjx-warp: MuJoCo Warp (NVIDIA GPUs)
+            impl = "warp" if engine == "mjx-warp" else "jax"
             run_cfg = dataclasses.replace(cfg, physics=dataclasses.replace(cfg.physics,
-                                                                           impl="warp"))
+                                                                           impl=impl))
             scene = scene_lib.build_scene(obj, height_cm, physics=run_cfg.physics,
                                           config=cfg.scene)
         fitness_fn = make_fitness_fn(scene, run_cfg, engine=engine.split("-")[0])

@@ -44,7 +44,7 @@ def run_benchmark(obj="box", height_cm=15.0, pops=(8,), repeats=10) -> list[dict
     """One row per (population, phase): compile s, ms per batched call, share of the step."""
     cfg = Config()
     scene = scene_lib.build_scene(obj, height_cm)
-    mx = scene.mjx_model
+    mx = scene.mjx_model_of("jax")  # MJX-JAX's own phases
     world_map = world_map_fn("auto")
     info = device_info()
     rows = []

@@ -72,7 +72,8 @@ def run_benchmark(obj="box", height_cm=15.0, n_poses=256, variants=("base",), re
                   config: Config | None = None):
     """One row per variant; returns (rows, {name: F}) with F arrays per engine and variant
     (saved to ``npz`` after every variant, so a cut-off run keeps what it finished)."""
-    config = config or Config()
+    # The levers of MJX-JAX (Warp has its own: NOTES.md, "Throughput").
+    config = config or Config(physics=dataclasses.replace(Config().physics, impl="jax"))
     base_scene = scene_lib.build_scene(obj, height_cm, config=config.scene)
     poses = fixed_poses(base_scene, config, n_poses, seed)
     scores = {"poses": poses}

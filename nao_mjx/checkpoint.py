@@ -119,13 +119,27 @@ class Checkpointer:
                                   "checkpoint, if any") from None
         return step
 
-    def drop_unfinished(self):
+    def drop_unfinished(self, quiet_s: float = 0.5, limit_s: float = 5.0):
         """Remove a save orbax could not finish (its temporary folder), so that the folder
-        stays resumable from the previous checkpoint."""
+        stays resumable from the previous checkpoint. orbax's writer threads may still be
+        creating parts of it after the failure (seen under load): remove until none has
+        reappeared for ``quiet_s`` (at most ``limit_s``)."""
         import shutil
+        import time
 
-        for tmp in self.directory.glob("*.orbax-checkpoint-tmp*"):
-            shutil.rmtree(tmp, ignore_errors=True)
+        deadline, quiet_since = time.monotonic() + limit_s, None
+        while time.monotonic() < deadline:
+            leftovers = list(self.directory.glob("*.orbax-checkpoint-tmp*"))
+            for tmp in leftovers:
+                shutil.rmtree(tmp, ignore_errors=True)
+            now = time.monotonic()
+            if leftovers:
+                quiet_since = None
+            elif quiet_since is None:
+                quiet_since = now
+            elif now - quiet_since >= quiet_s:
+                return
+            time.sleep(0.05)
 
     def restore(self, template: GAState) -> GAState:
         """The latest checkpoint's state, checked against this run's meta and shapes."""

@@ -49,9 +49,11 @@ class PhysicsConfig:
     iterations: int = 4
     ls_iterations: int = 4  # 4, not 8: 1.21x in MJX, the same F (NOTES.md, "Speed levers")
     cone: str = "pyramidal"
-    # MJX back end: jax; warp (MuJoCo Warp: needs warp-lang and an NVIDIA GPU); auto (warp
-    # where it runs, else jax). Placement and discovery always run on jax.
-    impl: str = "jax"
+    # MJX back end: jax; warp (MuJoCo Warp: needs warp-lang, pip install '.[warp]', and an
+    # NVIDIA GPU); auto: warp where it imports on a CUDA GPU, else jax (Warp agrees with C
+    # better than MJX-JAX and runs 5x faster on an H100: NOTES.md, "Throughput"). Placement
+    # and discovery always run on jax.
+    impl: str = "auto"
 
     def __post_init__(self):
         _check_finite(self)
@@ -194,6 +196,10 @@ class VerifyConfig:
 
     num_worlds: int = 16  # held-out variation worlds, besides the nominal one
     final_hold_s: float = 5.0  # still after the strongest level (longer than the GA's hold)
+    # A best pose at the target stops the search only once it verifies; one that fails is
+    # kept at what held in every world of its check, and the search goes on (fresh held-out
+    # worlds for each pose checked: mujoco_c.verification_key).
+    confirm_target: bool = True
 
     def __post_init__(self):
         _check_finite(self)

@@ -199,15 +199,17 @@ def _devices(args, jax):
     return (sharding.population_mesh(n, local) if n > 1 else None), n
 
 
-def _discover(spec: RunSpec, scene, console):
-    """The discovered height (MJX or its MuJoCo C twin, as the engine), or None on failure."""
+def _discover(spec: RunSpec, scene, console, engine: str):
+    """The discovered height, or None on failure. ``engine`` (the ``--engine`` flag): MJX for
+    ``mjx``; its MuJoCo C twin otherwise, on any host: one rollout of one robot, 0.7 s on 2
+    cores against an MJX compile of 21-29 s there; the same height within 0.01 mm (NOTES.md)."""
     from nao_mjx import discover as discover_lib
     from nao_mjx import motion, mujoco_c
 
-    name = "MuJoCo C" if spec.engine == "c" else "MJX"
+    name = "MJX" if engine == "mjx" else "MuJoCo C"
     console.print(f"discovering the height (lowering motion, {name})...", highlight=False)
     try:
-        if spec.engine == "c":
+        if engine != "mjx":
             found, _ = mujoco_c.discover(scene, spec.config.discovery)
         else:
             found = discover_lib.discover(scene, spec.config.discovery)
@@ -255,10 +257,79 @@ class _Signals:
             signal.signal(s, handler)
 
 
+class _Verifier:
+    """The MuJoCo C check of best poses (``mujoco_c.verify``), run on every process (it is
+    deterministic: each reaches the same state); the k-th pose checked gets the k-th fresh set
+    of held-out worlds (``GAState.rejected`` counts the poses before it)."""
+
+    def __init__(self, spec: RunSpec, scene, seat_height_cm: float, console):
+        self.spec, self.scene, self.seat, self.console = spec, scene, seat_height_cm, console
+        self._done = {}  # (attempt, genome bytes, F) -> the verification
+
+    def check(self, state) -> dict:
+        """The verification of ``state``'s best pose (host numpy state)."""
+        import numpy as np
+
+        from nao_mjx import mujoco_c
+
+        genome = np.asarray(state.best_genome)
+        fitness, attempt = float(state.best_fitness), int(state.rejected)
+        key = (attempt, genome.tobytes(), fitness)
+        if key not in self._done:
+            vcfg = self.spec.config.verify
+            self.console.print(f"verifying the best pose (F = {fitness:.1f}) in MuJoCo C "
+                               f"({vcfg.num_worlds} held-out worlds, {vcfg.final_hold_s:g} s "
+                               "final hold)...", highlight=False)
+            self._done[key] = mujoco_c.verify(
+                self.scene, self.spec.config, genome, fitness,
+                mujoco_c.verification_key(self.spec.seed, attempt), seat_height_cm=self.seat)
+        return self._done[key]
+
+    def confirm(self, state):
+        """``state`` unchanged unless its best pose reached the target and failed its check:
+        then ``ga.reject_best`` keeps it at what held in every world tried, and the search
+        goes on (``VerifyConfig.confirm_target``)."""
+        import numpy as np
+
+        from nao_mjx import ga as ga_lib
+        from nao_mjx import results as results_lib
+        from nao_mjx import sharding
+
+        cfg = self.spec.config
+        host = sharding.to_host(state)
+        if (not cfg.verify.confirm_target
+                or float(host.best_fitness) < cfg.ga.target_fitness):
+            return state
+        v = self.check(host)
+        if v["verified"]:
+            return state
+        fitness = np.array([v["nominal"]["fitness"]] + v["held_out_fitness"])
+        progress = np.array([v["nominal"]["progress"]] + v["held_out_progress"])
+        levels = np.array([v["nominal"]["levels_passed"]] + v["held_out_levels_passed"])
+        score = ga_lib.score_fn(cfg.ga.strategy)(fitness, {"progress": progress})
+        worst = int(np.lexsort((score, fitness))[0])
+        self.console.print(
+            f"generation {int(host.generation)}: the F = {float(host.best_fitness):.1f} pose "
+            f"failed its MuJoCo C check ({results_lib.verification_line(v)}); kept at F = "
+            f"{fitness[worst]:.1f}, searching on", style="yellow", highlight=False,
+            soft_wrap=True)
+        return _reject(state, float(fitness[worst]), float(score[worst]), int(levels[worst]),
+                       cfg.ga)
+
+
+def _reject(state, fitness: float, score: float, levels_passed: int, ga_cfg):
+    import jax
+
+    from nao_mjx import ga as ga_lib
+
+    return jax.jit(ga_lib.reject_best, static_argnums=4)(state, fitness, score, levels_passed,
+                                                         ga_cfg)
+
+
 def _evolve(spec: RunSpec, state, step, checkpointer, console, interrupt_after, primary,
-            signals: _Signals):
-    """The generation loop: progress, checkpoints, signals. Returns (state, exit status or
-    None when finished)."""
+            signals: _Signals, verifier: _Verifier):
+    """The generation loop: progress, checkpoints, signals, and the check of a best pose at
+    the target. Returns (state, exit status or None when finished)."""
     import numpy as np
 
     from nao_mjx import results as results_lib
@@ -271,7 +342,7 @@ def _evolve(spec: RunSpec, state, step, checkpointer, console, interrupt_after, 
     try:
         progress.update(results_lib.history_rows(host(state.history))[-1], 0.0, 0.0)
         generations_run = 0
-        while not bool(host(state.done)):
+        while not bool(host((state := verifier.confirm(state)).done)):
             t0 = time.perf_counter()
             state, row = step(state)
             row = dict(zip(results_lib.HISTORY_COLUMNS, host(row).tolist()))
@@ -451,7 +522,7 @@ def _pipeline(args, spec, scene, mesh, n_devices, primary, checkpointer, interru
                   f"pose), seed {spec.seed}, fitness: {engine_name}"
                   + (f" over {jax.process_count()} processes" if jax.process_count() > 1
                      else ""), highlight=False, soft_wrap=True)
-    found = _discover(spec, scene, console)
+    found = _discover(spec, scene, console, args.engine)
     if found is None:
         return EXIT_FAILED
 
@@ -471,13 +542,14 @@ def _pipeline(args, spec, scene, mesh, n_devices, primary, checkpointer, interru
                       highlight=False)
     else:
         state = init(key)
+    verifier = _Verifier(spec, scene, found.height_cm, console)
     signals.deferred = True  # from here on a signal ends the running generation first
     try:
         if not args.resume:
             checkpointer.save(state)
         t_ga = time.perf_counter()
         state, status = _evolve(spec, state, step, checkpointer, console, interrupt_after,
-                                primary, signals)
+                                primary, signals, verifier)
     except ckpt_lib.CheckpointError as err:
         console.print(f"error: {err}", style="bold red", highlight=False, soft_wrap=True)
         # orbax's writer threads may still touch the failed save and its closed event loop
@@ -493,12 +565,8 @@ def _pipeline(args, spec, scene, mesh, n_devices, primary, checkpointer, interru
         return 0
 
     best = np.asarray(state.best_genome)
-    console.print(f"verifying the best pose in MuJoCo C ({cfg.verify.num_worlds} held-out "
-                  f"worlds, {cfg.verify.final_hold_s:g} s final hold)...", highlight=False)
     t_verify = time.perf_counter()
-    verification = mujoco_c.verify(scene, cfg, best, float(state.best_fitness),
-                                   mujoco_c.verification_key(spec.seed),
-                                   seat_height_cm=found.height_cm)
+    verification = dict(verifier.check(state), attempt=int(state.rejected))
     t_done = time.perf_counter()
     timings = {"start_and_discovery": t_found - t_start,
                "initial_set_and_checkpoint": t_ga - t_found, "generations": ga_seconds,

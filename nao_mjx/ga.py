@@ -39,6 +39,8 @@ class GAState(NamedTuple):
     generation: jax.Array  # i32[] t (1 = the initial set)
     evaluations: jax.Array  # i32[] fitness evaluations so far
     placement_checks: jax.Array  # i32[] placement-only checks (valid_fn) so far
+    rejected: jax.Array  # i32[] best poses at the target that the CLI's check rejected
+    previous: dict  # the best before the current one (genome, fitness, score, survived)
     done: jax.Array  # bool[] stop rule met
     key: jax.Array  # PRNG key for the next generation
     history: jax.Array  # f32[generations, 7] HISTORY_COLUMNS per generation (row t-1)
@@ -103,21 +105,49 @@ def first_state(population, fitness, metrics, score, key, checks, cfg: GAConfig,
     best = jnp.argmax(score)
     history = jnp.full((cfg.generations, len(HISTORY_COLUMNS)), jnp.nan,
                        jnp.float32)
+    survived = survived_of(metrics, best)
+    # The runner-up of G1 stands behind the best (none, at the lowest score, for one pose).
+    second = jnp.argsort(-score, stable=True)[min(1, score.shape[0] - 1)]
+    previous = {"genome": population[second], "fitness": fitness[second],
+                "score": jnp.where(score.shape[0] > 1, score[second],
+                                   jnp.finfo(jnp.float32).min),
+                "survived": survived_of(metrics, second)}
     return finish(GAState(population, fitness, score, population[best], fitness[best],
-                          score[best], survived_of(metrics, best), jnp.int32(1),
-                          jnp.int32(population.shape[0]), jnp.int32(checks), jnp.bool_(False),
-                          key, history, extra or {}), cfg)
+                          score[best], survived, jnp.int32(1),
+                          jnp.int32(population.shape[0]), jnp.int32(checks), jnp.int32(0),
+                          previous, jnp.bool_(False), key, history, extra or {}), cfg)
 
 
 def with_best(state: GAState, genomes, fitness, metrics, score) -> GAState:
     """Keep the best ever (by score; F consistent with it) over a freshly scored batch."""
     best = jnp.argmax(score)
     better = score[best] > state.best_score
+    held = {"genome": state.best_genome, "fitness": state.best_fitness,
+            "score": state.best_score, "survived": state.best_survived}
     return state._replace(
+        previous=jax.tree.map(lambda a, b: jnp.where(better, a, b), held, state.previous),
         best_genome=jnp.where(better, genomes[best], state.best_genome),
         best_fitness=jnp.where(better, fitness[best], state.best_fitness),
         best_score=jnp.where(better, score[best], state.best_score),
         best_survived=jnp.where(better, survived_of(metrics, best), state.best_survived))
+
+
+def reject_best(state: GAState, fitness, score, levels_passed, cfg: GAConfig) -> GAState:
+    """The best pose reached the target but failed an independent check (the CLI's MuJoCo C
+    verification): it keeps ``fitness``, ``score`` and ``levels_passed`` (in a row), what held
+    in every world of that check (never more than before), or the best before it comes back
+    where that scores higher; the search goes on unless the generations are spent."""
+    levels = jnp.arange(state.best_survived.shape[0]) < levels_passed
+    demoted = {"genome": state.best_genome,
+               "fitness": jnp.minimum(state.best_fitness, jnp.float32(fitness)),
+               "score": jnp.minimum(state.best_score, jnp.float32(score)),
+               "survived": jnp.minimum(state.best_survived, levels.astype(jnp.float32))}
+    back = state.previous["score"] > demoted["score"]
+    kept = jax.tree.map(lambda a, b: jnp.where(back, a, b), state.previous, demoted)
+    state = state._replace(best_genome=kept["genome"], best_fitness=kept["fitness"],
+                           best_score=kept["score"], best_survived=kept["survived"],
+                           rejected=state.rejected + 1)
+    return finish(state, cfg)
 
 
 def scan_run(step):

@@ -376,11 +376,14 @@ def _as_f64(params: ProtocolParams) -> ProtocolParams:
 VERIFY_STREAM = 0x5EED_C0DE
 
 
-def verification_key(seed: int):
-    """The key of the held-out verification worlds of a run with ``seed``."""
+def verification_key(seed: int, attempt: int = 0):
+    """The key of the held-out verification worlds of a run with ``seed``: a fresh set for
+    each ``attempt`` (the k-th best pose checked at the target), so no pose is judged on
+    worlds that already decided about another."""
     import jax
 
-    return jax.random.fold_in(jax.random.PRNGKey(seed), VERIFY_STREAM)
+    key = jax.random.fold_in(jax.random.PRNGKey(seed), VERIFY_STREAM)
+    return key if attempt == 0 else jax.random.fold_in(key, attempt)
 
 
 def verify(scene: Scene, config, genome, reported_fitness: float, key,
@@ -418,6 +421,7 @@ def verify(scene: Scene, config, genome, reported_fitness: float, key,
     finally:
         engine.close()
     nominal_f, held = float(fitness[0]), fitness[1:]
+    progress = np.asarray(metrics["progress"], np.float64)
     passed = int(metrics["levels_passed"][0])
     tolerance = 1e-6
     survived = int(np.sum(held >= reported_fitness - tolerance))
@@ -431,12 +435,15 @@ def verify(scene: Scene, config, genome, reported_fitness: float, key,
         "reported_fitness": float(reported_fitness),
         "final_hold_s": float(config.verify.final_hold_s),
         "nominal": {"fitness": nominal_f, "levels_passed": passed,
+                    "progress": float(progress[0]),
                     "first_failure": protocol.FAIL_NAMES[code],
                     "first_failure_time_s": None if np.isnan(time_s) else round(time_s, 3),
                     "seated_at_rest_at_end": bool(passed == cfg.num_levels)},
         "held_out_worlds": n,
         "held_out_survived": survived,
         "held_out_fitness": [float(f) for f in held],
+        "held_out_progress": [float(f) for f in progress[1:]],
+        "held_out_levels_passed": [int(n) for n in metrics["levels_passed"][1:]],
         "picture_qpos": None if picture is None else picture.tolist(),
     }
 

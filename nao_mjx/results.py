@@ -188,6 +188,8 @@ def run_result(spec: dict, obj: str, found, state, config, verification: dict,
         "best_fitness": float(state.best_fitness),
         "levels_survived": survived,
         "verification": verification,
+        # Best poses that reached the target but failed their check (the search went on).
+        "rejected_by_verification": int(state.rejected),
         "best_pose": pose_table(joints),
         "generations": int(state.generation), "config_generations": config.ga.generations,
         "evaluations": int(state.evaluations),
@@ -219,7 +221,10 @@ def summary_table(result: dict, names: list[str], out: Path):
                                        f"(error {result['discovery_error_mm']:+.2f} mm)")
     table.add_row("best fitness", f"{result['best_fitness']:.1f} (levels {levels}, "
                                   f"{result['worlds_per_pose']} worlds a pose)")
-    table.add_row("MuJoCo C check", verification_line(result["verification"]))
+    rejected = result["rejected_by_verification"]
+    table.add_row("MuJoCo C check", verification_line(result["verification"])
+                  + (f" ({rejected} earlier F = 1 pose{'s' * (rejected > 1)} rejected)"
+                     if rejected else ""))
     table.add_row("generations", f"{result['generations']} of {result['config_generations']}"
                                  f"{' (F = 1 reached)' if result['reached_target'] else ''}")
     table.add_row("evaluations", f"{result['evaluations']:,}")

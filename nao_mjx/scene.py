@@ -43,13 +43,15 @@ class SceneError(ValueError):
 
 
 def _quiet_solver_iterations(mx):
-    """MuJoCo Warp prints a line per world and step where Newton stops at its iteration cap
-    (4, as in MuJoCo C and MJX-JAX, by choice: NOTES.md, "Speed levers"); keep its other
-    overflow warnings (lost contacts or constraint rows), which the fitness also flags."""
+    """MuJoCo Warp prints a line per world and step where Newton or its line search stops at
+    its iteration cap (4 each, as in MuJoCo C and MJX-JAX, by choice: NOTES.md, "Speed
+    levers"; 227 such lines in one GPU-preset generation); keep its other overflow warnings
+    (lost contacts or constraint rows), which the fitness also flags."""
     from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType
 
     impl = mx.opt._impl
-    quiet = int(impl.warn_overflow) & ~int(OverflowType.ITERATIONS)
+    quiet = int(impl.warn_overflow) & ~int(OverflowType.ITERATIONS) & ~int(
+        OverflowType.LS_ITERATIONS)
     return mx.replace(opt=mx.opt.replace(_impl=impl.replace(warn_overflow=quiet)))
 
 

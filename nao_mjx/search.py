@@ -30,7 +30,7 @@ from nao_mjx import operators as ops
 from nao_mjx.config import STRATEGIES, GAConfig
 from nao_mjx.ga import (GAState, Search, finish, first_state, initial_set, make_ga, make_step,
                         scan_run, score_fn, with_best)
-from nao_mjx.types import FitnessFn, ValidFn
+from nao_mjx.types import HISTORY_COLUMNS, FitnessFn, ValidFn
 
 # The 21 free genes: RHipYawPitch follows LHipYawPitch (one motor).
 FREE = np.array([i for i in range(genome_lib.NUM_GENES) if i != genome_lib.R_HIP_YAW_PITCH])
@@ -117,41 +117,70 @@ def _cmaes(fitness_fn, cfg: GAConfig, delta: float, valid_fn) -> Search:
     def unpack(extra: dict):
         return jax.tree.unflatten(treedef, [extra[f"cma{i:02d}"] for i in range(len(extra))])
 
-    def init(key):
-        key_init, key_eval, key_es, key_next = jax.random.split(key, 4)
-        population, checks = initial_set(key_init, n, cfg.init_oversample, delta, valid_fn)
-        fitness, metrics = fitness_fn(population, key_eval)
-        mean = jnp.mean(from_genome(population, lower, upper), axis=0)
-        es_state = es.init(key_es, mean, params)
-        return first_state(population, fitness, metrics, rank(fitness, metrics), key_next,
-                           checks, cfg, pack(es_state))
-
     rounds = cfg.init_oversample if valid_fn is not None else 1
+    low = jnp.finfo(jnp.float32).min
+
+    def blank(key) -> GAState:
+        """Generation 0: nothing drawn yet. The first ``step`` draws and scores G1, so one
+        compiled program (and one compile of the fitness) serves G1 and every later
+        generation; every leaf has the dtype and shape of a later state."""
+        metrics = jax.eval_shape(fitness_fn, jnp.zeros((m, genome_lib.NUM_GENES)), key)[1]
+        levels = metrics["survived"].shape[1] if "survived" in metrics else 0
+        genome = jnp.zeros(genome_lib.NUM_GENES, jnp.float32)
+        zero, none = jnp.float32(0.0), jnp.zeros((levels,), jnp.float32)
+        es_state = es.init(jax.random.PRNGKey(0), jnp.full(len(FREE), 0.5, jnp.float32),
+                           params)
+        return GAState(
+            jnp.zeros((m, genome_lib.NUM_GENES), jnp.float32), jnp.zeros(m, jnp.float32),
+            jnp.zeros(m, jnp.float32), genome, zero, low, none, jnp.int32(0), jnp.int32(0),
+            jnp.int32(0), jnp.int32(0),
+            {"genome": genome, "fitness": zero, "score": low, "survived": none},
+            jnp.bool_(False), key,
+            jnp.full((cfg.generations, len(HISTORY_COLUMNS)), jnp.nan, jnp.float32),
+            pack(es_state))
 
     def generation(state: GAState) -> GAState:
+        # G1 (generation 0 -> 1) and later generations in one program: both are drawn,
+        # checked for placement and scored through the same shapes; ``first`` picks.
+        first = state.generation == 0
+        pick = lambda a, b: jax.tree.map(lambda x, y: jnp.where(first, x, y), a, b)  # noqa: E731
+        key_init, key_eval0, key_es, key_next0 = jax.random.split(state.key, 4)
         key, key_ask, key_tell, key_eval, key_valid = jax.random.split(state.key, 5)
+        key_draw, key_valid0 = jax.random.split(key_init)
         es_state = unpack(state.extra)
         draws = []
         for key_round in jax.random.split(key_ask, rounds):
             u_round, asked = es.ask(key_round, es_state, params)
             draws.append(u_round)
         es_state = asked  # ask only refreshes the decomposition: the same for every round
-        u = jnp.concatenate(draws)
+        u_asked = jnp.concatenate(draws)
+        # G1: random valid sitting poses, as ``ga.initial_set`` draws them.
+        candidates = pick(ops.random_sitting_poses(key_draw, rounds * m, delta),
+                          to_genome(u_asked, lower, upper))
         checks = 0
+        order = jnp.arange(m)
         if rounds > 1:
-            ok = valid_fn(to_genome(u, lower, upper), key_valid)
-            u = u[jnp.argsort(~ok, stable=True)[:m]]  # placeable first, in draw order
+            ok = valid_fn(candidates, pick(key_valid0, key_valid))
+            order = jnp.argsort(~ok, stable=True)[:m]  # placeable first, in draw order
             checks = rounds * m
-        genomes = to_genome(u, lower, upper)
-        fitness, metrics = fitness_fn(genomes, key_eval)
+        genomes = candidates[order]
+        fitness, metrics = fitness_fn(genomes, pick(key_eval0, key_eval))
         score = rank(fitness, metrics)
+        # G1 starts the distribution at its mean; later batches are told to it.
+        started = es.init(key_es, jnp.mean(from_genome(genomes, lower, upper), axis=0), params)
+        u = u_asked[order]
         outside = jnp.sum((u - jnp.clip(u, 0.0, 1.0)) ** 2, axis=-1)
-        es_state, _ = es.tell(key_tell, u, -score + BOX_PENALTY * outside, es_state, params)
+        told, _ = es.tell(key_tell, u, -score + BOX_PENALTY * outside, es_state, params)
+        g1 = first_state(genomes, fitness, metrics, score, key_next0, checks, cfg,
+                         pack(started))
         improved = with_best(state, genomes, fitness, metrics, score)
-        return finish(improved._replace(
+        later = finish(improved._replace(
             population=genomes, fitness=fitness, score=score, generation=state.generation + 1,
             evaluations=state.evaluations + m, placement_checks=state.placement_checks + checks,
-            key=key, extra=pack(es_state)), cfg)
+            key=key, extra=pack(told)), cfg)
+        return pick(g1, later)
 
-    step = make_step(generation, cfg)
-    return Search(jax.jit(init), jax.jit(step), jax.jit(scan_run(step), static_argnums=1))
+    step = jax.jit(make_step(generation, cfg))
+    blank = jax.jit(blank)
+    return Search(lambda key: step(blank(key))[0], step,
+                  jax.jit(scan_run(make_step(generation, cfg)), static_argnums=1))

@@ -271,8 +271,9 @@ def test_two_processes_on_loopback_equal_one_process(full_run_mjx, tmp_path):
     out_a = full_run_mjx
     a = json.loads((out_a / "result.json").read_text())
     out = tmp_path / "two"
+    # --engine mjx as in the one-process run: under auto, discovery would run its C twin.
     runs = _evolve_processes(2, "--object", "box", "--height", "15", "--config", TINY,
-                             "--out", out)
+                             "--out", out, "--engine", "mjx")
     for rc, _, err in runs:
         assert rc == 0, err[-3000:]
     assert "over 2 processes" in runs[0][2]
@@ -285,7 +286,7 @@ def test_two_processes_on_loopback_equal_one_process(full_run_mjx, tmp_path):
 
     out = tmp_path / "handover"
     runs = _evolve_processes(2, "--object", "box", "--height", "15", "--config", TINY,
-                             "--out", out, "--interrupt-after", "1")
+                             "--out", out, "--interrupt-after", "1", "--engine", "mjx")
     assert [rc for rc, _, _ in runs] == [130, 130], runs[0][2][-3000:]
     one = evolve("--object", "box", "--height", "15", "--config", TINY, "--out", out,
                  "--resume", "--engine", "mjx")
@@ -409,3 +410,47 @@ def test_a_full_disk_ends_with_one_line_and_stays_resumable(tmp_path):
     assert not list((out / "checkpoints").glob("*tmp*"))  # no unfinished save left
     again = evolve("--object", "box", "--height", "15", "--config", TINY, "--out", out)
     assert again.returncode == 0, again.stderr[-2000:]  # nothing finished: start afresh
+
+
+def test_a_best_pose_at_the_target_stops_the_search_only_once_it_verifies(box_scene):
+    """The CLI's check of a best pose at F = 1 (``VerifyConfig.confirm_target``): a pose
+    that fails in MuJoCo C is kept at what held and the search goes on; one that holds, or
+    a best below the target, leaves the state as it is. Each pose checked gets fresh
+    held-out worlds."""
+    import dataclasses
+
+    import jax
+    import jax.numpy as jnp
+    from rich.console import Console
+
+    from nao_mjx import ga as ga_lib
+    from nao_mjx import genome as genome_lib
+    from nao_mjx.evolve import RunSpec, _Verifier
+
+    from conftest import genes
+
+    demo = genome_lib.genome_from_degrees(genome_lib.SEATED_DEMO_DEG)
+    hand_in_pelvis = genes(demo, RShoulderPitch=60, RShoulderRoll=-5, RElbowYaw=-45,
+                           RElbowRoll=88)
+    cfg = config_lib.Config()
+    cfg = dataclasses.replace(cfg, verify=dataclasses.replace(cfg.verify, num_worlds=2,
+                                                              final_hold_s=1.0),
+                              ga=dataclasses.replace(cfg.ga, population_size=2,
+                                                     generations=3))
+    spec = RunSpec(cfg, "cpu", 15.0, 0, Path("unused"), 1, "c")
+    verifier = _Verifier(spec, box_scene, 15.0, Console(quiet=True))
+    population = jnp.asarray(np.stack([hand_in_pelvis, demo]))
+    state = ga_lib.first_state(population, jnp.array([1.0, 0.2]), {}, jnp.array([1.0, 0.2]),
+                               jax.random.PRNGKey(0), 0, cfg.ga)
+    assert bool(state.done)  # F = 1 reached: the GA alone would stop here
+    checked = verifier.confirm(state)
+    assert int(checked.rejected) == 1 and not bool(checked.done)
+    # A hand in the pelvis is unplaceable in C (F = 0): the runner-up of G1 comes back.
+    assert float(checked.best_fitness) == pytest.approx(0.2)
+    np.testing.assert_array_equal(np.asarray(checked.best_genome), demo)
+    assert verifier.confirm(checked) is checked  # below the target: nothing to check
+    off = RunSpec(dataclasses.replace(cfg, verify=dataclasses.replace(
+        cfg.verify, confirm_target=False)), "cpu", 15.0, 0, Path("unused"), 1, "c")
+    assert _Verifier(off, box_scene, 15.0, Console(quiet=True)).confirm(state) is state
+    v = verifier.check(checked)  # the final report on the kept pose: at the F kept
+    assert v["reported_fitness"] == pytest.approx(0.2) and verifier.check(checked) is v

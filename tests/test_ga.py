@@ -8,7 +8,8 @@ import pytest
 
 from nao_mjx import operators as ops
 from nao_mjx.config import ConfigError, GAConfig
-from nao_mjx.ga import make_ga
+from nao_mjx.ga import make_ga, reject_best
+from nao_mjx.types import HISTORY_COLUMNS
 
 DELTA = np.deg2rad(45.0)
 TARGET = ops.random_sitting_pose(jax.random.PRNGKey(123), DELTA)
@@ -142,3 +143,49 @@ def test_ga_runs_the_c_engine_inside_its_jitted_step(box_scene):
     survived = np.asarray(scanned.best_survived) > 0.5
     run_length = int(np.argmin(np.append(survived, False)))
     assert float(scanned.best_fitness) == pytest.approx(0.2 * max(run_length - 1, 0))
+
+
+def test_a_rejected_best_is_kept_at_what_held_and_the_search_goes_on(ga):
+    """``reject_best`` (the CLI's check failed): the best keeps the F, score and levels that
+    held, never more; the stop rule is applied again and the history row rewritten."""
+    init, step, _ = ga
+    state = init(jax.random.PRNGKey(4))
+    state = state._replace(best_fitness=jnp.float32(1.0), best_score=jnp.float32(1.0),
+                           done=jnp.bool_(True),
+                           previous=dict(state.previous, score=jnp.float32(-1.0)))
+    rejected = reject_best(state, 0.4, 0.4, 3, CFG)
+    assert float(rejected.best_fitness) == pytest.approx(0.4)
+    assert float(rejected.best_score) == pytest.approx(0.4)
+    assert int(rejected.rejected) == 1 and not bool(rejected.done)
+    assert np.array_equal(np.asarray(rejected.best_genome), np.asarray(state.best_genome))
+    row = dict(zip(HISTORY_COLUMNS, np.asarray(rejected.history)[0]))
+    assert row["best_ever"] == pytest.approx(0.4)
+    assert float(reject_best(state, 2.0, 2.0, 3, CFG).best_fitness) == 1.0  # never raised
+    stepped, _ = step(rejected)  # the search goes on from there
+    assert int(stepped.generation) == 2 and int(stepped.rejected) == 1
+    last = state._replace(generation=jnp.int32(CFG.generations))
+    assert bool(reject_best(last, 0.4, 0.4, 3, CFG).done)  # the generations are spent
+    # The best before it comes back where it scores higher than what held of the rejected.
+    runner_up = np.asarray(state.population[1])
+    earlier = state._replace(previous={"genome": jnp.asarray(runner_up),
+                                       "fitness": jnp.float32(0.6),
+                                       "score": jnp.float32(0.6),
+                                       "survived": state.best_survived})
+    back = reject_best(earlier, 0.4, 0.4, 3, CFG)
+    assert float(back.best_fitness) == pytest.approx(0.6)
+    np.testing.assert_array_equal(np.asarray(back.best_genome), runner_up)
+    assert float(reject_best(earlier, 0.8, 0.8, 3, CFG).best_fitness) == pytest.approx(0.8)
+
+
+def test_the_best_before_a_new_best_is_kept(ga):
+    init, step, _ = ga
+    state = init(jax.random.PRNGKey(4))
+    for _ in range(30):
+        new, _ = step(state)
+        if float(new.best_score) > float(state.best_score):
+            np.testing.assert_array_equal(np.asarray(new.previous["genome"]),
+                                          np.asarray(state.best_genome))
+            assert float(new.previous["score"]) == float(state.best_score)
+            return
+        state = new
+    pytest.fail("no new best in 30 generations")

@@ -106,6 +106,33 @@ def test_random_search_draws_fresh_placeable_poses_and_counts_the_checks():
     assert int(s1.evaluations) == 64
 
 
+def test_cmaes_draws_g1_in_the_program_of_every_later_generation():
+    """CMA-ES's first step from a blank state draws G1 (``ga.initial_set`` of the same key,
+    the placeable poses first): the fitness compiles once for G1 and all later generations."""
+    from nao_mjx import genome as genome_lib
+    from nao_mjx.ga import initial_set
+
+    hip = genome_lib.GENE_INDEX["LHipPitch"]
+
+    def valid(genomes, key):  # a stand-in for placement: some poses pass, some do not
+        del key
+        return genomes[:, hip] < -1.0
+
+    cfg = _cfg("cmaes", init_oversample=4)
+    search = make_search(analytic_fitness, cfg, DELTA, valid_fn=valid)
+    key = jax.random.PRNGKey(3)
+    g1 = search.init(key)
+    expected, checks = initial_set(jax.random.split(key, 4)[0], cfg.num_children, 4, DELTA,
+                                   valid)
+    np.testing.assert_array_equal(np.asarray(g1.population), np.asarray(expected))
+    assert int(g1.generation) == 1 and int(g1.evaluations) == cfg.num_children
+    assert int(g1.placement_checks) == checks == 4 * cfg.num_children
+    assert bool(np.all(np.asarray(g1.population)[:, hip] < -1.0))
+    g2, _ = search.step(g1)
+    assert int(g2.generation) == 2 and int(g2.placement_checks) == 2 * checks
+    assert search.step._cache_size() == 1  # G1 and G2: one program
+
+
 def test_cmaes_box_round_trip_and_bounds():
     lower, upper = box_bounds(DELTA)
     genomes = ops.random_sitting_poses(jax.random.PRNGKey(0), 64, DELTA)
