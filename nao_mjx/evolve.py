@@ -392,20 +392,12 @@ def _memory_check(spec: RunSpec, scene, jax) -> None:
                          f"machine's {have / 2**30:.1f} GiB of {where} allows")
 
 
-def run(args, signals: _Signals) -> int:
-    """The pipeline; returns the exit status. User mistakes raise ``UsageError``."""
-    from nao_mjx import runtime
-
-    runtime.prepare_xla_env()
+def _check_flags(args, settings) -> tuple[int | None, int]:
+    """Every flag, the config and ``--out``, checked before any JAX work, distributed
+    start-up or writing (the backend only picks the default preset: checked with the CPU's
+    first). Returns (``--interrupt-after`` or None, the start-up timeout in s)."""
     from nao_mjx import rundir, sharding
 
-    try:
-        settings = sharding.distributed_settings(args.coordinator, args.num_processes,
-                                                 args.process_id)
-    except ValueError as err:
-        raise UsageError(str(err)) from None
-    # Every flag, the config and --out are checked before any JAX work, distributed start-up
-    # or writing (the backend only picks the default preset: check with the CPU's first).
     checked = resolve(args, "cpu")
     interrupt_after = (None if args.interrupt_after is None
                        else _positive_int(args.interrupt_after, "--interrupt-after"))
@@ -420,16 +412,13 @@ def run(args, signals: _Signals) -> int:
         raise UsageError(str(err)) from None
     timeout = (sharding.STARTUP_TIMEOUT_S if args.startup_timeout is None
                else _positive_int(args.startup_timeout, "--startup-timeout"))
-    try:
-        sharding.initialize_distributed(settings, timeout)  # before any other JAX call
-    except sharding.DistributedError as err:
-        print(f"error: {err}", file=sys.stderr)
-        return EXIT_FAILED
-    import jax
+    return interrupt_after, timeout
 
-    spec = resolve(args, jax.default_backend())
-    mesh, n_devices = _devices(args, jax)
-    if spec.engine == "auto":  # MuJoCo C on one CPU device, MJX on accelerators and meshes
+
+def _settle_engine(spec: RunSpec, mesh, jax) -> RunSpec:
+    """``--engine auto`` settled (MuJoCo C on one CPU device, MJX on accelerators and
+    meshes), and what the engine and ``physics.impl`` need checked on this machine."""
+    if spec.engine == "auto":
         spec = spec._replace(engine="c" if jax.default_backend() == "cpu" and mesh is None
                              else "mjx")
     if spec.engine == "c" and mesh is not None:
@@ -444,6 +433,32 @@ def run(args, signals: _Signals) -> int:
         if jax.default_backend() != "gpu":
             raise UsageError("physics.impl = \"warp\" runs on an NVIDIA GPU only; here the "
                              f"backend is {jax.default_backend()}: use impl = \"jax\"")
+    return spec
+
+
+def run(args, signals: _Signals) -> int:
+    """The pipeline; returns the exit status. User mistakes raise ``UsageError``."""
+    from nao_mjx import runtime
+
+    runtime.prepare_xla_env()
+    from nao_mjx import rundir, sharding
+
+    try:
+        settings = sharding.distributed_settings(args.coordinator, args.num_processes,
+                                                 args.process_id)
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    interrupt_after, timeout = _check_flags(args, settings)
+    try:
+        sharding.initialize_distributed(settings, timeout)  # before any other JAX call
+    except sharding.DistributedError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return EXIT_FAILED
+    import jax
+
+    spec = resolve(args, jax.default_backend())
+    mesh, n_devices = _devices(args, jax)
+    spec = _settle_engine(spec, mesh, jax)
     primary = sharding.is_primary()
     import contextlib
     import io
@@ -496,7 +511,6 @@ def _pipeline(args, spec, scene, mesh, n_devices, primary, checkpointer, interru
     from rich.console import Console
 
     from nao_mjx import checkpoint as ckpt_lib
-    from nao_mjx import config as config_lib
     from nao_mjx import mujoco_c, runtime, sharding
     from nao_mjx import results as results_lib
     from nao_mjx.fitness import make_fitness_fn
@@ -564,7 +578,6 @@ def _pipeline(args, spec, scene, mesh, n_devices, primary, checkpointer, interru
     if not primary:
         return 0
 
-    best = np.asarray(state.best_genome)
     t_verify = time.perf_counter()
     verification = dict(verifier.check(state), attempt=int(state.rejected))
     t_done = time.perf_counter()
@@ -576,6 +589,26 @@ def _pipeline(args, spec, scene, mesh, n_devices, primary, checkpointer, interru
         wall_s=t_done - t_start, device=device_name, engine_detail=engine_name,
         device_count=n_devices,
         process_count=jax.process_count(), resumed=bool(args.resume))
+    if not _write_outputs(spec, scene, found, state, result, verification, console):
+        return EXIT_FAILED
+    if signals.pending is not None:
+        return 128 + int(signals.pending)
+    return 0
+
+
+def _write_outputs(spec: RunSpec, scene, found, state, result: dict, verification: dict,
+                   console) -> bool:
+    """The run's files (all or nothing), the verification warning and the summary table;
+    False when the files could not be written (said in one line)."""
+    import numpy as np
+    from rich.console import Console
+
+    from nao_mjx import config as config_lib
+    from nao_mjx import mujoco_c
+    from nao_mjx import results as results_lib
+
+    cfg = spec.config
+    best = np.asarray(state.best_genome)
     joints = results_lib.best_pose_result(best, (cfg.fitness.head_yaw_rad,
                                                  cfg.fitness.head_pitch_rad))
     picture = verification.pop("picture_qpos")
@@ -599,16 +632,14 @@ def _pipeline(args, spec, scene, mesh, n_devices, primary, checkpointer, interru
         console.print(f"error: cannot write the results to {spec.out}: "
                       f"{err.strerror or err}; the checkpoints stay (--resume writes them "
                       "again)", style="bold red", highlight=False, soft_wrap=True)
-        return EXIT_FAILED
+        return False
     if not verification["verified"]:
         console.print(f"warning: the best pose (F = {float(state.best_fitness):.1f}) did not "
                       "hold in the MuJoCo C verification: "
                       f"{results_lib.verification_line(verification)}", style="bold yellow",
                       highlight=False, soft_wrap=True)
     Console().print(results_lib.summary_table(result, names, spec.out))
-    if signals.pending is not None:
-        return 128 + int(signals.pending)
-    return 0
+    return True
 
 
 def main(argv=None) -> int:
