@@ -1,0 +1,82 @@
+"""The run's files: history rows by column name, the NAOqi command, TOML that loads back,
+all-or-nothing writing, a failed picture noted instead of losing the run, the verification
+line."""
+
+import json
+import tomllib
+
+import numpy as np
+import pytest
+
+from nao_mjx import config as config_lib
+from nao_mjx import nao
+from nao_mjx import results as results_lib
+from nao_mjx.types import HISTORY_COLUMNS
+
+RESULT = {"object": "box", "true_height_cm": 15.0, "preset": "cpu", "seed": 0}
+
+
+def _history(rows: int, generations: int = 5) -> np.ndarray:
+    history = np.full((generations, len(HISTORY_COLUMNS)), np.nan, np.float32)
+    for t in range(rows):
+        row = {"generation": t + 1, "best": 0.2 * t, "mean": 0.1 * t, "min": 0.0,
+               "diversity": 0.5, "evaluations": 48 * (t + 1), "best_ever": 0.2 * t}
+        history[t] = [row[c] for c in HISTORY_COLUMNS]
+    return history
+
+
+def test_history_rows_stop_at_the_first_generation_not_run():
+    rows = results_lib.history_rows(_history(3))
+    assert [r["generation"] for r in rows] == [1, 2, 3]
+    assert rows[2]["evaluations"] == 144 and isinstance(rows[2]["evaluations"], int)
+    assert rows[2]["best_ever"] == pytest.approx(0.4)
+    assert list(rows[0]) == list(HISTORY_COLUMNS)
+
+
+def test_naoqi_pose_leaves_the_coupled_joint_to_its_motor():
+    joints = np.linspace(-0.5, 0.5, len(nao.JOINT_NAMES))
+    pose = results_lib.naoqi_pose(joints)
+    assert nao.COUPLED_JOINT not in pose["names"]
+    assert len(pose["names"]) == len(nao.JOINT_NAMES) - 1 == len(pose["angleLists"])
+    i = nao.JOINT_NAMES.index(pose["names"][3])
+    assert pose["angleLists"][3] == pytest.approx(joints[i])
+
+
+def test_config_toml_loads_back_equal():
+    cfg = config_lib.Config()
+    text = results_lib.toml_text(config_lib.to_dict(cfg))
+    assert tomllib.loads(text) == config_lib.to_dict(cfg)
+
+
+def test_all_or_nothing_and_a_failed_picture_is_noted(tmp_path):
+    rows = results_lib.history_rows(_history(2))
+    cfg = config_lib.to_dict(config_lib.Config())
+    joints = np.zeros(len(nao.JOINT_NAMES))
+
+    def broken_gl(path):
+        raise RuntimeError("no GL here")
+
+    names = results_lib.write_results(tmp_path, dict(RESULT), rows, cfg, joints,
+                                      render=broken_gl)
+    assert "best_pose.png" not in names and "result.json" in names
+    assert "not rendered: no GL here" in json.loads((tmp_path / "result.json").read_text())[
+        "best_pose_png"]
+    out = tmp_path / "second"
+
+    def full_disk(path):
+        raise OSError(28, "No space left on device")
+
+    with pytest.raises(OSError):
+        results_lib.write_results(out, dict(RESULT), rows, cfg, joints, render=full_disk)
+    assert list(out.iterdir()) == []  # nothing half-written, no temporary folder left
+
+
+def test_verification_line_says_what_held():
+    v = {"verified": False, "reported_fitness": 1.0, "final_hold_s": 5.0,
+         "held_out_survived": 12, "held_out_worlds": 16,
+         "nominal": {"fitness": 1.0, "seated_at_rest_at_end": True,
+                     "first_failure": "none", "first_failure_time_s": None}}
+    line = results_lib.verification_line(v)
+    assert line.startswith("NOT verified") and "12/16 held-out worlds" in line
+    assert "at rest after a 5 s hold" in line
+    assert results_lib.verification_line({**v, "reported_fitness": 0.0}).startswith("nothing")
