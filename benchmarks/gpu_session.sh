@@ -13,7 +13,10 @@
 #   sweep    sweep_physics.py: VARIANTS on SWEEP_POSES fixed poses, MJX and C
 #   memory   bench_fitness.py --short over MEM_POPS (largest population that fits)
 # Logs (every row), gpu.txt and the run's result/history/pose come back under $OUT.
-# Usage (repo root, wheels in .whl/ from shared/tools/gpu-wheels.sh):
+# Usage (repo root, wheels in .whl/ from shared/tools/gpu-wheels.sh, plus evosax, which the
+# lent image lacks too and the cmaes presets need:
+#   python3 -m pip download --no-deps --only-binary=:all: --python-version 3.12 \
+#     --implementation cp -d .whl evosax==0.3.2 dotmap):
 #   STAGES="fitness evolve" POPS="1024 4096" bash benchmarks/gpu_session.sh
 set -uo pipefail
 pipi() { python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade \
@@ -29,6 +32,8 @@ if [ -f /tmp/w/name ] && [ -f /tmp/w/sha256 ] && [ ! -d /tmp/site/warp ]; then
   else echo "warp-lang parts do not match their sha256" >&2; fi
 fi
 export PYTHONPATH=/tmp/site:$PWD
+python3 -c "import evosax" 2>/dev/null || echo "warning: evosax is not installed (the cmaes \
+strategy, default of the gpu preset, needs it): see the usage lines above" >&2
 export PYTHONUNBUFFERED=1 NAO_MJX_JAX_CACHE=$PWD/.cache/jax-gpu
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
 logged() {  # logged NAME CMD...: run CMD, drop MJX's "Failed to import warp", tee to $OUT/NAME

@@ -13,6 +13,7 @@ an accelerator, see configs/), then --config TOML, then the flags.
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import signal
 import sys
@@ -308,22 +309,28 @@ class _Verifier:
         levels = np.array([v["nominal"]["levels_passed"]] + v["held_out_levels_passed"])
         score = ga_lib.score_fn(cfg.ga.strategy)(fitness, {"progress": progress})
         worst = int(np.lexsort((score, fitness))[0])
+        state = _reject(state, float(fitness[worst]), float(score[worst]),
+                        int(levels[worst]), cfg.ga)
         self.console.print(
             f"generation {int(host.generation)}: the F = {float(host.best_fitness):.1f} pose "
-            f"failed its MuJoCo C check ({results_lib.verification_line(v)}); kept at F = "
-            f"{fitness[worst]:.1f}, searching on", style="yellow", highlight=False,
-            soft_wrap=True)
-        return _reject(state, float(fitness[worst]), float(score[worst]), int(levels[worst]),
-                       cfg.ga)
+            f"failed its MuJoCo C check ({results_lib.verification_line(v)}); it holds "
+            f"F = {fitness[worst]:.1f}; best now F = "
+            f"{float(sharding.to_host(state.best_fitness)):.1f}, searching on", style="yellow",
+            highlight=False, soft_wrap=True)
+        return state
 
 
-def _reject(state, fitness: float, score: float, levels_passed: int, ga_cfg):
+@functools.cache
+def _reject_fn():
     import jax
 
     from nao_mjx import ga as ga_lib
 
-    return jax.jit(ga_lib.reject_best, static_argnums=4)(state, fitness, score, levels_passed,
-                                                         ga_cfg)
+    return jax.jit(ga_lib.reject_best, static_argnums=4)  # compiled once a run
+
+
+def _reject(state, fitness: float, score: float, levels_passed: int, ga_cfg):
+    return _reject_fn()(state, fitness, score, levels_passed, ga_cfg)
 
 
 def _evolve(spec: RunSpec, state, step, checkpointer, console, interrupt_after, primary,
