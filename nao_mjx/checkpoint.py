@@ -10,6 +10,9 @@ start.
 from __future__ import annotations
 
 import json
+import os
+import sys
+import tempfile
 from pathlib import Path
 
 import jax
@@ -59,6 +62,7 @@ class Checkpointer:
         self.directory = Path(directory).resolve()
         self.meta = json.loads(json.dumps(meta))  # JSON-normalised, as it will read back
         self._mgr = None
+        self.error_fd = 2  # where a failed save's one line goes (``save`` may redirect 2)
 
     @property
     def mgr(self):
@@ -103,6 +107,14 @@ class Checkpointer:
         step = int(host.generation)
         if not sharding.is_primary():
             return step
+        # orbax's writer threads print tracebacks of a failed save ("Event loop is closed")
+        # from inside it and after it: stderr is held in a file while saving, replayed after
+        # a save that worked, and after a failed one sent nowhere for good (the caller says
+        # the one line through ``error_fd`` and ends the process).
+        sys.stderr.flush()
+        terminal = os.dup(2)
+        held = tempfile.TemporaryFile()
+        os.dup2(held.fileno(), 2)
         try:
             if self.mgr.latest_step() == step:  # already on disk (a finished run's last save)
                 return step
@@ -111,12 +123,25 @@ class Checkpointer:
                 force=True)
             self.mgr.wait_until_finished()
         except Exception as err:  # noqa: BLE001 - a full disk shows as many orbax errors
+            sys.stderr.flush()
+            os.dup2(os.open(os.devnull, os.O_WRONLY), 2)
+            self.error_fd, terminal = terminal, None
             self._mgr = None  # a manager that failed mid-save is not reused
-            self.drop_unfinished()
+            self.drop_unfinished(quiet_s=0.0)  # at once: the caller waits for quiet
             cause = _os_cause(err)
             raise CheckpointError(f"cannot write checkpoint {step} in {self.directory}: "
                                   f"{cause}; --out stays resumable from its last finished "
                                   "checkpoint, if any") from None
+        finally:
+            if terminal is not None:  # the save worked (or returned early): stderr back
+                sys.stderr.flush()
+                os.dup2(terminal, 2)
+                os.close(terminal)
+                held.seek(0)
+                said = held.read()
+                if said:
+                    os.write(2, said)
+            held.close()
         return step
 
     def drop_unfinished(self, quiet_s: float = 0.5, limit_s: float = 5.0):

@@ -572,11 +572,12 @@ def _pipeline(args, spec, scene, mesh, n_devices, primary, checkpointer, interru
         state, status = _evolve(spec, state, step, checkpointer, console, interrupt_after,
                                 primary, signals, verifier)
     except ckpt_lib.CheckpointError as err:
-        console.print(f"error: {err}", style="bold red", highlight=False, soft_wrap=True)
         # orbax's writer threads may still touch the failed save and its closed event loop
-        # while Python shuts down (tracebacks): drop the unfinished save and leave at once.
+        # (tracebacks, sent nowhere by ``save``) while its unfinished folder is removed: the
+        # one line goes to the terminal's stderr (``error_fd``); then leave at once.
+        sys.stdout.flush()
+        os.write(checkpointer.error_fd, f"error: {err}\n".encode())
         checkpointer.drop_unfinished()
-        sys.stderr.flush()
         os._exit(EXIT_FAILED)
     if status is not None:
         return status
