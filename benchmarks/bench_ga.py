@@ -2,7 +2,9 @@
 
 For each |G| the GA step breeds 4|G| children (tournament, block crossover, mutation, repair),
 evaluates them (pop x K worlds, the whole sequential ladder each), keeps elites and resamples;
-the fitness alone evaluates a batch of the same size. Compile time apart from steady state.
+the fitness alone then evaluates the very children that generation bred (the fitness stops
+failed worlds early, so a batch's cost depends on its poses). Compile time apart from steady
+state; "generation_over_fitness" is the median over ``--repeats`` generations.
 
   python benchmarks/bench_ga.py --object box --height 15 --engine mjx --pops 256 1024 \
       --csv ga.csv
@@ -10,9 +12,11 @@ the fitness alone evaluates a batch of the same size. Compile time apart from st
 
 from __future__ import annotations
 
+import time
+
 import jax
 import numpy as np
-from _cli import device_info, peak_memory_gib, print_markdown, random_poses, scene_parser
+from _cli import device_info, peak_memory_gib, print_markdown, scene_parser
 from _cli import timed, write_csv
 
 from nao_mjx import scene as scene_lib
@@ -34,23 +38,41 @@ def run_benchmark(obj="box", height_cm=15.0, pops=(8,), sample_factor=4, repeats
         # target_fitness > 1: no early stop, every step breeds and evaluates.
         ga_cfg = GAConfig(population_size=pop, sample_factor=sample_factor, generations=10_000,
                           target_fitness=1.1)
-        init, step, _ = make_search(fitness_fn, ga_cfg, delta, valid_fn=fitness_fn.placeable)
-        holder = {"s": jax.block_until_ready(init(jax.random.PRNGKey(0)))}
+        seen = {}  # the children batch the GA evaluated last (the fitness alone re-runs it)
 
-        def one_generation(holder=holder, step=step):
-            holder["s"], stats = step(holder["s"])
-            return stats
+        def recorded(params, genomes, key, n=ga_cfg.num_children, seen=seen):
+            if genomes.shape[0] == n:
+                jax.debug.callback(lambda g: seen.update(children=np.asarray(g)), genomes)
+            return fitness_fn.evaluate(params, genomes, key)
 
-        gen_first, gen_s = timed(one_generation, repeats=repeats)
-        children = random_poses(ga_cfg.num_children, seed=1)
-        fit_first, fit_s = timed(fitness_fn, children, jax.random.PRNGKey(2), repeats=repeats)
+        watched = fitness_fn._replace(evaluate=jax.jit(recorded))
+        init, step, _ = make_search(watched, ga_cfg, delta, valid_fn=fitness_fn.placeable)
+        state = jax.block_until_ready(init(jax.random.PRNGKey(0)))
+        t0 = time.perf_counter()
+        state, _ = jax.block_until_ready(step(state))
+        gen_first = time.perf_counter() - t0
+        jax.effects_barrier()
+        fit_first, _ = timed(fitness_fn, seen["children"], jax.random.PRNGKey(2), repeats=0)
+        gens, fits = [], []
+        # With early exit a batch's cost depends on its poses: each generation is compared
+        # with the fitness alone on the very children it bred.
+        for _ in range(max(1, repeats)):
+            t0 = time.perf_counter()
+            state, _ = jax.block_until_ready(step(state))
+            gens.append(time.perf_counter() - t0)
+            jax.effects_barrier()
+            t0 = time.perf_counter()
+            jax.block_until_ready(fitness_fn(seen["children"], jax.random.PRNGKey(2)))
+            fits.append(time.perf_counter() - t0)
+        gen_s, fit_s = float(np.median(gens)), float(np.median(fits))
         row = {**info, "engine": fitness_fn.engine, "population": pop,
                "children": ga_cfg.num_children,
                "worlds": ga_cfg.num_children * cfg.variation.num_worlds,
                "generation_compile_s": round(max(gen_first - gen_s, 0.0), 2),
                "generation_s": round(gen_s, 4), "fitness_s": round(fit_s, 4),
                "fitness_compile_s": round(max(fit_first - fit_s, 0.0), 2),
-               "generation_over_fitness": round(fit_s / gen_s, 3),
+               "generation_over_fitness": round(float(np.median(
+                   np.asarray(fits) / np.asarray(gens))), 3),
                "children_per_s": round(ga_cfg.num_children / gen_s, 1),
                "peak_mem_gib": peak_memory_gib()}
         print(row, flush=True)

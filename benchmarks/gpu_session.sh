@@ -1,13 +1,14 @@
 #!/usr/bin/env bash
 # One lent-GPU call, stages chosen by STAGES (default "cfit fitness"). CPU work first.
-#   cfit     bench_fitness.py: MuJoCo C on every host core (early exit), C_POPS, random and
-#            late-generation poses (the CPU work: run it first)
+#   cfit     bench_fitness.py: MuJoCo C on every host core (early exit), C_POPS, C_SETS
+#            (default random and late-generation poses; the CPU work: run it first)
 #   fitness  bench_fitness.py: MJX_ENGINES (default "mjx"; "mjx mjx-warp" with warp-lang) on
 #            the GPU, the same poses, POPS
 #   agree    engines_agree.py: MuJoCo C vs MJX-JAX vs MJX-Warp (IMPLS) on AGREE_POSES poses
 #   calib    calibrate_ladder.py on the GPU (MJX): CALIB_POSES poses, box and ball, 12/15 cm
 #   ga       bench_ga.py over GA_POPS (a whole generation vs the fitness alone)
-#   evolve   python -m nao_mjx.evolve with EVOLVE_ARGS (the GPU preset by default)
+#   evolve   python -m nao_mjx.evolve with EVOLVE_ARGS (the GPU preset by default); with
+#            FRESH=1 in empty JAX and Warp caches of its own (a cold start on a warm machine)
 #   evolve2  the same again, with the compilation cache the first run filled
 #   profile  profile_step.py over PROF_POPS (mjx.step phase by phase)
 #   sweep    sweep_physics.py: VARIANTS on SWEEP_POSES fixed poses, MJX and C
@@ -44,9 +45,9 @@ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | 
 nproc | tee -a "$OUT/gpu.txt"
 for stage in ${STAGES:-cfit fitness}; do
   case $stage in
-    cfit) logged c.log python3 benchmarks/bench_fitness.py --object ${OBJECT:-box} \
-            --height 15 --engines c --sets random late --pops ${C_POPS:-256} --repeats 1 \
-            --csv "$OUT/c.csv" ;;
+    cfit) logged c-${C_POPS:-256}.log python3 benchmarks/bench_fitness.py \
+            --object ${OBJECT:-box} --height 15 --engines c --sets ${C_SETS:-random late} \
+            --pops ${C_POPS:-256} --repeats 1 --csv "$OUT/c-${C_POPS:-256}.csv" ;;
     fitness) logged bench.log python3 benchmarks/bench_fitness.py --object ${OBJECT:-box} \
                --height 15 --engines ${MJX_ENGINES:-mjx} --sets random late \
                --pops ${POPS:-1024} --repeats ${REPEATS:-1} --csv "$OUT/mjx.csv" ;;
@@ -58,9 +59,16 @@ for stage in ${STAGES:-cfit fitness}; do
              --ball-peaks ${BALL_PEAKS:-25} --chunk ${CALIB_CHUNK:-1024} --csv "$OUT/calib.csv" ;;
     ga) logged ga.log python3 benchmarks/bench_ga.py --object box --height 15 --engine mjx \
           --pops ${GA_POPS:-256} ;;
-    evolve) logged evolve.log python3 -m nao_mjx.evolve ${EVOLVE_ARGS:---object box --height 15} \
-              --out /tmp/run
-            cp /tmp/run/result.json /tmp/run/history.csv /tmp/run/best_pose.png "$OUT/" ;;
+    evolve) if [ "${FRESH:-0}" = 1 ]; then  # cold caches of its own
+              fresh=$(mktemp -d); env NAO_MJX_JAX_CACHE="$fresh/jax" WARP_CACHE_PATH="$fresh/warp" \
+                python3 -m nao_mjx.evolve ${EVOLVE_ARGS:---object box --height 15} \
+                --out /tmp/run-fresh 2>&1 | grep -v -i 'import warp' | tee "$OUT/evolve-fresh.log"
+              cp /tmp/run-fresh/result.json "$OUT/result-fresh.json"
+            else
+              logged evolve.log python3 -m nao_mjx.evolve ${EVOLVE_ARGS:---object box --height 15} \
+                --out /tmp/run
+              cp /tmp/run/result.json /tmp/run/history.csv /tmp/run/best_pose.png "$OUT/"
+            fi ;;
     evolve2) # the same run again: the persistent compilation cache is now warm
             logged evolve2.log python3 -m nao_mjx.evolve \
               ${EVOLVE_ARGS:---object box --height 15} --out /tmp/run2

@@ -6,7 +6,8 @@ K variation worlds (drawn from ``key``), each world running the whole sequential
 maximised. Two engines, one signature, the same metrics:
 
 - ``"mjx"``: all pop x K worlds as one batched MJX simulation on the device (vmap on an
-  accelerator, ``lax.map`` on a CPU), no host round trip.
+  accelerator, ``lax.map`` on a CPU), no host round trip; between 1 s stages the failed
+  worlds are dropped and the live ones compacted into a smaller batch (``rollout``).
 - ``"c"``: plain MuJoCo (float64) on every host core with early exit (``nao_mjx.mujoco_c``),
   called through ``jax.pure_callback``, so that it works inside the jitted GA step.
 - ``"auto"``: MJX on an accelerator, MuJoCo C on a CPU.
@@ -143,10 +144,10 @@ def _check_genomes(genomes):
                          f"got {'a ' + type(genomes).__name__ if shape is None else shape}")
 
 
-def _mjx_evaluate(scene: Scene, cfg: Config, schedule, batching: str, mesh):
+def _mjx_evaluate(scene: Scene, cfg: Config, schedule, batching: str, mesh, min_bucket):
     from nao_mjx.rollout import MJXLadder
 
-    ladder = MJXLadder(scene, cfg.fitness, schedule)
+    ladder = MJXLadder(scene, cfg.fitness, schedule, min_bucket=min_bucket)
     world_map = world_map_fn(batching)
     num_worlds = cfg.variation.num_worlds
     required = protocol.required_worlds(num_worlds, cfg.variation.required_fraction)
@@ -156,17 +157,22 @@ def _mjx_evaluate(scene: Scene, cfg: Config, schedule, batching: str, mesh):
     def evaluate_keys(params, genomes, keys):
         pop = genomes.shape[0]
         variation = draw(keys)  # [pop, K, ...]
-        flat = jax.tree.map(lambda x: x.reshape((pop * num_worlds,) + x.shape[2:]), variation)
-        # Invalid genomes still run (fixed shapes) but on a clipped copy: their score is 0.
+        flat = Variation(*jax.tree.map(
+            lambda x: x.reshape((pop * num_worlds,) + x.shape[2:]), variation))
+        # Invalid genomes are placed too (fixed shapes) but on a clipped copy, and never
+        # rolled out: their score is 0.
         safe = jnp.where(jnp.isfinite(genomes), genomes, 0.0)
         worlds = jnp.repeat(safe, num_worlds, axis=0)
-        roll_data = ladder.roll_data(pop * num_worlds)  # Warp's buffers for this batch
-        info, out = world_map(lambda p, g, v: ladder.world(p, g, v, roll_data), params,
-                              (worlds, Variation(*flat)))
+        placed, info = world_map(lambda p, g, off: ladder.place(p, g, off), params,
+                                 (worlds, flat.hips_offset_m))
         info = jax.tree.map(lambda x: x.reshape((pop, num_worlds) + x.shape[1:]), info)
-        out = jax.tree.map(lambda x: x.reshape((pop, num_worlds) + x.shape[1:]), out)
         invalid = _invalid(genomes)
         sitting = jnp.all(safe[:, hip_pitch] < -params.sitting_delta_rad, axis=-1)
+        runs = (~invalid & sitting & jnp.all(info["placed"], axis=-1)
+                & (info["self_penetration_m"][:, 0] <= params.self_penetration_max_m))
+        out = ladder.ladder(params, ladder.fields_of(flat), placed.qpos, placed.ctrl,
+                            jnp.repeat(runs, num_worlds), num_worlds, required, world_map)
+        out = jax.tree.map(lambda x: x.reshape((pop, num_worlds) + x.shape[1:]), out)
         measures = {k: out[k] for k in protocol.LEVEL_MEASURES}
         overflow = jnp.any(out["overflow"], axis=(1, 2))  # MuJoCo Warp lost contacts
         code = jnp.where(out["overflow"], protocol.FAIL_UNSTABLE, out["code"])
@@ -245,7 +251,7 @@ def _c_evaluate(scene: Scene, cfg: Config, schedule, nthread):
 
 def make_fitness_fn(scene: Scene, config: Config | None = None, *, engine: str = "auto",
                     batching: str = "auto", seat_height_cm: float | None = None, mesh=None,
-                    nthread: int | None = None) -> Fitness:
+                    nthread: int | None = None, min_bucket: int | None = None) -> Fitness:
     """Build the jitted fitness for a scene (maximised; F in {0, 1/(L-1), ..., 1}).
 
     Args:
@@ -257,6 +263,8 @@ def make_fitness_fn(scene: Scene, config: Config | None = None, *, engine: str =
         ``nao_mjx.discover`` (the scene's true height when None).
       mesh: MJX only: split the population over a ``nao_mjx.sharding.population_mesh``.
       nthread: MuJoCo C only: rollout threads (default: every core of this process).
+      min_bucket: MJX only: the smallest batch the live worlds are compacted into between
+        stages (``rollout.MIN_BUCKET`` when None; each bucket size compiles a stage).
     Returns:
       A ``Fitness``: ``fitness_fn(genomes f32[pop, 22] rad, key) -> (fitness f32[pop],
       metrics)`` with the metrics of ``METRIC_DOC``; each new ``pop`` compiles once. Inside
@@ -276,7 +284,8 @@ def make_fitness_fn(scene: Scene, config: Config | None = None, *, engine: str =
             raise ValueError("the MuJoCo C engine runs on the host's cores: no device mesh")
         evaluate_keys, placeable_keys, host = _c_evaluate(scene, cfg, schedule, nthread)
     else:
-        evaluate_keys, placeable_keys = _mjx_evaluate(scene, cfg, schedule, batching, mesh)
+        evaluate_keys, placeable_keys = _mjx_evaluate(scene, cfg, schedule, batching, mesh,
+                                                      min_bucket)
         host = None
 
     def evaluate(params, genomes, key):

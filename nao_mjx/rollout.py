@@ -1,8 +1,12 @@
-"""The MJX engine: seated placement and the sequential shake ladder of one world, pure JAX.
+"""The MJX engine: seated placement and the sequential shake ladder, pure JAX.
 
 ``MJXLadder`` resolves everything static once (ids, sizes, the step schedule) from a host-side
-``Scene``; ``place`` and ``rollout`` are pure functions of one (genome, variation world), to be
-vmapped. The protocol itself (drive signals, checks, placement geometry, variation) is
+``Scene``. ``place`` is a pure function of one (genome, variation world), to be vmapped;
+``ladder`` rolls a whole batch of placed worlds through the settle and the levels in stages of
+``stage_steps`` steps, and between stages drops the worlds that failed (and the poses that can
+no longer pass their level, as MuJoCo C's early exit does): the live ones are gathered into the
+smallest of a few static batch sizes (``buckets``), so a random population, most of which falls
+in the first second, costs little more than its survivors. The protocol itself (drive signals, checks, placement geometry, variation) is
 ``nao_mjx.protocol``; this module only reads MJX's state for it.
 
 Two MJX implementations roll out (``PhysicsConfig.impl``): ``jax`` and ``warp`` (MuJoCo Warp).
@@ -13,6 +17,9 @@ weight on the seat, decodes MJX-JAX's constraint forces or reads the model's con
 """
 
 from __future__ import annotations
+
+import math
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -41,6 +48,38 @@ def _overflow_mask() -> int:
 OVERFLOW_MASK = _overflow_mask()
 
 
+# A stage runs the live worlds for at most this many steps (1 s at the default 4 ms) before the
+# dead ones are dropped; the buckets shrink by this factor down to the ladder's ``min_bucket``.
+STAGE_STEPS_MAX = 250
+COMPACTION_FACTOR = 4
+MIN_BUCKET = 512  # worlds: below this a GPU batch costs about the same (launch-bound)
+
+
+class WorldState(NamedTuple):
+    """What carries one world from a stage to the next: its physics state and the running
+    checks of the level it is in (leaves batched ``[N, ...]`` between stages)."""
+
+    qpos: jax.Array
+    qvel: jax.Array
+    act: jax.Array
+    ctrl: jax.Array
+    qacc_warmstart: jax.Array
+    time: jax.Array
+    overflow: jax.Array  # bool: Warp lost contacts or rows in this world
+    code: jax.Array  # i32: first failure in the current level (0 none yet)
+    fail_step: jax.Array
+    head_min: jax.Array
+    zz_min: jax.Array
+    margin_min: jax.Array
+
+
+def stage_steps(schedule: protocol.Schedule, cap: int = STAGE_STEPS_MAX) -> int:
+    """Steps of a stage: the largest divisor of gcd(settle, window) not over ``cap``, so a stage
+    never crosses the settle's end or a window's end."""
+    g = math.gcd(schedule.n_settle, schedule.n_window)
+    return max(k for k in range(1, min(g, cap) + 1) if g % k == 0)
+
+
 class SeatGeoms:
     """Static sizes of the seat capsules and of every robot collision geom (numpy)."""
 
@@ -56,11 +95,17 @@ class SeatGeoms:
 class MJXLadder:
     """Placement + sequential ladder for one scene in MJX (static structure only)."""
 
-    def __init__(self, scene: Scene, cfg, schedule: protocol.Schedule):
+    def __init__(self, scene: Scene, cfg, schedule: protocol.Schedule,
+                 min_bucket: int | None = None):
         from nao_mjx.scene import resolve_impl
 
         if scene.object not in ("box", "ball"):
             raise ValueError("the fitness needs a box or ball scene")
+        if schedule.n_final_hold != schedule.n_hold:
+            raise ValueError("the MJX ladder holds every level alike (the longer final hold "
+                             "is MuJoCo C's verification)")
+        self.stage_steps = stage_steps(schedule)
+        self.min_bucket = MIN_BUCKET if min_bucket is None else max(1, int(min_bucket))
         m = scene.mj_model
         self.scene, self.obj, self.ids = scene, scene.object, scene.ids
         self.schedule = schedule
@@ -193,84 +238,167 @@ class MJXLadder:
         on_robot = jnp.where(robot0, -world[:, 2], world[:, 2])
         return jnp.sum(jnp.where(with_object, on_robot, 0.0))
 
-    def rollout(self, params: ProtocolParams, fields: dict, d, roll_data=None):
-        """One world (its model ``fields``, its placed ``d``): settle, then every level's drive
-        and hold under ``lax.scan``.
-
-        Returns per-level arrays ``[L]``: ``code`` (first failure in the level, 0 passed),
-        ``fail_step`` (its global step, -1 none), ``min_head_height_m``, ``min_torso_zz``,
-        ``min_seat_margin_m``, ``weight_share`` and ``rest_speed_m_s`` (end of the hold).
-        """
+    # -- the ladder of a batch of worlds, compacted --------------------------------------
+    def _stage_world(self, params: ProtocolParams, fields: dict, s: "WorldState", stage,
+                     template):
+        """One world, one stage of ``stage_steps`` steps from global step ``stage x
+        stage_steps``: the settle (object still, nothing checked) or part of a level's window
+        (the drive, every step checked), ending with the hold's checks where the window ends.
+        Returns (the world's new state, its record of this stage)."""
         sch, ids = self.schedule, self.ids
         mx = self.roll_model.replace(**fields)
-        robot_mass = jnp.sum(fields["body_mass"][self.robot_bodies])
-        act = ids.object_actuator
-        if roll_data is not None:  # another implementation: its own Data, the placed state
-            d = roll_data.replace(qpos=d.qpos, qvel=jnp.zeros_like(roll_data.qvel),
-                                  ctrl=d.ctrl)
-
+        act, n = ids.object_actuator, self.stage_steps
+        g0 = stage * n
+        level = jnp.maximum(g0 - sch.n_settle, 0) // sch.n_window
+        start = sch.n_settle + level * sch.n_window
+        amplitude = params.amplitudes[level]
         warp = self.impl == "warp"
+        d = template.replace(qpos=s.qpos, qvel=s.qvel, ctrl=s.ctrl,
+                             qacc_warmstart=s.qacc_warmstart, time=s.time)
+        if s.act.shape[-1]:  # the NAO's servos have no activation state (na = 0)
+            d = d.replace(act=s.act)
 
-        def overflowed(d, acc):
-            # Warp drops contacts or constraint rows that do not fit its buffers and says so
-            # in a per-world bitmask: never score such a world.
-            if not warp:
-                return acc
-            return acc | ((d._impl.overflow & OVERFLOW_MASK) != 0)
+        def step(carry, g):
+            d, flag, code, fail_step, head_min, zz_min, margin_min = carry
+            on = g >= sch.n_settle  # a level's window (the settle checks nothing)
+            tau = (g - start).astype(jnp.float32) * sch.dt
+            ctrl_obj = protocol.drive(self.obj, tau, amplitude, params, self.kv_over_kp, jnp)
+            ctrl = jnp.where(on, d.ctrl.at[act].set(ctrl_obj), d.ctrl)
+            d = mjx.step(mx, d.replace(ctrl=ctrl))
+            if warp:  # Warp drops what does not fit its buffers and says so: never score it
+                flag = flag | ((d._impl.overflow & OVERFLOW_MASK) != 0)
+            c, head, zz, margin = self._measure(params, d)
+            new = on & (code == protocol.OK) & (c != protocol.OK)
+            code = jnp.where(new, c, code)
+            fail_step = jnp.where(new, g, fail_step)
+            head_min = jnp.where(on, jnp.minimum(head_min, head), head_min)
+            zz_min = jnp.where(on, jnp.minimum(zz_min, zz), zz_min)
+            margin_min = jnp.where(on, jnp.minimum(margin_min, margin), margin_min)
+            return (d, flag, code, fail_step, head_min, zz_min, margin_min), None
 
-        def settle(carry, _):
-            d, flag = carry
-            d = mjx.step(mx, d)
-            return (d, overflowed(d, flag)), None
+        init = (d, s.overflow, s.code, s.fail_step, s.head_min, s.zz_min, s.margin_min)
+        (d, flag, code, fail_step, head_min, zz_min, margin_min), _ = jax.lax.scan(
+            step, init, g0 + jnp.arange(n, dtype=jnp.int32))
+        # The window's end (the hold's): the final state's contact forces and speeds.
+        g_end = g0 + n
+        ends = (g_end > sch.n_settle) & ((g_end - sch.n_settle) % sch.n_window == 0)
+        df = mjx.forward(mx, d)
+        robot_mass = jnp.sum(fields["body_mass"][self.robot_bodies])
+        share = protocol.weight_share(self._object_force_z(mx, df), robot_mass)
+        qvel = df.qvel
+        speed = jnp.linalg.norm(qvel[ids.base_dof:ids.base_dof + 3])
+        ang = jnp.linalg.norm(qvel[ids.base_dof + 3:ids.base_dof + 6])
+        joint = jnp.max(jnp.abs(qvel[ids.joint_dof]))
+        hold = protocol.hold_failure(share, speed, ang, joint, params, jnp)
+        new = ends & (code == protocol.OK) & (hold != protocol.OK)
+        code = jnp.where(new, hold, code)
+        fail_step = jnp.where(new, g_end - 1, fail_step)
+        nan = jnp.float32(jnp.nan)
+        record = {"code": code, "fail_step": fail_step, "min_head_height_m": head_min,
+                  "min_torso_zz": zz_min, "min_seat_margin_m": margin_min,
+                  "weight_share": jnp.where(ends, share, nan),
+                  "rest_speed_m_s": jnp.where(ends, speed, nan), "overflow": flag}
+        inf = jnp.float32(jnp.inf)
+        fresh = lambda x, v: jnp.where(ends, v, x)  # noqa: E731 - the next level starts clean
+        state = WorldState(d.qpos, d.qvel, d.act, d.ctrl, d.qacc_warmstart, d.time, flag,
+                           fresh(code, protocol.OK), fresh(fail_step, -1),
+                           fresh(head_min, inf), fresh(zz_min, inf), fresh(margin_min, inf))
+        return state, record
 
-        (d, flag), _ = jax.lax.scan(settle, (d, jnp.bool_(False)), None, length=sch.n_settle)
+    def buckets(self, num_worlds: int) -> list[int]:
+        """The batch sizes a stage runs at (largest first): the live worlds go to the
+        smallest that holds them. Each size compiles the stage once."""
+        sizes = [num_worlds]
+        while -(-sizes[-1] // COMPACTION_FACTOR) >= self.min_bucket:
+            sizes.append(-(-sizes[-1] // COMPACTION_FACTOR))
+        return sizes
 
-        def level(carry, xs):
-            d, flag = carry
-            amplitude, start = xs
+    def ladder(self, params: ProtocolParams, fields: dict, qpos, ctrl, alive, num_worlds: int,
+               required: int, world_map) -> dict:
+        """Every world of a batch through the settle and the levels, stage by stage, only the
+        live ones stepped (compacted into the smallest bucket that holds them).
 
-            def step(carry, k):
-                d, flag, code, fail_step, head_min, zz_min, margin_min = carry
-                tau = k.astype(jnp.float32) * sch.dt
-                ctrl_obj = protocol.drive(self.obj, tau, amplitude, params, self.kv_over_kp,
-                                          jnp)
-                d = mjx.step(mx, d.replace(ctrl=d.ctrl.at[act].set(ctrl_obj)))
-                c, head, zz, margin = self._measure(params, d)
-                new = (code == protocol.OK) & (c != protocol.OK)
-                code = jnp.where(new, c, code)
-                fail_step = jnp.where(new, start + k, fail_step)
-                return (d, overflowed(d, flag), code, fail_step, jnp.minimum(head_min, head),
-                        jnp.minimum(zz_min, zz), jnp.minimum(margin_min, margin)), None
+        Args:
+          fields: the varied model fields of each world (``[N, ...]``); qpos, ctrl: the
+            placed states ``[N, nq]``, ``[N, nu]``; alive: ``bool[N]`` worlds to roll out (a
+            pose's worlds are ``num_worlds`` in a row); required: worlds of a pose that must
+            pass a level (a pose that can no longer stops, as in MuJoCo C).
+        Returns:
+          Per-world per-level arrays ``[N, L]``: ``code`` (first failure in the level, 0
+          passed, ``NOT_REACHED`` not run), ``fail_step`` (its global step, -1 none),
+          ``min_head_height_m``, ``min_torso_zz``, ``min_seat_margin_m``, ``weight_share``
+          and ``rest_speed_m_s`` (end of the hold), ``overflow`` (Warp ran out of room).
+        """
+        sch = self.schedule
+        n_all, levels = qpos.shape[0], sch.num_levels
+        n_stages = sch.total_steps // self.stage_steps
+        stage_level = jnp.asarray([max(s * self.stage_steps - sch.n_settle, 0) // sch.n_window
+                                   if s * self.stage_steps >= sch.n_settle else -1
+                                   for s in range(n_stages)], jnp.int32)
+        template0 = self.data0 if self.impl == "jax" else None
+        inf = jnp.full(n_all, jnp.inf, jnp.float32)
+        state = WorldState(qpos, jnp.zeros((n_all, self.scene.mj_model.nv), jnp.float32),
+                           jnp.zeros((n_all, self.scene.mj_model.na), jnp.float32), ctrl,
+                           jnp.zeros((n_all, self.scene.mj_model.nv), jnp.float32),
+                           jnp.zeros(n_all, jnp.float32), jnp.zeros(n_all, bool),
+                           jnp.zeros(n_all, jnp.int32), jnp.full(n_all, -1, jnp.int32), inf,
+                           inf, inf)
+        nan = jnp.full((n_all, levels), jnp.nan, jnp.float32)
+        rec = {"code": jnp.full((n_all, levels), protocol.NOT_REACHED, jnp.int32),
+               "fail_step": jnp.full((n_all, levels), -1, jnp.int32),
+               "min_head_height_m": nan, "min_torso_zz": nan, "min_seat_margin_m": nan,
+               "weight_share": nan, "rest_speed_m_s": nan,
+               "overflow": jnp.zeros((n_all, levels), bool)}
 
-            inf = jnp.float32(jnp.inf)
-            init = (d, flag, jnp.int32(protocol.OK), jnp.int32(-1), inf, inf, inf)
-            (d, flag, code, fail_step, head_min, zz_min, margin_min), _ = jax.lax.scan(
-                step, init, jnp.arange(sch.n_window))
-            # End of the hold: the final state's contact forces and speeds.
-            df = mjx.forward(mx, d)
-            share = protocol.weight_share(self._object_force_z(mx, df), robot_mass)
-            qvel = df.qvel
-            speed = jnp.linalg.norm(qvel[ids.base_dof:ids.base_dof + 3])
-            ang = jnp.linalg.norm(qvel[ids.base_dof + 3:ids.base_dof + 6])
-            joint = jnp.max(jnp.abs(qvel[ids.joint_dof]))
-            hold = protocol.hold_failure(share, speed, ang, joint, params, jnp)
-            end_step = start + sch.n_window - 1
-            new = (code == protocol.OK) & (hold != protocol.OK)
-            code = jnp.where(new, hold, code)
-            fail_step = jnp.where(new, end_step, fail_step)
-            out = {"code": code, "fail_step": fail_step, "min_head_height_m": head_min,
-                   "min_torso_zz": zz_min, "min_seat_margin_m": margin_min,
-                   "weight_share": share, "rest_speed_m_s": speed, "overflow": flag}
-            return (d, flag), out
+        def run_bucket(size):
+            template = template0 if template0 is not None else self.roll_data(size)
 
-        starts = jnp.asarray([sch.level_start(lv) for lv in range(sch.num_levels)], jnp.int32)
-        _, out = jax.lax.scan(level, (d, flag), (params.amplitudes, starts))
-        return out
+            def run(stage, state, rec, alive):
+                idx = jnp.nonzero(alive, size=size, fill_value=n_all)[0]
+                take = jnp.minimum(idx, n_all - 1)  # padding repeats the last world: dropped
+                sub = jax.tree.map(lambda x: x[take], (fields, state))
+                new, out = world_map(lambda p, f, s: self._stage_world(p, f, s, stage,
+                                                                       template),
+                                     params, sub)
+                state = jax.tree.map(lambda a, b: a.at[idx].set(b, mode="drop"), state, new)
+                level = jnp.maximum(stage_level[stage], 0)
+                on = stage_level[stage] >= 0
+                rec = {k: jnp.where(on, rec[k].at[idx, level].set(out[k], mode="drop"),
+                                    rec[k]) for k in rec}
+                return state, rec
+            return run
 
-    def world(self, params: ProtocolParams, genome: jax.Array, variation: Variation,
-              roll_data=None):
-        """Place and roll out one (genome, variation world): (placement info, rollout out).
-        ``roll_data``: the rollout implementation's initial Data (``roll_data``) for Warp."""
-        fields = protocol.varied_fields(self.base_fields, self.layout, variation, jnp)
-        d, info = self.place(params, genome, variation.hips_offset_m)
-        return info, self.rollout(params, fields, d, roll_data)
+        branches = [lambda stage, state, rec, alive: (state, rec)]  # nothing left alive
+        sizes = self.buckets(n_all)
+        branches += [run_bucket(size) for size in reversed(sizes)]  # smallest first
+        bounds = jnp.asarray(list(reversed(sizes)), jnp.int32)
+        pose_of = jnp.arange(n_all) // num_worlds
+
+        def body(carry):
+            stage, state, rec, alive, failed = carry
+            n_live = jnp.sum(alive.astype(jnp.int32))
+            branch = jnp.where(n_live == 0, 0, 1 + jnp.searchsorted(bounds, n_live))
+            state, rec = jax.lax.switch(branch, branches, stage, state, rec, alive)
+            level = jnp.maximum(stage_level[stage], 0)
+            code = rec["code"][:, level]
+            bad = alive & (stage_level[stage] >= 0) & (
+                (code != protocol.OK) | state.overflow)
+            failed = failed | bad
+            lost = jax.ops.segment_sum(failed.astype(jnp.int32), pose_of,
+                                       num_segments=n_all // num_worlds)
+            capped = lost > num_worlds - required  # the pose can no longer pass this level
+            alive = alive & ~failed & ~capped[pose_of]
+            return stage + 1, state, rec, alive, failed
+
+        def more(carry):
+            stage, _, _, alive, _ = carry
+            return (stage < n_stages) & jnp.any(alive)
+
+        init = (jnp.int32(0), state, rec, alive, jnp.zeros(n_all, bool))
+        _, _, rec, _, _ = jax.lax.while_loop(more, body, init)
+        return rec
+
+    def fields_of(self, variation: Variation) -> dict:
+        """The varied model fields of a batch of worlds (``variation`` leaves ``[N, ...]``)."""
+        return jax.vmap(lambda v: protocol.varied_fields(self.base_fields, self.layout, v,
+                                                         jnp))(variation)

@@ -117,6 +117,23 @@ def test_invalid_genomes_score_zero_and_stay_contained(box_short, box_short_resu
 
 
 @pytest.mark.slow
+def test_compaction_changes_no_result(box_scene, box_short_result):
+    """Live worlds gathered into a smaller batch (buckets 14 and 4 for 7 poses x 2 worlds)
+    step exactly as in the full batch: the same F and metrics, bit for bit."""
+    fitness, metrics = box_short_result
+    compacted = make_fitness_fn(box_scene, SHORT, engine="mjx", min_bucket=2)
+    f, m = compacted(jnp.asarray(POSES), jax.random.PRNGKey(0))
+    np.testing.assert_array_equal(np.asarray(f), fitness)
+    for k in metrics:
+        np.testing.assert_array_equal(np.asarray(m[k]), metrics[k], err_msg=k)
+    # Three poses roll out (6 worlds: the large bucket); two fall before the third's first
+    # failure, which then runs alone in the small one.
+    rolled = metrics["is_sitting"] & metrics["placed"] & (metrics["fail_code"] > 4)
+    times = metrics["fail_time_s"][rolled]
+    assert rolled.sum() == 3 and np.sum(times < times.max()) == 2
+
+
+@pytest.mark.slow
 def test_placement_uses_the_discovered_height(box_scene, box_short, box_short_result):
     _, metrics = box_short_result
     assert float(box_short.params.seat_height_m) == pytest.approx(0.15)
