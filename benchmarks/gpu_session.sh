@@ -49,7 +49,7 @@ for stage in ${STAGES:-cfit fitness}; do
             --object ${OBJECT:-box} --height 15 --engines c --sets ${C_SETS:-random late} \
             --pops ${C_POPS:-256} --repeats 1 --csv "$OUT/c-${C_POPS:-256}.csv" ;;
     fitness) logged bench.log python3 benchmarks/bench_fitness.py --object ${OBJECT:-box} \
-               --height 15 --engines ${MJX_ENGINES:-mjx} --sets random late \
+               --height 15 --engines ${MJX_ENGINES:-mjx} --sets ${MJX_SETS:-random late} \
                --pops ${POPS:-1024} --repeats ${REPEATS:-1} --csv "$OUT/mjx.csv" ;;
     agree) logged agree.log python3 benchmarks/engines_agree.py --object ${OBJECT:-box} \
              --height 15 --poses ${AGREE_POSES:-1024} --impls ${IMPLS:-jax} \

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import os
 import re
 
 import mujoco
@@ -54,22 +53,6 @@ def _quiet_solver_iterations(mx):
     quiet = int(impl.warn_overflow) & ~int(OverflowType.ITERATIONS) & ~int(
         OverflowType.LS_ITERATIONS)
     return mx.replace(opt=mx.opt.replace(_impl=impl.replace(warn_overflow=quiet)))
-
-
-def _preload_warp_kernels() -> None:
-    """Compile every Warp module defined so far in parallel, one thread a host core. Warp
-    compiles a module at its first launch, one after another (72.5 s of a cold GPU-preset run
-    on an H100 host: NOTES.md, "Throughput"); kernels defined later (MuJoCo Warp's per-model
-    ones) still compile at first use. Once a process; on when ``NAO_MJX_WARP_PRELOAD`` is 1."""
-    if os.environ.get("NAO_MJX_WARP_PRELOAD", "0") != "1" or _preload_warp_kernels.done:
-        return
-    import warp as wp
-
-    _preload_warp_kernels.done = True
-    wp.force_load(device="cuda:0", max_workers=os.cpu_count() or 1)
-
-
-_preload_warp_kernels.done = False
 
 
 def resolve_impl(impl: str) -> str:
@@ -166,7 +149,6 @@ class Scene:
             mx = mjx.put_model(source, impl=impl, device=runtime.local_device())
             if impl == "warp":
                 mx = _quiet_solver_iterations(mx)
-                _preload_warp_kernels()
             cache[impl] = mx
         return cache[impl]
 

@@ -130,14 +130,16 @@ def _cmaes(fitness_fn, cfg: GAConfig, delta: float, valid_fn) -> Search:
         zero, none = jnp.float32(0.0), jnp.zeros((levels,), jnp.float32)
         es_state = es.init(jax.random.PRNGKey(0), jnp.full(len(FREE), 0.5, jnp.float32),
                            params)
+        count = jnp.int32(0)
         return GAState(
-            jnp.zeros((m, genome_lib.NUM_GENES), jnp.float32), jnp.zeros(m, jnp.float32),
-            jnp.zeros(m, jnp.float32), genome, zero, low, none, jnp.int32(0), jnp.int32(0),
-            jnp.int32(0), jnp.int32(0),
-            {"genome": genome, "fitness": zero, "score": low, "survived": none},
-            jnp.bool_(False), key,
-            jnp.full((cfg.generations, len(HISTORY_COLUMNS)), jnp.nan, jnp.float32),
-            pack(es_state))
+            population=jnp.zeros((m, genome_lib.NUM_GENES), jnp.float32),
+            fitness=jnp.zeros(m, jnp.float32), score=jnp.zeros(m, jnp.float32),
+            best_genome=genome, best_fitness=zero, best_score=low, best_survived=none,
+            generation=count, evaluations=count, placement_checks=count, rejected=count,
+            previous={"genome": genome, "fitness": zero, "score": low, "survived": none},
+            done=jnp.bool_(False), key=key,
+            history=jnp.full((cfg.generations, len(HISTORY_COLUMNS)), jnp.nan, jnp.float32),
+            extra=pack(es_state))
 
     def generation(state: GAState) -> GAState:
         # G1 (generation 0 -> 1) and later generations in one program: both are drawn,

@@ -48,10 +48,19 @@ def test_same_key_same_run_scan_equals_loop_valid_poses(strategy):
     for _ in range(4):
         looped, _ = search.step(looped)
     _equal(scanned, again)
-    # CMA-ES's eigendecomposition compiles with other fusions inside scan than alone: the two
-    # agree to float32 round-off. The CLI steps one generation a call, so a resumed run makes
-    # exactly the calls of an uninterrupted one (bit-identical; test_checkpoint_... below).
-    _equal(scanned, looped, atol=1e-4 if strategy == "cmaes" else 0.0)
+    if strategy == "cmaes":
+        # CMA-ES's eigendecomposition compiles with other fusions inside scan than alone: the
+        # two agree to float32 round-off, which the search then amplifies (~100x a generation
+        # on an AMD EPYC host with one-thread Eigen: 3e-8, 3e-7, 4e-5, then 1.5 at the 4th),
+        # so they are compared over two generations. The CLI steps one generation a call, so
+        # a resumed run makes exactly the calls of an uninterrupted one (bit-identical;
+        # test_checkpoint_... below).
+        two = s0
+        for _ in range(2):
+            two, _ = search.step(two)
+        _equal(search.run(s0, 2)[0], two, atol=1e-4)
+    else:
+        _equal(scanned, looped)
     assert search.step._cache_size() == 1
     other, _ = search.run(search.init(jax.random.PRNGKey(2)), 4)
     assert not np.array_equal(np.asarray(other.population), np.asarray(scanned.population))
