@@ -16,8 +16,7 @@ import time
 
 import jax
 import numpy as np
-from _cli import device_info, peak_memory_gib, print_markdown, scene_parser
-from _cli import timed, write_csv
+from _cli import device_info, peak_memory_gib, print_markdown, scene_parser, timed, write_csv
 
 from nao_mjx import scene as scene_lib
 from nao_mjx.config import Config, GAConfig

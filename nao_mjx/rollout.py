@@ -239,7 +239,7 @@ class MJXLadder:
         return jnp.sum(jnp.where(with_object, on_robot, 0.0))
 
     # -- the ladder of a batch of worlds, compacted --------------------------------------
-    def _stage_world(self, params: ProtocolParams, fields: dict, s: "WorldState", stage,
+    def _stage_world(self, params: ProtocolParams, fields: dict, s: WorldState, stage,
                      template):
         """One world, one stage of ``stage_steps`` steps from global step ``stage x
         stage_steps``: the settle (object still, nothing checked) or part of a level's window
@@ -299,7 +299,7 @@ class MJXLadder:
                   "weight_share": jnp.where(ends, share, nan),
                   "rest_speed_m_s": jnp.where(ends, speed, nan), "overflow": flag}
         inf = jnp.float32(jnp.inf)
-        fresh = lambda x, v: jnp.where(ends, v, x)  # noqa: E731 - the next level starts clean
+        fresh = lambda x, v: jnp.where(ends, v, x)  # the next level starts clean
         state = WorldState(d.qpos, d.qvel, d.act, d.ctrl, d.qacc_warmstart, d.time, flag,
                            fresh(code, protocol.OK), fresh(fail_step, -1),
                            fresh(head_min, inf), fresh(zz_min, inf), fresh(margin_min, inf))

@@ -132,3 +132,32 @@ def test_engines_agree_c_only():
 
     rows = engines_agree.run_benchmark("box", 15.0, poses=2, impls=(), worlds=1)
     assert rows[0]["engine"] == "mujoco-c" and rows[0]["poses"] == 5
+
+
+def test_independent_check_seats_the_demo_pose_and_drops_the_standing_one(tmp_path, capsys):
+    """The protocol-free re-check: the hand-made seat stays seated at rest through every
+    shake on the 15 cm box; the standing pose falls at once; a missing file is one line."""
+    import json
+
+    import independent_check
+
+    from nao_mjx import genome as genome_lib
+    from nao_mjx import results
+
+    def result(genome):
+        joints = np.asarray(genome_lib.genome_to_joints(genome, 0.0))
+        path = tmp_path / "result.json"
+        path.write_text(json.dumps({"object": "box", "true_height_cm": 15.0,
+                                    "best_pose": results.pose_table(joints)}))
+        return str(path)
+
+    demo = genome_lib.genome_from_degrees(genome_lib.SEATED_DEMO_DEG)
+    rows_path = tmp_path / "rows.json"
+    assert independent_check.main([result(demo), "--json", str(rows_path)]) == 0
+    rows = json.loads(rows_path.read_text())
+    assert len(rows) == 6 and all(r["seated"] for r in rows) and rows[-1]["at_rest"]
+    assert "seated at rest" in capsys.readouterr().out
+    assert independent_check.main([result(genome_lib.posture_genome("Stand"))]) == 1
+    assert "NOT seated: fell at level 0" in capsys.readouterr().out
+    assert independent_check.main([str(tmp_path / "missing.json")]) == 2
+    assert capsys.readouterr().err.startswith("error: cannot read a result")

@@ -1,0 +1,198 @@
+"""Re-check a result's pose in plain MuJoCo with none of the project's protocol code.
+
+The fitness, its verification and this script share only the robot-and-object model (the MJCF
+of ``nao_mjx.scene``, checked against the reference sheet). Placement, shakes and checks here
+are written afresh and on purpose differently (``nao_mjx.protocol`` is never imported): the
+robot is lowered until nothing touches, dropped onto the seat and left 2 s to land; the box is
+shaken sideways at 2 Hz for 2 s (0, 1, 2, 3, 4, 5 cm), the ball pushed towards the hips
+(0–25 N for 0.25 s); after each level 2 s still, after the last 10 s. Every step: torso tilt,
+head height, hips over the seat; at the end of each hold: the share of the weight the object
+carries (contact forces) and the torso's speed. Exit 0 when the robot sits at rest on the seat
+after the last hold.
+
+  python benchmarks/independent_check.py runs/box15cm-cpu-seed0/result.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import mujoco
+import numpy as np
+
+from nao_mjx.scene import build_scene
+
+DROP_M = 0.005  # clearance the robot is dropped from, above its first contact
+LAND_S, DRIVE_S, HOLD_S, FINAL_HOLD_S = 2.0, 2.0, 2.0, 10.0
+BOX_HZ, BOX_CM = 2.0, (0.0, 1.0, 2.0, 3.0, 4.0, 5.0)
+BALL_PUSH_S, BALL_N = 0.25, (0.0, 5.0, 10.0, 15.0, 20.0, 25.0)
+TILT_MAX_DEG, HEAD_MIN_M, SHARE_MIN, SPEED_MAX = 45.0, 0.25, 0.5, 0.05
+
+
+class World:
+    """The model and one simulation, with the ids the checks read."""
+
+    def __init__(self, obj: str, height_cm: float):
+        self.obj = obj
+        self.m = build_scene(obj, height_cm).c_model
+        self.d = mujoco.MjData(self.m)
+        m = self.m
+        name = lambda kind, n: mujoco.mj_name2id(m, kind, n)
+        self.torso = name(mujoco.mjtObj.mjOBJ_BODY, "Torso")
+        self.object = name(mujoco.mjtObj.mjOBJ_BODY, obj)
+        self.hips = name(mujoco.mjtObj.mjOBJ_SITE, "hips")
+        self.head = name(mujoco.mjtObj.mjOBJ_SITE, "head")
+        self.robot_body = m.body_rootid == self.torso
+        self.robot_geom = self.robot_body[m.geom_bodyid]
+        self.object_geom = m.geom_bodyid == self.object
+        self.mass = float(m.body_mass[self.robot_body].sum())
+        base = m.jnt_qposadr[name(mujoco.mjtObj.mjOBJ_JOINT, "base")]
+        self.base, self.base_dof = base, m.jnt_dofadr[name(mujoco.mjtObj.mjOBJ_JOINT, "base")]
+        self.size = m.geom_size[np.flatnonzero(self.object_geom)[0]]
+        self.drive = m.nu - 1  # the object's actuator (box: lateral servo; unused for the ball)
+
+    def pose(self, joints: dict) -> None:
+        """Joint angles (rad, by joint name) into qpos and the servo targets."""
+        m, d = self.m, self.d
+        for joint, q in joints.items():
+            j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, joint)
+            d.qpos[m.jnt_qposadr[j]] = q
+            a = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, joint)
+            if a >= 0:
+                d.ctrl[a] = q
+
+    def touching(self) -> bool:
+        mujoco.mj_forward(self.m, self.d)
+        for c in self.d.contact[:self.d.ncon]:
+            if (self.robot_geom[c.geom1] or self.robot_geom[c.geom2]) and c.dist < 0:
+                return True
+        return False
+
+    def place(self) -> None:
+        """Torso upright, hips over the object's centre, lowered from high up to just above
+        the first contact, then dropped."""
+        d, b = self.d, self.base
+        d.qpos[b + 3:b + 7] = (1.0, 0.0, 0.0, 0.0)
+        d.qpos[b + 2] = 1.0
+        mujoco.mj_forward(self.m, d)
+        d.qpos[b:b + 2] += d.xpos[self.object][:2] - d.site_xpos[self.hips][:2]
+        while not self.touching():
+            d.qpos[b + 2] -= 0.002
+        d.qpos[b + 2] += 0.002 + DROP_M
+        d.qvel[:] = 0.0
+        mujoco.mj_forward(self.m, d)
+
+    def state(self) -> dict:
+        d = self.d
+        up = d.xmat[self.torso].reshape(3, 3)[:, 2]
+        tilt = float(np.degrees(np.arccos(np.clip(up[2], -1.0, 1.0))))
+        rel = d.site_xpos[self.hips][:2] - d.xpos[self.object][:2]
+        if self.obj == "box":
+            frame = d.xmat[self.object].reshape(3, 3)[:2, :2]
+            local = np.abs(frame.T @ rel)
+            on_seat = bool(np.all(local < self.size[:2]))
+        else:
+            on_seat = bool(np.linalg.norm(rel) < 0.5 * self.size[0])
+        return {"tilt_deg": tilt, "head_m": float(d.site_xpos[self.head][2]),
+                "on_seat": on_seat}
+
+    def share_and_speed(self) -> tuple[float, float]:
+        """Share of the robot's weight on the object (vertical contact force on the robot /
+        m g) and the torso's linear speed [m/s]."""
+        m, d = self.m, self.d
+        mujoco.mj_forward(m, d)
+        force, frame = np.zeros(6), None
+        up = 0.0
+        for i, c in enumerate(d.contact[:d.ncon]):
+            g1, g2 = c.geom1, c.geom2
+            if not ((self.robot_geom[g1] and self.object_geom[g2])
+                    or (self.robot_geom[g2] and self.object_geom[g1])):
+                continue
+            mujoco.mj_contactForce(m, d, i, force)
+            frame = c.frame.reshape(3, 3)
+            world = frame.T @ force[:3]  # on geom2, along the normal from geom1 to geom2
+            up += world[2] if self.robot_geom[g2] else -world[2]
+        speed = float(np.linalg.norm(d.qvel[self.base_dof:self.base_dof + 3]))
+        return up / (self.mass * 9.81), speed
+
+    def run(self, seconds: float, level: int, t0: float, worst: dict) -> None:
+        m, d = self.m, self.d
+        for _ in range(round(seconds / m.opt.timestep)):
+            t = d.time - t0
+            if self.obj == "box":
+                amp = BOX_CM[level] / 100.0 if t < DRIVE_S else 0.0
+                ramp = np.sin(np.pi * min(t, DRIVE_S) / DRIVE_S) ** 2  # smooth in and out
+                d.ctrl[self.drive] = amp * ramp * np.sin(2 * np.pi * BOX_HZ * t)
+            else:
+                d.xfrc_applied[self.object] = 0.0
+                if t < BALL_PUSH_S and BALL_N[level] > 0:
+                    towards = d.site_xpos[self.hips][:2] - d.xpos[self.object][:2]
+                    towards /= max(np.linalg.norm(towards), 1e-9)
+                    d.xfrc_applied[self.object, :2] = BALL_N[level] * towards
+            mujoco.mj_step(m, d)
+            s = self.state()
+            worst["tilt_deg"] = max(worst["tilt_deg"], s["tilt_deg"])
+            worst["head_m"] = min(worst["head_m"], s["head_m"])
+            worst["on_seat"] = worst["on_seat"] and s["on_seat"]
+        d.xfrc_applied[:] = 0.0
+
+
+def check(result: dict) -> list[dict]:
+    """One row per level: worst tilt, lowest head, hips always over the seat, then at the end
+    of the hold the weight share and speed, and whether the robot is still seated."""
+    world = World(result["object"], float(result["true_height_cm"]))
+    world.pose({name: v["rad"] for name, v in result["best_pose"].items()})
+    world.place()
+    mujoco.mj_step(world.m, world.d, nstep=round(LAND_S / world.m.opt.timestep))
+    rows = []
+    levels = len(BOX_CM)
+    for level in range(levels):
+        worst = {"tilt_deg": 0.0, "head_m": np.inf, "on_seat": True}
+        hold = FINAL_HOLD_S if level == levels - 1 else HOLD_S
+        world.run(DRIVE_S + hold, level, world.d.time, worst)
+        share, speed = world.share_and_speed()
+        seated = (worst["tilt_deg"] < TILT_MAX_DEG and worst["head_m"] > HEAD_MIN_M
+                  and worst["on_seat"] and share >= SHARE_MIN)
+        rows.append({"level": level, "shake": (f"{BOX_CM[level]:g} cm" if world.obj == "box"
+                                               else f"{BALL_N[level]:g} N"),
+                     "worst_tilt_deg": round(worst["tilt_deg"], 1),
+                     "lowest_head_m": round(float(worst["head_m"]), 3),
+                     "hips_on_seat": worst["on_seat"], "weight_share": round(share, 3),
+                     "speed_m_s": round(speed, 4), "seated": bool(seated),
+                     "at_rest": bool(speed < SPEED_MAX)})
+        if not seated:
+            break
+    return rows
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("result", help="a run's result.json")
+    ap.add_argument("--json", help="write the rows here")
+    args = ap.parse_args(argv)
+    try:
+        with open(args.result) as f:
+            result = json.load(f)
+        result["object"], result["best_pose"], result["true_height_cm"]
+    except (OSError, ValueError, KeyError) as err:
+        print(f"error: cannot read a result from {args.result}: {err}", file=sys.stderr)
+        return 2
+    rows = check(result)
+    print("| " + " | ".join(rows[0]) + " |\n|" + "---|" * len(rows[0]))
+    for r in rows:
+        print("| " + " | ".join(str(v) for v in r.values()) + " |")
+    last = rows[-1]
+    ok = len(rows) == len(BOX_CM) and last["seated"] and last["at_rest"]
+    print(f"{'seated at rest' if ok else 'NOT seated at rest'} after the strongest level and a "
+          f"{FINAL_HOLD_S:g} s hold" if ok or len(rows) == len(BOX_CM) else
+          f"NOT seated: fell at level {last['level']} ({last['shake']})")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(rows, f, indent=1)
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
