@@ -239,18 +239,17 @@ class MJXLadder:
         return jnp.sum(jnp.where(with_object, on_robot, 0.0))
 
     # -- the ladder of a batch of worlds, compacted --------------------------------------
-    def _stage_world(self, params: ProtocolParams, fields: dict, s: WorldState, stage,
+    def _stage_world(self, params: ProtocolParams, fields: dict, s: WorldState, stage, level,
                      template):
         """One world, one stage of ``stage_steps`` steps from global step ``stage x
-        stage_steps``: the settle (object still, nothing checked) or part of a level's window
+        stage_steps``: the settle (object still, nothing checked) or part of ``level``'s window
         (the drive, every step checked), ending with the hold's checks where the window ends.
         Returns (the world's new state, its record of this stage)."""
         sch, ids = self.schedule, self.ids
         mx = self.roll_model.replace(**fields)
         act, n = ids.object_actuator, self.stage_steps
         g0 = stage * n
-        level = jnp.maximum(g0 - sch.n_settle, 0) // sch.n_window
-        start = sch.n_settle + level * sch.n_window
+        start = sch.level_start(level)
         amplitude = params.amplitudes[level]
         warp = self.impl == "warp"
         d = template.replace(qpos=s.qpos, qvel=s.qvel, ctrl=s.ctrl,
@@ -332,9 +331,9 @@ class MJXLadder:
         sch = self.schedule
         n_all, levels = qpos.shape[0], sch.num_levels
         n_stages = sch.total_steps // self.stage_steps
-        stage_level = jnp.asarray([max(s * self.stage_steps - sch.n_settle, 0) // sch.n_window
-                                   if s * self.stage_steps >= sch.n_settle else -1
-                                   for s in range(n_stages)], jnp.int32)
+        first = np.arange(n_stages) * self.stage_steps  # each stage's first global step
+        stage_level = jnp.asarray(np.where(first >= sch.n_settle,
+                                           (first - sch.n_settle) // sch.n_window, -1), jnp.int32)
         template0 = self.data0 if self.impl == "jax" else None
         inf = jnp.full(n_all, jnp.inf, jnp.float32)
         state = WorldState(qpos, jnp.zeros((n_all, self.scene.mj_model.nv), jnp.float32),
@@ -357,11 +356,11 @@ class MJXLadder:
                 idx = jnp.nonzero(alive, size=size, fill_value=n_all)[0]
                 take = jnp.minimum(idx, n_all - 1)  # padding repeats the last world: dropped
                 sub = jax.tree.map(lambda x: x[take], (fields, state))
-                new, out = world_map(lambda p, f, s: self._stage_world(p, f, s, stage,
+                level = jnp.maximum(stage_level[stage], 0)  # the settle: level 0's numbers
+                new, out = world_map(lambda p, f, s: self._stage_world(p, f, s, stage, level,
                                                                        template),
                                      params, sub)
                 state = jax.tree.map(lambda a, b: a.at[idx].set(b, mode="drop"), state, new)
-                level = jnp.maximum(stage_level[stage], 0)
                 on = stage_level[stage] >= 0
                 rec = {k: jnp.where(on, rec[k].at[idx, level].set(out[k], mode="drop"),
                                     rec[k]) for k in rec}
