@@ -25,12 +25,19 @@ def _check_positive(obj, names):
 
 
 def _check_finite(obj):
-    """Every float field finite (inf or NaN would only fail later, after minutes of work)."""
+    """Every float field finite (inf or NaN would only fail later, after minutes of work),
+    and every number inside the range its class states (``RANGES``: what means something
+    physically or fits a machine; a timestep of 1e-300 s would never end a rollout)."""
     for f in dataclasses.fields(obj):
         value = getattr(obj, f.name)
         if isinstance(value, float) and not math.isfinite(value):
             raise ConfigError(f"{type(obj).__name__}.{f.name} must be a finite number, got "
                               f"{value!r}")
+    for name, (lo, hi, why) in getattr(obj, "RANGES", {}).items():
+        value = getattr(obj, name)
+        if not lo <= value <= hi:
+            section = type(obj).__name__.removesuffix("Config").lower()
+            raise ConfigError(f"{section}.{name} = {value!r} is outside {lo:g}..{hi:g} ({why})")
 
 
 def _check_choice(obj, name, choices):
@@ -42,6 +49,11 @@ def _check_choice(obj, name, choices):
 @dataclasses.dataclass(frozen=True)
 class PhysicsConfig:
     """Simulation settings shared by MuJoCo C and MJX (see NOTES.md, "Solver settings")."""
+
+    RANGES: typing.ClassVar[dict] = {
+        "timestep_s": (0.0005, 0.01, "0.5-10 ms: stable servos, checks every few ms"),
+        "iterations": (1, 100, "solver iterations a step"),
+        "ls_iterations": (1, 100, "line-search iterations a solver iteration")}
 
     timestep_s: float = 0.004
     integrator: str = "implicitfast"  # position servos with kv: damping handled implicitly
@@ -67,6 +79,16 @@ class PhysicsConfig:
 @dataclasses.dataclass(frozen=True)
 class SceneConfig:
     """The floor and the objects (see NOTES.md, "Scene")."""
+
+    RANGES: typing.ClassVar[dict] = {
+        "box_depth_m": (0.05, 0.5, "a seat NAO's hips and thighs fit on"),
+        "box_width_m": (0.1, 1.0, "a seat NAO's hips and thighs fit on"),
+        "box_mass_kg": (1.0, 1000.0, "heavier than a toy, lighter than furniture"),
+        "box_drive_kp": (1e3, 1e7, "N/m: a shake table that tracks 2 Hz, stable at 4 ms"),
+        "ball_mass_kg": (0.05, 50.0, "a ball the robot can sit on"),
+        "ball_damping": (0.0, 10.0, "rolling loss"),
+        "floor_friction": (0.05, 3.0, "friction coefficients"),
+        "object_friction": (0.05, 3.0, "friction coefficients")}
 
     box_depth_m: float = 0.12  # along the robot's forward axis when seated
     box_width_m: float = 0.30
@@ -97,6 +119,34 @@ class FitnessConfig:
     ``weight_share_min`` of the robot's weight and the robot is at rest. The reasons for each
     number are in NOTES.md ("Fitness").
     """
+
+    RANGES: typing.ClassVar[dict] = {
+        "num_levels": (2, 20, "shake levels"),
+        "settle_s": (0.1, 10.0, "seconds of landing"),
+        "drive_s": (0.1, 10.0, "seconds of each level's drive"),
+        "hold_s": (0.1, 30.0, "seconds still after each drive"),
+        "box_amplitude_max_m": (0.0, 0.2, "the table's peak travel"),
+        "box_frequency_hz": (0.1, 20.0, "a shake the table servo can follow"),
+        "box_ramp_s": (0.0, 5.0, "seconds"),
+        "ball_force_max_n": (0.0, 200.0, "up to ~4 robot weights"),
+        "ball_push_s": (0.01, 10.0, "seconds"),
+        "head_min_m": (0.05, 0.6, "NAO stands 0.57 m tall"),
+        "tilt_max_deg": (1.0, 89.0, "degrees from upright"),
+        "seat_margin_m": (0.0, 0.1, "inside the box's top face"),
+        "ball_axis_max_m": (0.005, 0.2, "from the ball's axis"),
+        "hip_floor_min_m": (0.0, 0.3, "above the floor"),
+        "weight_share_min": (0.0, 1.0, "a share"),
+        "rest_speed_max_m_s": (1e-4, 1.0, "m/s"),
+        "rest_angular_speed_max_rad_s": (1e-3, 10.0, "rad/s"),
+        "rest_joint_speed_max_rad_s": (1e-3, 10.0, "rad/s"),
+        "sitting_delta_deg": (1.0, 88.0, "hip flexion; the hips reach 88 deg"),
+        "clearance_m": (0.0, 0.02, "gap under the seat at placement"),
+        "max_shift_m": (0.0, 0.1, "move out of the floor or object at placement"),
+        "max_penetration_m": (0.0, 0.05, "left after placement"),
+        "self_penetration_max_m": (0.0, 0.05, "limb inside limb at placement"),
+        "seat_offset_x_m": (-0.1, 0.1, "hips from the object's centre"),
+        "head_yaw_rad": (-2.0857, 2.0857, "HeadYaw's joint limits"),
+        "head_pitch_rad": (-0.6720, 0.5149, "HeadPitch's joint limits")}
 
     num_levels: int = 6
     settle_s: float = 1.0  # land: servos hold the pose until it rests on the seat
@@ -163,6 +213,17 @@ class VariationConfig:
     """Realistic variation: every (pose, level) runs in ``num_worlds`` worlds, world 0 nominal
     and the others drawn from the evaluation key (NOTES.md, "Variation")."""
 
+    RANGES: typing.ClassVar[dict] = {
+        "num_worlds": (1, 1024, "worlds a pose"),
+        "required_fraction": (0.01, 1.0, "a share of the worlds"),
+        "hips_offset_max_m": (0.0, 0.05, "placement error"),
+        "friction_min": (0.1, 3.0, "friction scale"), "friction_max": (0.1, 3.0, "friction scale"),
+        "link_mass_min": (0.5, 2.0, "mass scale"), "link_mass_max": (0.5, 2.0, "mass scale"),
+        "servo_kp_min": (0.1, 2.0, "stiffness scale"),
+        "servo_kp_max": (0.1, 2.0, "stiffness scale"),
+        "object_mass_min": (0.1, 10.0, "mass scale"),
+        "object_mass_max": (0.1, 10.0, "mass scale")}
+
     num_worlds: int = 4  # K per pose (world 0 is the nominal world)
     required_fraction: float = 1.0  # a level counts when this share of the K worlds passes it
     hips_offset_max_m: float = 0.01  # placement: hips +- this in x and y
@@ -194,6 +255,10 @@ class VariationConfig:
 class VerifyConfig:
     """The CLI's re-check of the best pose in plain MuJoCo (float64) on held-out worlds."""
 
+    RANGES: typing.ClassVar[dict] = {
+        "num_worlds": (1, 1024, "held-out worlds a check"),
+        "final_hold_s": (0.1, 60.0, "seconds still after the strongest level")}
+
     num_worlds: int = 16  # held-out variation worlds, besides the nominal one
     final_hold_s: float = 5.0  # still after the strongest level (longer than the GA's hold)
     # A best pose at the target stops the search only once it verifies; one that fails is
@@ -209,6 +274,16 @@ class VerifyConfig:
 @dataclasses.dataclass(frozen=True)
 class DiscoveryConfig:
     """The predefined lowering motion that discovers the object's height (paper §IV)."""
+
+    RANGES: typing.ClassVar[dict] = {
+        "duration_s": (0.5, 30.0, "seconds of the lowering motion"),
+        "hold_s": (0.05, 10.0, "seconds after it"),
+        "knee_max_deg": (10.0, 121.0, "the knee reaches 121 deg"),
+        "ankle_share": (0.0, 1.0, "a share of the knee flexion"),
+        "com_end_x_m": (-0.05, 0.05, "over the soles"),
+        "path_points": (2, 1000, "samples of the path"),
+        "heel_gap_m": (0.0, 0.2, "heels from the object"),
+        "head_min_m": (0.05, 0.6, "NAO stands 0.57 m tall")}
 
     duration_s: float = 4.0  # standing -> deepest crouch, cosine-eased (quasi-static for NAO)
     hold_s: float = 0.6  # physics after the motion stops: the robot must stay up
@@ -232,12 +307,34 @@ class DiscoveryConfig:
 
 
 STRATEGIES = ("paper", "graded", "random", "cmaes")
+# What the graded strategies (graded, random, cmaes) rank poses by (``ga.score_fn``): the
+# fitness's ``progress`` (levels passed and time survived in the next); ``margin``: the same
+# with half the weight of the time moved to the margins of the levels passed; ``robust``: a
+# level counts only when passed with a margin of ``robust_margin`` (ga.score_fn).
+OBJECTIVES = ("progress", "margin", "robust")
 
 
 @dataclasses.dataclass(frozen=True)
 class GAConfig:
     """The search: Algorithm 1 of the paper by default (the ``paper`` preset, |I| = 12), or
     another strategy on the same budget (NOTES.md, "Search")."""
+
+    RANGES: typing.ClassVar[dict] = {
+        "population_size": (1, 65536, "poses a generation keeps"),
+        "sample_factor": (1, 64, "children per kept pose"),
+        "elite_fraction": (0.0, 1.0, "a share"), "cross_rate": (0.0, 1.0, "a probability"),
+        "mut_rate": (0.0, 1.0, "a probability"),
+        "mutation_max_deg": (0.01, 90.0, "degrees a mutation moves a joint"),
+        "generations": (1, 100000, "the history holds a row each"),
+        "target_fitness": (0.0, 2.0, "F is in 0..1 (above 1: never reached)"),
+        "time_budget_min": (0.0, 10080.0, "minutes, up to a week"),
+        "init_oversample": (1, 64, "placement checks per evaluated pose"),
+        "cmaes_std_init": (0.001, 1.0, "of each gene's range"),
+        "cmaes_restart_after": (0, 100000, "generations"),
+        "cmaes_start_std": (0.001, 1.0, "of each gene's range"),
+        "race_top": (0, 65536, "poses a generation scored again"),
+        "race_repeats": (1, 64, "more sets of K worlds for each"),
+        "robust_margin": (0.01, 1.0, "of protocol.level_margin's 0..1")}
 
     # paper: Algorithm 1 on F; graded: its operators ranking by the fitness's progress;
     # random: fresh placeable random poses each generation; cmaes: CMA-ES (evosax) on progress.
@@ -249,17 +346,38 @@ class GAConfig:
     mut_rate: float = 0.6
     mutation_max_deg: float = 5.0  # |beta| <= 5 deg
     generations: int = 50  # generation limit
-    target_fitness: float = 1.0  # stop when the best reaches it
+    target_fitness: float = 1.0  # stop when the best reaches it (in the CLI: verified)
+    # Wall minutes for the search loop (0: none): no generation starts that would end past it.
+    time_budget_min: float = 0.0
     # G1 from init_oversample x |G| random sitting poses, placeable ones first (1 = the paper's
     # plain random set; most uniform poses cannot rest on the object: NOTES.md, "GA").
     init_oversample: int = 8
     cmaes_std_init: float = 0.2  # CMA-ES step size in units of each gene's range
+    # CMA-ES restarts from fresh random poses after this many generations without a new best
+    # (0: never); the best found so far and the history carry on.
+    cmaes_restart_after: int = 0
+    # CMA-ES step size around a start pose (continuation from a neighbouring height's pose).
+    cmaes_start_std: float = 0.05
+    # Racing over worlds (cmaes): the race_top best of each batch are scored again on
+    # race_repeats more sets of K fresh worlds and keep the worst (0: off).
+    race_top: int = 0
+    race_repeats: int = 1
+    objective: str = "progress"  # what graded, random and cmaes rank by (OBJECTIVES)
+    robust_margin: float = 0.2  # objective "robust": the margin a level must be passed with
+    # random and cmaes: draw and search left-right symmetric poses only (11 genes: the left
+    # side and HipYawPitch; the right side mirrors it).
+    symmetric: bool = False
 
     def __post_init__(self):
         _check_finite(self)
         _check_choice(self, "strategy", STRATEGIES)
+        _check_choice(self, "objective", OBJECTIVES)
         _check_positive(self, ("population_size", "sample_factor", "generations",
                                "mutation_max_deg", "init_oversample", "cmaes_std_init"))
+        if self.cmaes_restart_after < 0:
+            raise ConfigError("ga.cmaes_restart_after must be >= 0 (0: never)")
+        if self.time_budget_min < 0:
+            raise ConfigError("ga.time_budget_min must be >= 0 (0: no time budget)")
         for name in ("elite_fraction", "cross_rate", "mut_rate"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ConfigError(f"ga.{name} must be in [0, 1]")
@@ -350,23 +468,24 @@ def merge(base, overrides: dict):
 def load_toml(path: str | Path, base: Config | None = None) -> Config:
     """Read a TOML file over ``base`` (defaults when None)."""
     path = Path(path)
-    if not path.exists():
-        raise ConfigError(f"config file not found: {path}")
-    if not path.is_file():
-        raise ConfigError(f"config {path} is not a regular file")
+    shown = str(path) if len(str(path)) <= 120 else str(path)[:80] + "..." + str(path)[-30:]
     try:
+        if not path.exists():
+            raise ConfigError(f"config file not found: {shown}")
+        if not path.is_file():
+            raise ConfigError(f"config {shown} is not a regular file")
         with open(path, "rb") as f:
             raw = f.read(CONFIG_MAX_BYTES + 1)
-    except OSError as err:
-        raise ConfigError(f"cannot read config {path}: {err.strerror or err}") from None
+    except OSError as err:  # a name too long, a loop of links, no access
+        raise ConfigError(f"cannot read config {shown}: {err.strerror or err}") from None
     if len(raw) > CONFIG_MAX_BYTES:
-        raise ConfigError(f"config {path} is larger than {CONFIG_MAX_BYTES // 1024} KiB")
+        raise ConfigError(f"config {shown} is larger than {CONFIG_MAX_BYTES // 1024} KiB")
     try:
         data = tomllib.loads(raw.decode("utf-8"))
     except UnicodeDecodeError:
-        raise ConfigError(f"config {path} is not UTF-8 text") from None
+        raise ConfigError(f"config {shown} is not UTF-8 text") from None
     except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"malformed TOML in {path}: {err}") from None
+        raise ConfigError(f"malformed TOML in {shown}: {err}") from None
     return merge(base or Config(), data)
 
 

@@ -39,7 +39,6 @@ class GAState(NamedTuple):
     generation: jax.Array  # i32[] t (1 = the initial set)
     evaluations: jax.Array  # i32[] fitness evaluations so far
     placement_checks: jax.Array  # i32[] placement-only checks (valid_fn) so far
-    rejected: jax.Array  # i32[] best poses at the target that the CLI's check rejected
     previous: dict  # the best before the current one (genome, fitness, score, survived)
     done: jax.Array  # bool[] stop rule met
     key: jax.Array  # PRNG key for the next generation
@@ -64,11 +63,59 @@ def stats_row(state: GAState) -> jax.Array:
                       state.evaluations.astype(jnp.float32), state.best_fitness])
 
 
-def score_fn(strategy: str):
-    """``(fitness, metrics) -> f32[k]``: what a strategy ranks poses by."""
+def score_fn(strategy: str, objective: str = "progress", robust_margin: float = 0.2):
+    """``(fitness, metrics) -> f32[k]``: what a strategy ranks poses by.
+
+    ``paper`` ranks by F. The others by ``progress`` (levels passed + the share of the next
+    level survived, over L); with ``objective = "margin"`` by
+    ``(levels + (share + margin) / 2) / L``: the time survived in the level that failed and the
+    weakest margin of the levels passed (``protocol.level_margin``) count half each, so a
+    level more always ranks higher, and among poses that pass the same levels the ones that
+    passed them with room to spare rank higher (F = 1 poses too: ``1 + margin / 2L``); with
+    ``"robust"`` a level counts only when it was passed with a margin of at least
+    ``robust_margin`` (a search that asks more than the check, so that what it finds in K
+    worlds holds in many): ``(counted levels + credit / 2 + room / 2) / L``, the credit being
+    the next level's margin over ``robust_margin`` where it was passed narrowly, else the share
+    of it survived, and the room the weakest margin of the counted levels. A fitness without
+    these metrics is ranked by ``progress`` or F."""
     if strategy == "paper":
         return lambda fitness, metrics: fitness
-    return lambda fitness, metrics: metrics.get("progress", fitness)
+
+    def progress(fitness, metrics):
+        return metrics.get("progress", fitness)
+
+    if objective == "progress":
+        return progress
+
+    def margin(fitness, metrics):
+        if "margin" not in metrics or "levels_passed" not in metrics:
+            return progress(fitness, metrics)
+        num_levels = metrics["survived"].shape[-1]
+        levels = metrics["levels_passed"].astype(jnp.float32) / num_levels
+        within = progress(fitness, metrics) - levels  # the next level's share, over L
+        return levels + 0.5 * within + 0.5 * metrics["margin"] / num_levels
+
+    def robust(fitness, metrics):
+        if "level_margin" not in metrics:
+            return margin(fitness, metrics)
+        xp = jnp if isinstance(fitness, jax.Array) else np
+        survived = xp.asarray(metrics["survived"], bool)
+        num_levels = survived.shape[-1]
+        level_margin = xp.nan_to_num(xp.asarray(metrics["level_margin"], xp.float32), nan=-1.0)
+        strong = survived & (level_margin >= robust_margin)
+        n = xp.sum(xp.cumprod(strong.astype(xp.int32), axis=-1), axis=-1)
+        levels = xp.asarray(metrics["levels_passed"])
+        nxt = xp.minimum(n, num_levels - 1)
+        narrow = xp.take_along_axis(level_margin, nxt[..., None], axis=-1)[..., 0]
+        within = progress(fitness, metrics) * num_levels - levels  # share of the failed level
+        credit = xp.where(n < levels, xp.clip(narrow / robust_margin, 0.0, 1.0), within)
+        credit = xp.where(n >= num_levels, 0.0, credit)
+        # The room the counted levels were passed with (the narrow ones are in the credit).
+        counted = xp.arange(num_levels) < n[..., None]
+        room = xp.where(n > 0, xp.min(xp.where(counted, level_margin, 1.0), axis=-1), 0.0)
+        return ((n + 0.5 * credit + 0.5 * room) / num_levels).astype(xp.float32)
+
+    return margin if objective == "margin" else robust
 
 
 def survived_of(metrics, index) -> jax.Array:
@@ -78,12 +125,39 @@ def survived_of(metrics, index) -> jax.Array:
     return metrics["survived"][index].astype(jnp.float32)
 
 
-def initial_set(key, n: int, oversample: int, delta: float, valid_fn: ValidFn | None):
-    """G1: the first ``n`` of ``oversample x n`` random sitting poses that pass ``valid_fn``
-    (in draw order; invalid ones fill a shortfall). Returns (poses f32[n, 22], checks)."""
+def race(fitness_fn: FitnessFn, rank, genomes, fitness, metrics, score, key, top: int,
+         repeats: int):
+    """Racing over worlds: the ``top`` poses by score are scored again on ``repeats`` more
+    sets of K fresh worlds (``key``), and keep the worst of every set they met (F, score and
+    survival: what holds in all of them), so the ranking at the top, where selection looks,
+    is robustness rather than luck in K worlds. Returns (fitness, metrics, score, extra
+    evaluations); ``top = 0`` changes nothing."""
+    if top <= 0 or repeats <= 0:
+        return fitness, metrics, score, 0
+    top = min(top, genomes.shape[0])
+    best = jnp.argsort(-score, stable=True)[:top]
+    again = jnp.tile(genomes[best], (repeats, 1))
+    f2, m2 = fitness_fn(again, key)
+    s2 = rank(f2, m2).reshape(repeats, top)
+    fitness = fitness.at[best].set(jnp.minimum(fitness[best],
+                                               jnp.min(f2.reshape(repeats, top), axis=0)))
+    score = score.at[best].set(jnp.minimum(score[best], jnp.min(s2, axis=0)))
+    if "survived" in metrics:
+        held = jnp.all(m2["survived"].reshape((repeats, top) + m2["survived"].shape[1:]),
+                       axis=0)
+        metrics = {**metrics, "survived": metrics["survived"].at[best].set(
+            metrics["survived"][best] & held)}
+    return fitness, metrics, score, top * repeats
+
+
+def initial_set(key, n: int, oversample: int, delta: float, valid_fn: ValidFn | None,
+                symmetric: bool = False):
+    """G1: the first ``n`` of ``oversample x n`` random sitting poses (left-right symmetric
+    ones with ``symmetric``) that pass ``valid_fn`` (in draw order; invalid ones fill a
+    shortfall). Returns (poses f32[n, 22], checks)."""
     key_draw, key_valid = jax.random.split(key)
     oversample = oversample if valid_fn is not None else 1
-    candidates = ops.random_sitting_poses(key_draw, n * oversample, delta)
+    candidates = ops.random_sitting_poses(key_draw, n * oversample, delta, symmetric)
     if oversample == 1:
         return candidates, 0
     ok = valid_fn(candidates, key_valid)
@@ -114,8 +188,8 @@ def first_state(population, fitness, metrics, score, key, checks, cfg: GAConfig,
                 "survived": survived_of(metrics, second)}
     return finish(GAState(population, fitness, score, population[best], fitness[best],
                           score[best], survived, jnp.int32(1),
-                          jnp.int32(population.shape[0]), jnp.int32(checks), jnp.int32(0),
-                          previous, jnp.bool_(False), key, history, extra or {}), cfg)
+                          jnp.int32(population.shape[0]), jnp.int32(checks), previous,
+                          jnp.bool_(False), key, history, extra or {}), cfg)
 
 
 def with_best(state: GAState, genomes, fitness, metrics, score) -> GAState:
@@ -133,20 +207,24 @@ def with_best(state: GAState, genomes, fitness, metrics, score) -> GAState:
 
 
 def reject_best(state: GAState, fitness, score, levels_passed, cfg: GAConfig) -> GAState:
-    """The best pose reached the target but failed an independent check (the CLI's MuJoCo C
-    verification): it keeps ``fitness``, ``score`` and ``levels_passed`` (in a row), what held
-    in every world of that check (never more than before), or the best before it comes back
-    where that scores higher; the search goes on unless the generations are spent."""
+    """The best pose held less than it claimed in an independent check (``nao_mjx.loop``'s
+    MuJoCo C check on held-out worlds): it keeps ``fitness``, ``score`` and ``levels_passed``
+    (in a row), what held in every world of that check (never more than before), or the best
+    before it comes back where that scores higher; the search goes on unless the generations
+    are spent."""
     levels = jnp.arange(state.best_survived.shape[0]) < levels_passed
     demoted = {"genome": state.best_genome,
                "fitness": jnp.minimum(state.best_fitness, jnp.float32(fitness)),
                "score": jnp.minimum(state.best_score, jnp.float32(score)),
                "survived": jnp.minimum(state.best_survived, levels.astype(jnp.float32))}
     back = state.previous["score"] > demoted["score"]
+    # The two swap places when the one before comes back, so that ``previous`` is always the
+    # other pose: a second rejection cannot bring back the same pose twice.
     kept = jax.tree.map(lambda a, b: jnp.where(back, a, b), state.previous, demoted)
+    other = jax.tree.map(lambda a, b: jnp.where(back, a, b), demoted, state.previous)
     state = state._replace(best_genome=kept["genome"], best_fitness=kept["fitness"],
                            best_score=kept["score"], best_survived=kept["survived"],
-                           rejected=state.rejected + 1)
+                           previous=other)
     return finish(state, cfg)
 
 
@@ -185,7 +263,7 @@ def make_ga(fitness_fn: FitnessFn, cfg: GAConfig, sitting_delta_rad: float,
         raise ValueError(f"make_ga runs the paper and graded strategies, not {cfg.strategy!r}")
     n, m, e = cfg.population_size, cfg.num_children, cfg.num_elites
     max_delta = float(np.deg2rad(cfg.mutation_max_deg))
-    rank = score_fn(cfg.strategy)
+    rank = score_fn(cfg.strategy, cfg.objective, cfg.robust_margin)
 
     def init(key: jax.Array) -> GAState:
         key_init, key_eval, key_next = jax.random.split(key, 3)

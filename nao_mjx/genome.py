@@ -69,6 +69,50 @@ L_HIP_YAW_PITCH = GENE_INDEX[nao.COUPLED_MASTER]
 R_HIP_YAW_PITCH = GENE_INDEX[nao.COUPLED_JOINT]
 
 
+def _mirror_of(name: str) -> tuple[str, float]:
+    """The joint a gene's mirror image (left <-> right through the sagittal plane) takes its
+    angle from, and the sign: pitch axes (lateral) keep their angle, roll and yaw axes flip it
+    (NAO's left and right limbs share their frames' axes, so LShoulderRoll = -RShoulderRoll in
+    a symmetric pose: the demo pose's arms). HipYawPitch is one motor for both sides."""
+    other = {"L": "R", "R": "L"}[name[0]] + name[1:]
+    return other, (1.0 if "Pitch" in name else -1.0)
+
+
+# The mirror image of genome g is g[MIRROR_INDEX] * MIRROR_SIGN (``mirror``).
+MIRROR_INDEX = np.array([GENE_INDEX[_mirror_of(n)[0]] for n in GENE_NAMES], np.int32)
+MIRROR_SIGN = np.array([_mirror_of(n)[1] for n in GENE_NAMES], np.float32)
+# A left-right symmetric pose is set by its left arm, left leg and the shared HipYawPitch:
+# 11 genes (the left side's; LHipYawPitch drives both hips). Their ranges are where the left
+# joint and the mirrored right joint can both go (the V6 limits differ by up to 0.5 deg).
+SYMMETRIC_SOURCE = np.array([i for i, n in enumerate(GENE_NAMES) if n[0] == "L"], np.int32)
+SYMMETRIC_LOWER = np.maximum(LOWER, np.minimum(MIRROR_SIGN * LOWER[MIRROR_INDEX],
+                                               MIRROR_SIGN * UPPER[MIRROR_INDEX]))
+SYMMETRIC_UPPER = np.minimum(UPPER, np.maximum(MIRROR_SIGN * LOWER[MIRROR_INDEX],
+                                               MIRROR_SIGN * UPPER[MIRROR_INDEX]))
+
+
+def mirror(genome, xp=np):
+    """The mirror image of genome(s) ``[..., 22]`` (left and right swapped; rolls and yaws
+    negated). A symmetric pose is its own mirror image."""
+    return xp.asarray(genome)[..., MIRROR_INDEX] * MIRROR_SIGN
+
+
+def symmetric_genome(left, xp=np):
+    """The symmetric genome(s) ``[..., 22]`` of the 11 ``SYMMETRIC_SOURCE`` genes ``[..., 11]``
+    (left arm, left leg with LHipYawPitch): each right gene is its left twin's mirror."""
+    left = xp.asarray(left)
+    full = xp.zeros(left.shape[:-1] + (NUM_GENES,), left.dtype)
+    full = (full.at[..., SYMMETRIC_SOURCE].set(left) if xp is not np
+            else _np_set(full, SYMMETRIC_SOURCE, left))
+    return xp.where(np.isin(np.arange(NUM_GENES), SYMMETRIC_SOURCE), full, mirror(full, xp))
+
+
+def _np_set(array, index, value):
+    array = np.array(array, copy=True)
+    array[..., index] = value
+    return array
+
+
 def genome_to_joints(genome, fixed=None, xp=np):
     """Genome(s) -> the model's hinge vector.
 

@@ -22,20 +22,35 @@ def repair(genome: jax.Array) -> jax.Array:
     return genome.at[genome_lib.R_HIP_YAW_PITCH].set(genome[genome_lib.L_HIP_YAW_PITCH])
 
 
-def random_sitting_pose(key: jax.Array, sitting_delta_rad: float) -> jax.Array:
+def random_sitting_pose(key: jax.Array, sitting_delta_rad: float,
+                        symmetric: bool = False) -> jax.Array:
     """One valid sitting pose: uniform inside the joint limits, both hip pitches in
-    [lower, -delta] (flexed past delta), HipYawPitch coupled. ``f32[22]``."""
+    [lower, -delta] (flexed past delta), HipYawPitch coupled. ``f32[22]``.
+
+    ``symmetric``: a left-right symmetric pose instead (the left side uniform where both sides
+    can go, the right side its mirror image: ``genome.symmetric_genome``)."""
     key_genes, key_hips = jax.random.split(key)
-    genome = jax.random.uniform(key_genes, (genome_lib.NUM_GENES,), minval=LOWER, maxval=UPPER)
-    hips = jax.random.uniform(key_hips, (2,), minval=LOWER[_HIP_PITCH],
-                              maxval=-jnp.asarray(sitting_delta_rad, jnp.float32))
-    return repair(genome.at[_HIP_PITCH].set(hips))
+    if not symmetric:
+        genome = jax.random.uniform(key_genes, (genome_lib.NUM_GENES,), minval=LOWER,
+                                    maxval=UPPER)
+        hips = jax.random.uniform(key_hips, (2,), minval=LOWER[_HIP_PITCH],
+                                  maxval=-jnp.asarray(sitting_delta_rad, jnp.float32))
+        return repair(genome.at[_HIP_PITCH].set(hips))
+    genome = jax.random.uniform(key_genes, (genome_lib.NUM_GENES,),
+                                minval=jnp.asarray(genome_lib.SYMMETRIC_LOWER),
+                                maxval=jnp.asarray(genome_lib.SYMMETRIC_UPPER))
+    hip = jax.random.uniform(key_hips, (), minval=LOWER[_HIP_PITCH[0]],
+                             maxval=-jnp.asarray(sitting_delta_rad, jnp.float32))
+    genome = genome.at[_HIP_PITCH].set(hip)
+    return repair(genome_lib.symmetric_genome(genome[genome_lib.SYMMETRIC_SOURCE], jnp))
 
 
-def random_sitting_poses(key: jax.Array, num: int, sitting_delta_rad: float) -> jax.Array:
-    """``num`` valid sitting poses ``f32[num, 22]`` from one key."""
+def random_sitting_poses(key: jax.Array, num: int, sitting_delta_rad: float,
+                         symmetric: bool = False) -> jax.Array:
+    """``num`` valid sitting poses ``f32[num, 22]`` from one key (``random_sitting_pose``)."""
     keys = jax.random.split(key, num)
-    return jax.vmap(random_sitting_pose, in_axes=(0, None))(keys, sitting_delta_rad)
+    return jax.vmap(random_sitting_pose, in_axes=(0, None, None))(keys, sitting_delta_rad,
+                                                                 symmetric)
 
 
 def tournament(key: jax.Array, fitness: jax.Array) -> jax.Array:

@@ -503,6 +503,32 @@ def first_failure(fail_step, fail_code, xp=np):
     return xp.where(none, -1, first_step), xp.where(none, OK, first_code)
 
 
+# Margins: how far a survived level stayed from failing, each scaled to [0, 1] (1 = this far or
+# more from its threshold). The seat: the hips this far inside the seat region (the hips offset
+# of the variation is up to 1 cm, a slide under a shake a few cm). The weight share and the
+# torso's tilt: from their threshold to their best (1.0, upright). The rest speed: from its
+# limit to zero. What a pose holds in K worlds, it holds in more with wider margins.
+SEAT_MARGIN_FULL_M = 0.04
+
+
+def level_margin(min_seat_margin_m, weight_share, min_torso_zz, rest_speed_m_s,
+                 p: ProtocolParams, xp=np):
+    """The weakest margin of each survived level ``[..., L]`` (NaN where not survived): the
+    smallest of the seat, weight-share, tilt and rest-speed margins, each in [0, 1]."""
+    def unit(x):
+        return xp.clip(x, 0.0, 1.0)
+
+    terms = (unit(min_seat_margin_m / SEAT_MARGIN_FULL_M),
+             unit((weight_share - p.weight_share_min)
+                  / xp.maximum(1.0 - p.weight_share_min, 1e-6)),
+             unit((min_torso_zz - p.cos_tilt_max) / xp.maximum(1.0 - p.cos_tilt_max, 1e-6)),
+             unit(1.0 - rest_speed_m_s / p.rest_speed_max_m_s))
+    out = terms[0]
+    for t in terms[1:]:
+        out = xp.minimum(out, t)
+    return out
+
+
 # Per-world, per-level measurements every engine reports (``[..., K, L]``), and how the pose's
 # value of a level is reduced over its worlds that survived through that level.
 LEVEL_MEASURES = {"min_head_height_m": "min", "min_torso_zz": "min",
@@ -583,5 +609,12 @@ def score(invalid, sitting, self_pen, placed, shift, penetration, level_code, le
             reduced = xp.max(xp.where(world_ok, value, -np.inf), axis=-2)
         metrics[name] = xp.where(survived, reduced, np.nan).astype(xp.float32)
     zz = metrics.pop("min_torso_zz")
+    # The weakest margin over the survived levels (0 when none): how near the pose came to
+    # failing what it passed, in the worst of its worlds.
+    margins = level_margin(metrics["min_seat_margin_m"], metrics["weight_share"], zz,
+                           metrics["rest_speed_m_s"], p, xp)
+    margin = xp.min(xp.where(survived, margins, 1.0), axis=-1)
+    metrics["margin"] = xp.where(run > 0, margin, 0.0).astype(xp.float32)
+    metrics["level_margin"] = xp.where(survived, margins, np.nan).astype(xp.float32)
     metrics["max_tilt_deg"] = xp.degrees(xp.arccos(xp.clip(zz, -1.0, 1.0))).astype(xp.float32)
     return fitness, metrics

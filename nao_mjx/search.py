@@ -21,6 +21,8 @@ poses, the sampling strategies' (whose population is their last batch) ``num_chi
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -29,7 +31,7 @@ from nao_mjx import genome as genome_lib
 from nao_mjx import operators as ops
 from nao_mjx.config import STRATEGIES, GAConfig
 from nao_mjx.ga import (GAState, Search, finish, first_state, initial_set, make_ga, make_step,
-                        scan_run, score_fn, with_best)
+                        race, scan_run, score_fn, with_best)
 from nao_mjx.types import HISTORY_COLUMNS, FitnessFn, ValidFn
 
 # The 21 free genes: RHipYawPitch follows LHipYawPitch (one motor).
@@ -40,31 +42,39 @@ BOX_PENALTY = 1.0
 
 
 def make_search(fitness_fn: FitnessFn, cfg: GAConfig, sitting_delta_rad: float,
-                valid_fn: ValidFn | None = None) -> Search:
-    """The strategy ``cfg.strategy`` on ``fitness_fn`` (see the module docstring)."""
+                valid_fn: ValidFn | None = None, start=None) -> Search:
+    """The strategy ``cfg.strategy`` on ``fitness_fn`` (see the module docstring).
+
+    ``start`` (``f32[22]``, CMA-ES only): continue from a known pose (a verified pose of a
+    neighbouring height: continuation). G1 is that pose and samples around it
+    (``cmaes_start_std`` of each gene's range), and the distribution starts there."""
+    if start is not None and cfg.strategy != "cmaes":
+        raise ValueError(f"a start pose needs the cmaes strategy, not {cfg.strategy!r}")
     if cfg.strategy in ("paper", "graded"):
         return make_ga(fitness_fn, cfg, sitting_delta_rad, valid_fn)
     if cfg.strategy == "random":
         return _random_search(fitness_fn, cfg, sitting_delta_rad, valid_fn)
     if cfg.strategy == "cmaes":
-        return _cmaes(fitness_fn, cfg, sitting_delta_rad, valid_fn)
+        return _cmaes(fitness_fn, cfg, sitting_delta_rad, valid_fn, start)
     raise ValueError(f"strategy must be one of {', '.join(STRATEGIES)}; got {cfg.strategy!r}")
 
 
 def _random_search(fitness_fn, cfg: GAConfig, delta: float, valid_fn) -> Search:
     n = m = cfg.num_children
-    rank = score_fn("random")
+    rank = score_fn("random", cfg.objective, cfg.robust_margin)
 
     def init(key):
         key_init, key_eval, key_next = jax.random.split(key, 3)
-        population, checks = initial_set(key_init, n, cfg.init_oversample, delta, valid_fn)
+        population, checks = initial_set(key_init, n, cfg.init_oversample, delta, valid_fn,
+                                         cfg.symmetric)
         fitness, metrics = fitness_fn(population, key_eval)
         return first_state(population, fitness, metrics, rank(fitness, metrics), key_next,
                            checks, cfg)
 
     def sample(state: GAState) -> GAState:
         key, key_draw, key_eval = jax.random.split(state.key, 3)
-        batch, checks = initial_set(key_draw, m, cfg.init_oversample, delta, valid_fn)
+        batch, checks = initial_set(key_draw, m, cfg.init_oversample, delta, valid_fn,
+                                    cfg.symmetric)
         fitness, metrics = fitness_fn(batch, key_eval)
         score = rank(fitness, metrics)
         improved = with_best(state, batch, fitness, metrics, score)
@@ -77,45 +87,71 @@ def _random_search(fitness_fn, cfg: GAConfig, delta: float, valid_fn) -> Search:
     return Search(jax.jit(init), jax.jit(step), jax.jit(scan_run(step), static_argnums=1))
 
 
-def box_bounds(delta: float):
-    """(lower, upper) ``f32[21]`` of the free genes of a valid sitting pose."""
-    lower = np.asarray(genome_lib.LOWER, np.float32)[FREE]
-    upper = np.asarray(genome_lib.UPPER, np.float32).copy()
+class Box(NamedTuple):
+    """The unit box CMA-ES searches: coordinate i in [0, 1] sets gene ``genes[i]`` between
+    ``lower[i]`` and ``upper[i]``; the other genes follow (RHipYawPitch its coupled twin, and
+    for a symmetric box the right side its mirror image)."""
+
+    lower: jax.Array  # f32[d] rad
+    upper: jax.Array  # f32[d] rad
+    genes: np.ndarray  # i32[d] the genes the coordinates set
+    symmetric: bool
+
+
+def box_bounds(delta: float, symmetric: bool = False) -> Box:
+    """The box of valid sitting poses: 21 free genes, or the 11 of a symmetric pose (its left
+    side and HipYawPitch, in ranges both sides can reach); hip pitches up to -delta."""
+    genes = genome_lib.SYMMETRIC_SOURCE if symmetric else FREE
+    lower = (genome_lib.SYMMETRIC_LOWER if symmetric else genome_lib.LOWER).astype(np.float32)
+    upper = (genome_lib.SYMMETRIC_UPPER if symmetric else genome_lib.UPPER).astype(np.float32)
+    upper = upper.copy()
     upper[_HIP_PITCH] = np.minimum(upper[_HIP_PITCH], -delta)
-    return jnp.asarray(lower), jnp.asarray(upper[FREE])
+    return Box(jnp.asarray(lower[genes]), jnp.asarray(upper[genes]), genes, symmetric)
 
 
-def to_genome(u, lower, upper):
-    """Unit-box coordinates ``[..., 21]`` (clipped to [0, 1]) -> valid sitting genomes."""
-    free = lower + jnp.clip(u, 0.0, 1.0) * (upper - lower)
-    genome = jnp.zeros(u.shape[:-1] + (genome_lib.NUM_GENES,), free.dtype).at[..., FREE].set(free)
+def to_genome(u, box: Box):
+    """Unit-box coordinates ``[..., d]`` (clipped to [0, 1]) -> valid sitting genomes."""
+    free = box.lower + jnp.clip(u, 0.0, 1.0) * (box.upper - box.lower)
+    genome = jnp.zeros(u.shape[:-1] + (genome_lib.NUM_GENES,), free.dtype)
+    genome = genome.at[..., box.genes].set(free)
+    if box.symmetric:
+        genome = genome_lib.symmetric_genome(free, jnp)
     return jax.vmap(ops.repair)(genome.reshape(-1, genome_lib.NUM_GENES)).reshape(genome.shape)
 
 
-def from_genome(genome, lower, upper):
-    """Valid sitting genomes -> unit-box coordinates ``[..., 21]``."""
-    return (genome[..., FREE] - lower) / (upper - lower)
+def from_genome(genome, box: Box):
+    """Valid sitting genomes -> unit-box coordinates ``[..., d]`` (a symmetric box reads the
+    left side)."""
+    return (genome[..., box.genes] - box.lower) / (box.upper - box.lower)
 
 
-def _cmaes(fitness_fn, cfg: GAConfig, delta: float, valid_fn) -> Search:
+def _cmaes(fitness_fn, cfg: GAConfig, delta: float, valid_fn, start=None) -> Search:
     from evosax.algorithms import CMA_ES
 
-    n = m = cfg.num_children
-    rank = score_fn("cmaes")
-    lower, upper = box_bounds(delta)
-    es = CMA_ES(population_size=m, solution=jnp.zeros(len(FREE), jnp.float32))
+    m = cfg.num_children
+    rank = score_fn("cmaes", cfg.objective, cfg.robust_margin)
+    box = box_bounds(delta, cfg.symmetric)
+    dim = len(box.genes)
+    es = CMA_ES(population_size=m, solution=jnp.zeros(dim, jnp.float32))
     params = es.default_params.replace(std_init=jnp.float32(cfg.cmaes_std_init))
-    shape = jax.eval_shape(es.init, jax.random.PRNGKey(0), jnp.zeros(len(FREE)), params)
+    if start is not None:  # continuation: G1 and the distribution around the start pose
+        start_u = jnp.clip(from_genome(jnp.asarray(start, jnp.float32), box), 0.0, 1.0)
+        start_params = params.replace(std_init=jnp.float32(cfg.cmaes_start_std))
+    shape = jax.eval_shape(es.init, jax.random.PRNGKey(0), jnp.zeros(dim), params)
     treedef = jax.tree.structure(shape)
 
-    def pack(es_state) -> dict:
+    def pack(es_state, stall=0, fresh=False) -> dict:
         # Strong-typed leaves: evosax's init leaves some weak-typed, which would make the
-        # second generation's step compile again.
-        return {f"cma{i:02d}": jax.lax.convert_element_type(leaf, leaf.dtype)
-                for i, leaf in enumerate(jax.tree.leaves(es_state))}
+        # second generation's step compile again. ``stall``: generations since the best
+        # improved; ``fresh``: the next generation restarts from fresh random poses.
+        leaves = {f"cma{i:02d}": jax.lax.convert_element_type(leaf, leaf.dtype)
+                  for i, leaf in enumerate(jax.tree.leaves(es_state))}
+        return {**leaves, "stall": jnp.asarray(stall, jnp.int32),
+                "fresh": jnp.asarray(fresh, jnp.bool_)}
 
     def unpack(extra: dict):
-        return jax.tree.unflatten(treedef, [extra[f"cma{i:02d}"] for i in range(len(extra))])
+        return jax.tree.unflatten(treedef, [extra[f"cma{i:02d}"]
+                                            for i in range(treedef.num_leaves)])
 
     rounds = cfg.init_oversample if valid_fn is not None else 1
     low = jnp.finfo(jnp.float32).min
@@ -128,24 +164,30 @@ def _cmaes(fitness_fn, cfg: GAConfig, delta: float, valid_fn) -> Search:
         levels = metrics["survived"].shape[1] if "survived" in metrics else 0
         genome = jnp.zeros(genome_lib.NUM_GENES, jnp.float32)
         zero, none = jnp.float32(0.0), jnp.zeros((levels,), jnp.float32)
-        es_state = es.init(jax.random.PRNGKey(0), jnp.full(len(FREE), 0.5, jnp.float32),
-                           params)
+        es_state = es.init(jax.random.PRNGKey(0), jnp.full(dim, 0.5, jnp.float32), params)
         count = jnp.int32(0)
         return GAState(
             population=jnp.zeros((m, genome_lib.NUM_GENES), jnp.float32),
             fitness=jnp.zeros(m, jnp.float32), score=jnp.zeros(m, jnp.float32),
             best_genome=genome, best_fitness=zero, best_score=low, best_survived=none,
-            generation=count, evaluations=count, placement_checks=count, rejected=count,
+            generation=count, evaluations=count, placement_checks=count,
             previous={"genome": genome, "fitness": zero, "score": low, "survived": none},
             done=jnp.bool_(False), key=key,
             history=jnp.full((cfg.generations, len(HISTORY_COLUMNS)), jnp.nan, jnp.float32),
             extra=pack(es_state))
 
     def generation(state: GAState) -> GAState:
-        # G1 (generation 0 -> 1) and later generations in one program: both are drawn,
-        # checked for placement and scored through the same shapes; ``first`` picks.
+        # G1 (generation 0 -> 1), later generations and restarts in one program: all are
+        # drawn, checked for placement and scored through the same shapes. ``first`` picks
+        # G1's state; ``fresh`` (G1 or a restart) random poses and a distribution started at
+        # their mean.
         first = state.generation == 0
+        fresh = first | state.extra["fresh"]
         pick = lambda a, b: jax.tree.map(lambda x, y: jnp.where(first, x, y), a, b)  # noqa: E731
+
+        def pick_fresh(a, b):
+            return jax.tree.map(lambda x, y: jnp.where(fresh, x, y), a, b)
+
         key_init, key_eval0, key_es, key_next0 = jax.random.split(state.key, 4)
         key, key_ask, key_tell, key_eval, key_valid = jax.random.split(state.key, 5)
         key_draw, key_valid0 = jax.random.split(key_init)
@@ -156,9 +198,14 @@ def _cmaes(fitness_fn, cfg: GAConfig, delta: float, valid_fn) -> Search:
             draws.append(u_round)
         es_state = asked  # ask only refreshes the decomposition: the same for every round
         u_asked = jnp.concatenate(draws)
-        # G1: random valid sitting poses, as ``ga.initial_set`` draws them.
-        candidates = pick(ops.random_sitting_poses(key_draw, rounds * m, delta),
-                          to_genome(u_asked, lower, upper))
+        # G1: random valid sitting poses, as ``ga.initial_set`` draws them (with a start
+        # pose: it and samples around it); a restart: random ones.
+        fresh_draw = ops.random_sitting_poses(key_draw, rounds * m, delta, cfg.symmetric)
+        if start is not None:
+            noise = jax.random.normal(key_draw, (rounds * m, dim)) * cfg.cmaes_start_std
+            around = to_genome(start_u + noise.at[0].set(0.0), box)
+            fresh_draw = jnp.where(first, around, fresh_draw)
+        candidates = pick_fresh(fresh_draw, to_genome(u_asked, box))
         checks = 0
         order = jnp.arange(m)
         if rounds > 1:
@@ -166,20 +213,35 @@ def _cmaes(fitness_fn, cfg: GAConfig, delta: float, valid_fn) -> Search:
             order = jnp.argsort(~ok, stable=True)[:m]  # placeable first, in draw order
             checks = rounds * m
         genomes = candidates[order]
-        fitness, metrics = fitness_fn(genomes, pick(key_eval0, key_eval))
+        key_eval = pick(key_eval0, key_eval)
+        fitness, metrics = fitness_fn(genomes, key_eval)
         score = rank(fitness, metrics)
-        # G1 starts the distribution at its mean; later batches are told to it.
-        started = es.init(key_es, jnp.mean(from_genome(genomes, lower, upper), axis=0), params)
+        fitness, metrics, score, raced = race(fitness_fn, rank, genomes, fitness, metrics,
+                                              score, jax.random.fold_in(key_eval, 1),
+                                              cfg.race_top, cfg.race_repeats)
+        # G1 starts the distribution at its mean (at the start pose, narrower, when given; a
+        # restart at its fresh poses' mean); later batches are told to it.
+        started = es.init(key_es, jnp.mean(from_genome(genomes, box), axis=0), params)
+        if start is not None:
+            started = jax.tree.map(lambda a, b: jnp.where(first, a, b),
+                                   es.init(key_es, start_u, start_params), started)
         u = u_asked[order]
         outside = jnp.sum((u - jnp.clip(u, 0.0, 1.0)) ** 2, axis=-1)
         told, _ = es.tell(key_tell, u, -score + BOX_PENALTY * outside, es_state, params)
         g1 = first_state(genomes, fitness, metrics, score, key_next0, checks, cfg,
                          pack(started))
+        g1 = finish(g1._replace(evaluations=g1.evaluations + raced), cfg)
         improved = with_best(state, genomes, fitness, metrics, score)
+        # Restart (``cmaes_restart_after`` generations without a new best): the next
+        # generation draws fresh random poses; the best and the history carry on.
+        stall = jnp.where((improved.best_score > state.best_score) | fresh, 0,
+                          state.extra["stall"] + 1)
+        restart = (cfg.cmaes_restart_after > 0) & (stall >= cfg.cmaes_restart_after)
         later = finish(improved._replace(
             population=genomes, fitness=fitness, score=score, generation=state.generation + 1,
-            evaluations=state.evaluations + m, placement_checks=state.placement_checks + checks,
-            key=key, extra=pack(told)), cfg)
+            evaluations=state.evaluations + m + raced,
+            placement_checks=state.placement_checks + checks,
+            key=key, extra=pack(pick_fresh(started, told), stall, restart)), cfg)
         return pick(g1, later)
 
     step = jax.jit(make_step(generation, cfg))

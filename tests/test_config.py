@@ -25,12 +25,25 @@ def test_override_and_int_to_float(tmp_path):
     ("[physics]\ntimestep = 0.002\n", "unknown config key physics.timestep"),
     ("[physic]\n", "unknown config key physic"),
     ("[physics]\niterations = 'four'\n", "must be int"),
-    ("[physics]\ntimestep_s = -1.0\n", "must be > 0"),
+    ("[physics]\ntimestep_s = -1.0\n", "physics.timestep_s = -1.0 is outside 0.0005..0.01"),
     ("[physics]\nsolver = 'PGS'\n", "must be one of"),
     ("[physics\n", "malformed TOML"),
     ("[fitness]\nsettle_s = inf\n", "must be a finite number"),
     ("[discovery]\nduration_s = nan\n", "must be a finite number"),
     ("[ga]\npopulation_size = 1180591620717411303424\n", "out of range"),
+    # Finite values that mean nothing (each would hang, exhaust memory or crash later):
+    ("[physics]\ntimestep_s = 1e-300\n", "physics.timestep_s = 1e-300 is outside"),
+    ("[discovery]\nduration_s = 1e300\n", "discovery.duration_s = 1e.300 is outside"),
+    ("[ga]\ninit_oversample = 2147483647\n", "ga.init_oversample = 2147483647 is outside"),
+    ("[fitness]\nsettle_s = 1e12\n", "fitness.settle_s = 1000000000000.0 is outside"),
+    ("[ga]\ngenerations = 2147483647\n", "ga.generations = 2147483647 is outside"),
+    ("[fitness]\nnum_levels = 2147483647\n", "fitness.num_levels = 2147483647 is outside"),
+    ("[discovery]\npath_points = 2147483647\n", "discovery.path_points"),
+    ("[verify]\nnum_worlds = 2147483647\n", "verify.num_worlds = 2147483647 is outside"),
+    ("[scene]\nbox_width_m = 1e-300\n", "scene.box_width_m = 1e-300 is outside"),
+    ("[variation]\nnum_worlds = 100000\n", "variation.num_worlds = 100000 is outside"),
+    ("[ga]\ntime_budget_min = -1.0\n", "ga.time_budget_min = -1.0 is outside"),
+    ("[ga]\nobjective = 'luck'\n", "must be one of"),
 ])
 def test_bad_config_raises(tmp_path, text, message):
     path = tmp_path / "bad.toml"
@@ -42,6 +55,8 @@ def test_bad_config_raises(tmp_path, text, message):
 def test_missing_file():
     with pytest.raises(config_lib.ConfigError, match="not found"):
         config_lib.load_toml("/nonexistent/x.toml")
+    with pytest.raises(config_lib.ConfigError, match="cannot read config .*too long"):
+        config_lib.load_toml("/tmp/" + "x" * 5000 + ".toml")
 
 
 def test_lazy_import_surface():
@@ -59,8 +74,9 @@ def test_presets_load_and_differ_in_sizes():
     gpu = config_lib.load_preset("gpu")
     assert gpu.ga.num_children == 1024 and gpu.variation.num_worlds == 8
     cpu = config_lib.load_preset("cpu")
-    assert cpu.ga.num_children == 48 and cpu.ga.generations == 20  # the benchmark's budget
+    assert cpu.ga.num_children == 48 and cpu.ga.time_budget_min == 2.5  # about 3 min in all
     assert cpu.ga.strategy == gpu.ga.strategy == "cmaes"  # measured best (NOTES.md, "Search")
+    assert cpu.ga.symmetric and gpu.ga.symmetric and cpu.ga.objective == "margin"
     assert config_lib.default_preset("cpu") == "cpu"
     assert config_lib.default_preset("gpu") == "gpu"
     with pytest.raises(config_lib.ConfigError, match="unknown preset"):

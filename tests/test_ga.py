@@ -146,7 +146,7 @@ def test_ga_runs_the_c_engine_inside_its_jitted_step(box_scene):
 
 
 def test_a_rejected_best_is_kept_at_what_held_and_the_search_goes_on(ga):
-    """``reject_best`` (the CLI's check failed): the best keeps the F, score and levels that
+    """``reject_best`` (the loop's check failed): the best keeps the F, score and levels that
     held, never more; the stop rule is applied again and the history row rewritten."""
     init, step, _ = ga
     state = init(jax.random.PRNGKey(4))
@@ -156,13 +156,13 @@ def test_a_rejected_best_is_kept_at_what_held_and_the_search_goes_on(ga):
     rejected = reject_best(state, 0.4, 0.4, 3, CFG)
     assert float(rejected.best_fitness) == pytest.approx(0.4)
     assert float(rejected.best_score) == pytest.approx(0.4)
-    assert int(rejected.rejected) == 1 and not bool(rejected.done)
+    assert not bool(rejected.done)
     assert np.array_equal(np.asarray(rejected.best_genome), np.asarray(state.best_genome))
     row = dict(zip(HISTORY_COLUMNS, np.asarray(rejected.history)[0]))
     assert row["best_ever"] == pytest.approx(0.4)
     assert float(reject_best(state, 2.0, 2.0, 3, CFG).best_fitness) == 1.0  # never raised
     stepped, _ = step(rejected)  # the search goes on from there
-    assert int(stepped.generation) == 2 and int(stepped.rejected) == 1
+    assert int(stepped.generation) == 2
     last = state._replace(generation=jnp.int32(CFG.generations))
     assert bool(reject_best(last, 0.4, 0.4, 3, CFG).done)  # the generations are spent
     # The best before it comes back where it scores higher than what held of the rejected.
@@ -174,6 +174,14 @@ def test_a_rejected_best_is_kept_at_what_held_and_the_search_goes_on(ga):
     back = reject_best(earlier, 0.4, 0.4, 3, CFG)
     assert float(back.best_fitness) == pytest.approx(0.6)
     np.testing.assert_array_equal(np.asarray(back.best_genome), runner_up)
+    # ... and the rejected one stands behind it, at what held: rejecting the one that came
+    # back cannot bring it back again.
+    np.testing.assert_array_equal(np.asarray(back.previous["genome"]),
+                                  np.asarray(state.best_genome))
+    assert float(back.previous["fitness"]) == pytest.approx(0.4)
+    again = reject_best(back, 0.2, 0.2, 2, CFG)
+    np.testing.assert_array_equal(np.asarray(again.best_genome), np.asarray(state.best_genome))
+    assert float(again.best_fitness) == pytest.approx(0.4)
     assert float(reject_best(earlier, 0.8, 0.8, 3, CFG).best_fitness) == pytest.approx(0.8)
 
 
@@ -189,3 +197,61 @@ def test_the_best_before_a_new_best_is_kept(ga):
             return
         state = new
     pytest.fail("no new best in 30 generations")
+
+
+def test_racing_keeps_the_worst_of_every_set_of_worlds_for_the_top_poses():
+    """``race``: the top poses by score are scored again on fresh worlds (another key) and
+    keep the worst F, score and survival they met; the others are untouched; off, nothing
+    changes."""
+    from nao_mjx.ga import race, score_fn
+
+    def lucky(genomes, key):  # each call's "worlds" shift every pose's F by its own luck
+        luck = jax.random.uniform(key, (genomes.shape[0],), minval=-0.3, maxval=0.0)
+        f = jnp.clip(genomes[:, 0] + luck, 0.0, 1.0)
+        return f, {"progress": f, "survived": f[:, None] > jnp.array([0.2, 0.5])}
+
+    genomes = jnp.stack([jnp.full(22, v) for v in (0.9, 0.8, 0.3, 0.1)])
+    f, m = lucky(genomes, jax.random.PRNGKey(0))
+    rank = score_fn("cmaes")
+    s = rank(f, m)
+    f2, m2, s2, extra = race(lucky, rank, genomes, f, m, s, jax.random.PRNGKey(1), 2, 3)
+    assert extra == 6
+    top = np.argsort(-np.asarray(s), kind="stable")[:2]
+    again = np.asarray(lucky(jnp.tile(genomes[top], (3, 1)), jax.random.PRNGKey(1))[0])
+    expected = np.minimum(np.asarray(f)[top], again.reshape(3, 2).min(0))
+    np.testing.assert_allclose(np.asarray(f2)[top], expected)
+    np.testing.assert_allclose(np.asarray(s2)[top], expected)  # score = progress = F here
+    rest = np.setdiff1d(np.arange(4), top)
+    np.testing.assert_array_equal(np.asarray(f2)[rest], np.asarray(f)[rest])
+    assert np.all(np.asarray(m2["survived"])[top] <= np.asarray(m["survived"])[top])
+    same = race(lucky, rank, genomes, f, m, s, jax.random.PRNGKey(1), 0, 3)
+    assert same[3] == 0 and same[0] is f
+
+
+def test_the_robust_objective_counts_only_levels_passed_with_room_to_spare():
+    """``score_fn(..., "robust", t)``: a level counts when passed with a margin of at least
+    t; a pose that passes every level narrowly ranks below one that passes fewer with room,
+    and among narrow passes the wider margin ranks higher. ``margin`` keeps levels first."""
+    from nao_mjx.ga import score_fn
+
+    nan = float("nan")
+    levels = jnp.array([6, 4, 6, 3])
+    survived = jnp.arange(6)[None, :] < levels[:, None]
+    level_margin = jnp.array([
+        [0.5, 0.5, 0.5, 0.05, 0.05, 0.05],  # all six, the last three narrowly
+        [0.5, 0.5, 0.5, 0.5, nan, nan],  # four, all with room
+        [0.5, 0.5, 0.5, 0.15, 0.05, 0.05],  # all six, level 3 less narrowly
+        [0.5, 0.5, 0.5, nan, nan, nan]])  # three with room
+    metrics = {"levels_passed": levels, "survived": survived, "level_margin": level_margin,
+               "margin": jnp.nanmin(jnp.where(survived, level_margin, jnp.nan), axis=1),
+               "progress": jnp.array([1.0, 4.5 / 6, 1.0, 3.2 / 6])}
+    fitness = jnp.array([1.0, 0.6, 1.0, 0.4])
+    robust = np.asarray(score_fn("cmaes", "robust", 0.2)(fitness, metrics))
+    # four with room > six (level 3 less narrow) > six (level 3 narrow) > three with room
+    assert robust[1] > robust[2] > robust[0] > robust[3]
+    margin = np.asarray(score_fn("cmaes", "margin")(fitness, metrics))
+    assert margin[0] > margin[1] and margin[2] > margin[1]  # levels first
+    # The host (numpy) path gives the same ranking values (the loop's world scores).
+    host = score_fn("cmaes", "robust", 0.2)(np.asarray(fitness),
+                                            jax.tree.map(np.asarray, metrics))
+    np.testing.assert_allclose(host, robust, rtol=1e-6)

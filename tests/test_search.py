@@ -84,7 +84,7 @@ def test_checkpoint_and_resume_bit_identical(strategy, tmp_path):
     ck.close()
     template = jax.tree.map(lambda a: np.zeros(a.shape, a.dtype), jax.eval_shape(
         search.init, jax.random.PRNGKey(3)))
-    restored = Checkpointer(tmp_path / "ck", {"strategy": strategy}).restore(template)
+    restored, _ = Checkpointer(tmp_path / "ck", {"strategy": strategy}).restore(template)
     resumed, _ = search.run(restored, 2)
     _equal(resumed, straight)
 
@@ -142,16 +142,21 @@ def test_cmaes_draws_g1_in_the_program_of_every_later_generation():
     assert search.step._cache_size() == 1  # G1 and G2: one program
 
 
-def test_cmaes_box_round_trip_and_bounds():
-    lower, upper = box_bounds(DELTA)
-    genomes = ops.random_sitting_poses(jax.random.PRNGKey(0), 64, DELTA)
-    u = from_genome(genomes, lower, upper)
-    assert float(jnp.min(u)) >= -1e-6 and float(jnp.max(u)) <= 1 + 1e-6
-    np.testing.assert_allclose(np.asarray(to_genome(u, lower, upper)), np.asarray(genomes),
-                               atol=1e-5)
-    far = to_genome(jnp.full((1, 21), 7.0), lower, upper)  # outside the box: clipped, valid
-    np.testing.assert_array_equal(np.asarray(jax.vmap(ops.repair)(far)), np.asarray(far))
+@pytest.mark.parametrize("symmetric", [False, True])
+def test_cmaes_box_round_trip_and_bounds(symmetric):
     from nao_mjx import genome as genome_lib
+
+    box = box_bounds(DELTA, symmetric)
+    assert len(box.genes) == (11 if symmetric else 21)
+    genomes = ops.random_sitting_poses(jax.random.PRNGKey(0), 64, DELTA, symmetric)
+    u = from_genome(genomes, box)
+    assert float(jnp.min(u)) >= -1e-6 and float(jnp.max(u)) <= 1 + 1e-6
+    np.testing.assert_allclose(np.asarray(to_genome(u, box)), np.asarray(genomes), atol=1e-5)
+    if symmetric:  # the right side is the left side's mirror image
+        np.testing.assert_allclose(np.asarray(genome_lib.mirror(genomes)),
+                                   np.asarray(genomes), atol=1e-6)
+    far = to_genome(jnp.full((1, len(box.genes)), 7.0), box)  # outside: clipped, valid
+    np.testing.assert_array_equal(np.asarray(jax.vmap(ops.repair)(far)), np.asarray(far))
 
     hips = np.asarray(far)[0, [genome_lib.GENE_INDEX["LHipPitch"],
                                genome_lib.GENE_INDEX["RHipPitch"]]]
@@ -163,3 +168,61 @@ def test_unknown_strategy_is_a_config_error():
 
     with pytest.raises(ConfigError, match="strategy"):
         GAConfig(strategy="annealing")
+
+
+def test_cmaes_restarts_from_fresh_random_poses_after_a_stall():
+    """``cmaes_restart_after``: after that many generations without a new best, the next
+    generation is a fresh random draw (as G1 draws it) with the distribution started at its
+    mean; the best, the counts and the history carry on. Off (0), nothing restarts."""
+    def flat(genomes, key):  # nothing ever improves on G1
+        del key
+        f = jnp.zeros(genomes.shape[0], jnp.float32)
+        return f, {"progress": f, "survived": jnp.zeros((genomes.shape[0], 3), bool)}
+
+    cfg = _cfg("cmaes", cmaes_restart_after=2, symmetric=True)
+    search = make_search(flat, cfg, DELTA)
+    state = search.init(jax.random.PRNGKey(5))
+    states = [state]
+    for _ in range(3):
+        state, _ = search.step(state)
+        states.append(state)
+    g2, g3, g4 = states[1], states[2], states[3]
+    assert int(g2.extra["stall"]) == 1 and not bool(g2.extra["fresh"])
+    assert int(g3.extra["stall"]) == 2 and bool(g3.extra["fresh"])
+    key_draw = jax.random.split(jax.random.split(g3.key, 4)[0])[0]
+    fresh = ops.random_sitting_poses(key_draw, cfg.num_children, DELTA, True)
+    np.testing.assert_array_equal(np.asarray(g4.population), np.asarray(fresh))
+    assert int(g4.generation) == 4 and int(g4.evaluations) == 4 * cfg.num_children
+    assert int(g4.extra["stall"]) == 0 and not bool(g4.extra["fresh"])
+    np.testing.assert_array_equal(np.asarray(g4.best_genome), np.asarray(states[0].best_genome))
+    off = make_search(flat, _cfg("cmaes", symmetric=True), DELTA)
+    s = off.init(jax.random.PRNGKey(5))
+    for _ in range(3):
+        s, _ = off.step(s)
+    assert not bool(s.extra["fresh"]) and int(s.extra["stall"]) == 3
+
+
+def test_cmaes_continues_from_a_start_pose():
+    """A start pose (continuation): G1 is that pose and samples close to it, and the
+    distribution starts there with ``cmaes_start_std``; without one, G1 is random."""
+    from nao_mjx import genome as genome_lib
+    from nao_mjx.search import box_bounds, from_genome
+
+    start = genome_lib.genome_from_degrees(genome_lib.SEATED_DEMO_DEG)  # symmetric
+    cfg = _cfg("cmaes", symmetric=True, cmaes_start_std=0.02)
+    search = make_search(analytic_fitness, cfg, DELTA, start=start)
+    g1 = search.init(jax.random.PRNGKey(0))
+    pop = np.asarray(g1.population)
+    np.testing.assert_allclose(pop[0], np.asarray(ops.repair(jnp.asarray(start))), atol=1e-6)
+    box = box_bounds(DELTA, True)
+    u = np.asarray(from_genome(g1.population, box))
+    u0 = np.asarray(from_genome(jnp.asarray(start), box))
+    assert np.max(np.abs(u - u0)) < 0.2  # 0.02 of each range: a tight cloud around it
+    # The distribution's mean (one of evosax's state leaves) starts at the start pose.
+    assert any(np.shape(v) == u0.shape and np.allclose(np.asarray(v), u0, atol=1e-6)
+               for v in g1.extra.values())
+    far = make_search(analytic_fitness, _cfg("cmaes", symmetric=True), DELTA)
+    u_random = np.asarray(from_genome(far.init(jax.random.PRNGKey(0)).population, box))
+    assert np.max(np.abs(u_random - u0)) > 0.4
+    with pytest.raises(ValueError, match="cmaes"):
+        make_search(analytic_fitness, _cfg("paper"), DELTA, start=start)
