@@ -5,7 +5,10 @@ The import surface (loaded lazily, so ``import nao_mjx`` stays light):
 - ``make_fitness_fn(scene, config) -> fitness_fn``: the jitted, batched fitness (maximised),
   ``fitness_fn(genomes f32[pop, 22], key) -> (fitness f32[pop], metrics)``.
 - ``build_scene(object, height_cm)``: floor + NAO + box/ball, compiled.
-- ``Config`` / ``load_toml``: settings.
+- ``search(scene, config, seed=...)``: what the CLI runs after discovery (``nao_mjx.loop.run``):
+  the search with its MuJoCo C checks, stopped at a verified F = 1 or its budget; returns the
+  best verified pose (``outcome.record.best``). ``Callbacks`` hook progress and checkpoints.
+- ``Config`` / ``load_toml`` / ``load_preset``: settings.
 """
 
 __version__ = "0.1.0"
@@ -16,6 +19,9 @@ _LAZY = {
     "Config": ("nao_mjx.config", "Config"),
     "FitnessConfig": ("nao_mjx.config", "FitnessConfig"),
     "load_toml": ("nao_mjx.config", "load_toml"),
+    "load_preset": ("nao_mjx.config", "load_preset"),
+    "search": ("nao_mjx.loop", "run"),
+    "Callbacks": ("nao_mjx.loop", "Callbacks"),
 }
 
 __all__ = sorted(_LAZY)

@@ -36,6 +36,11 @@ METRIC_DOC = {
     "levels_passed": "i32[pop] levels survived in a row from level 0 (F = (n-1)/(L-1))",
     "progress": "f32[pop] (levels passed + share of the next level survived) / L: a graded "
                 "refinement of F (1 at F = 1, 0 unplaced); what search strategies climb",
+    "margin": "f32[pop] the weakest margin over the survived levels and the worlds that count "
+              "(protocol.level_margin: seat, weight share, tilt, rest speed, each 0..1); 0 "
+              "when level 0 fails",
+    "level_margin": "f32[pop, L] each survived level's weakest margin (NaN where not "
+                    "survived)",
     "survived": "bool[pop, L] level l and all before it survived (in the required worlds)",
     "fail_code": "i32[pop] the pose's first failure (protocol.FAIL_*; 0 none): invalid "
                  "genome 1, not sitting 2, self-penetration 3, unplaceable 4, unstable 5, "
@@ -142,6 +147,9 @@ def _check_genomes(genomes):
     if shape is None or len(shape) != 2 or shape[-1] != genome_lib.NUM_GENES:
         raise ValueError(f"genomes must be an array of shape [pop, {genome_lib.NUM_GENES}], "
                          f"got {'a ' + type(genomes).__name__ if shape is None else shape}")
+    if not np.issubdtype(genomes.dtype, np.floating):
+        # complex angles would lose their imaginary part, integers their fraction: refused
+        raise ValueError(f"genomes must be real floating-point radians, got {genomes.dtype}")
 
 
 def _mjx_evaluate(scene: Scene, cfg: Config, schedule, batching: str, mesh, min_bucket):

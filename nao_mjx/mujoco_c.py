@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import copy
 import os
+import threading
 from typing import NamedTuple
 
 import mujoco
@@ -72,6 +73,9 @@ class CEngine:
         self.datas = [mujoco.MjData(m) for _ in range(self.nthread)]
         self._scratch = mujoco.MjData(m)
         self._pool: list[mujoco.MjModel] = []
+        # One evaluation at a time: the engine's MjData, model copies and rollout threads are
+        # shared state, so concurrent calls (several Python threads) wait their turn.
+        self._lock = threading.Lock()
         self._rollout = mj_rollout.Rollout(nthread=self.nthread if self.nthread > 1 else 0)
         self.nstate = mujoco.mj_stateSize(m, FULLPHYSICS)
         self.base_fields = {k: np.array(getattr(m, k)) for k in protocol.VARIED_FIELDS}
@@ -81,7 +85,8 @@ class CEngine:
         self.seat = self.ids.seat_geoms
         self.object_half_xy = m.geom_size[self.ids.object_geom, :2].copy()
         self.kv_over_kp = scene.object_kv_over_kp
-        self.robot_geoms = set(self.ids.robot_geoms.tolist())
+        self.is_robot = np.zeros(m.ngeom, bool)
+        self.is_robot[self.ids.robot_geoms] = True
         self.hip_pitch = [genome_lib.GENE_INDEX["LHipPitch"], genome_lib.GENE_INDEX["RHipPitch"]]
         names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_SENSOR, i) for i in range(m.nsensor)]
         adr = {n: int(m.sensor_adr[i]) for i, n in enumerate(names)}
@@ -96,10 +101,17 @@ class CEngine:
             self._rollout = None
 
     # -- placement ------------------------------------------------------------------------
+    def _robot_contacts(self, d: mujoco.MjData):
+        """(dist [n], normal [n, 3], robot is geom 1 [n]) of the contacts that touch the
+        robot (array views of MuJoCo's contact list)."""
+        c = d.contact
+        first, second = self.is_robot[c.geom1], self.is_robot[c.geom2]
+        robot = first | second
+        return c.dist[robot], c.frame[robot, :3], first[robot]
+
     def _penetration(self, d: mujoco.MjData) -> float:
-        dists = [c.dist for c in d.contact[:d.ncon]
-                 if c.geom1 in self.robot_geoms or c.geom2 in self.robot_geoms]
-        return max(0.0, -min(dists)) if dists else 0.0
+        dist = self._robot_contacts(d)[0]
+        return max(0.0, -float(dist.min())) if dist.size else 0.0
 
     def self_penetration(self, genome, params: ProtocolParams) -> float:
         """``protocol.self_penetration`` of a genome's pose (kinematics only)."""
@@ -138,12 +150,9 @@ class CEngine:
         for _ in range(protocol.PLACEMENT_ROUNDS):
             mujoco.mj_kinematics(m, d)
             mujoco.mj_collision(m, d)
-            robot = [c for c in d.contact[:d.ncon]
-                     if c.geom1 in self.robot_geoms or c.geom2 in self.robot_geoms]
-            if robot:
-                move = protocol.depenetration(
-                    np.array([c.dist for c in robot]), np.array([c.frame[:3] for c in robot]),
-                    np.array([c.geom1 in self.robot_geoms for c in robot]))
+            dist, normal, robot_first = self._robot_contacts(d)
+            if dist.size:
+                move = protocol.depenetration(dist, normal, robot_first)
                 d.qpos[b:b + 3] += move
                 moved += move
         joints = d.qpos[ids.joint_qpos].copy()
@@ -202,7 +211,8 @@ class CEngine:
     def evaluate(self, genomes, variation: Variation, params: ProtocolParams,
                  schedule: Schedule | None = None, *, required: int | None = None,
                  early_exit: bool | None = None, record_level_qpos: bool = False,
-                 world_detail: bool = False, placement_only: bool = False):
+                 world_detail: bool = False, placement_only: bool = False,
+                 trace_every: int | None = None):
         """F and metrics of ``genomes [pop, 22]`` over their variation worlds.
 
         Args:
@@ -219,9 +229,17 @@ class CEngine:
           world_detail: add the raw per-world arrays (``world_code``, ``world_step`` and the
             ``LEVEL_MEASURES`` as ``world_<name>``, ``[pop, K, L]``) to the metrics, unmasked
             (calibration and diagnostics).
+          trace_every: add ``trace_qpos [T, nq]`` and ``trace_step i32[T]``: the first pose's
+            first world at placement and after every ``trace_every``-th step (videos).
         Returns:
           (fitness ``f32[pop]``, metrics dict), as ``nao_mjx.fitness.METRIC_DOC``.
         """
+        with self._lock:
+            return self._evaluate(genomes, variation, params, schedule, required, early_exit,
+                                  record_level_qpos, world_detail, placement_only, trace_every)
+
+    def _evaluate(self, genomes, variation, params, schedule, required, early_exit,
+                  record_level_qpos, world_detail, placement_only, trace_every):
         schedule = schedule or self.schedule
         early_exit = self.early_exit if early_exit is None else early_exit
         p = _as_f64(params)
@@ -260,9 +278,10 @@ class CEngine:
             if runs:
                 worlds += [(i, k, pl) for k, pl in enumerate(placements)]
 
+        trace = [] if trace_every else None
         if worlds and not placement_only:
             self._ladder(worlds, variation, p, schedule, required, early_exit, code, step,
-                         measures, level_qpos)
+                         measures, level_qpos, trace, trace_every)
         fitness, metrics = protocol.score(
             invalid, sitting, np.nan_to_num(self_pen, nan=np.inf), placed,
             np.nan_to_num(shift, nan=0.0), np.nan_to_num(pen, nan=0.0), code, step, measures,
@@ -272,14 +291,18 @@ class CEngine:
             metrics[name] = np.where(invalid, np.nan, metrics[name]).astype(np.float32)
         if record_level_qpos:
             metrics["level_qpos"] = level_qpos
+        if trace is not None:
+            metrics["trace_step"] = np.array([t for t, _ in trace], np.int32)
+            metrics["trace_qpos"] = np.array([q for _, q in trace]).reshape(-1, m.nq)
         if world_detail:
             metrics.update(world_code=code, world_step=step,
                            **{f"world_{k}": v for k, v in measures.items()})
         return fitness, metrics
 
     def _ladder(self, worlds, variation, p, schedule, required, early_exit, code, step,
-                measures, level_qpos):
-        """Roll the placed ``worlds`` through the schedule, filling the per-level arrays."""
+                measures, level_qpos, trace=None, trace_every=None):
+        """Roll the placed ``worlds`` through the schedule, filling the per-level arrays (and
+        ``trace`` with the first world's qpos every ``trace_every`` steps)."""
         m, ids, dt = self.model, self.ids, schedule.dt
         n = len(worlds)
         pose = np.array([w[0] for w in worlds])
@@ -295,6 +318,8 @@ class CEngine:
         act = ids.object_actuator
         amplitudes = np.asarray(p.amplitudes, np.float64)
         level_fail = np.zeros(n, bool)  # failed inside the current level
+        if trace is not None:
+            trace.append((0, state[0, 1:1 + m.nq].copy()))
         for start, stop, level, ends in self._segments(schedule):
             if level >= 0 and start == schedule.level_start(level):
                 level_fail[:] = False
@@ -316,6 +341,10 @@ class CEngine:
             expected = (np.arange(start, stop) + 1) * dt
             reset = np.abs(states[:, :, 0] - expected) > 0.5 * dt
             state[run] = states[:, -1]
+            if trace is not None and run[0] == 0:  # the traced world is still rolling out
+                done = np.arange(start, stop) + 1
+                for i in np.flatnonzero(done % trace_every == 0):
+                    trace.append((int(done[i]), states[0, i, 1:1 + m.nq].copy()))
             if level < 0:
                 continue
             finite = np.all(np.isfinite(sens), axis=-1) & ~np.cumsum(reset, axis=1).astype(bool)
@@ -386,6 +415,19 @@ def verification_key(seed: int, attempt: int = 0):
     return key if attempt == 0 else jax.random.fold_in(key, attempt)
 
 
+def verification_worlds(scene: Scene, config, key) -> Variation:
+    """The worlds of a check: the nominal world and ``config.verify.num_worlds`` held-out
+    worlds drawn from ``key``, as a ``Variation`` with leading axes ``[1 + n, 1]`` (each world
+    its own "pose" row, so each fails on its own)."""
+    import jax
+
+    layout = scene.ids.variation
+    drawn = protocol.draw_variation(key, config.verify.num_worlds + 1,
+                                    len(layout.robot_bodies), len(layout.servos),
+                                    config.variation)
+    return Variation(*(np.asarray(jax.device_get(v))[:, None] for v in drawn))
+
+
 def verify(scene: Scene, config, genome, reported_fitness: float, key,
            seat_height_cm: float | None = None, nthread: int | None = None) -> dict:
     """Re-run one pose in plain MuJoCo on the nominal world and on held-out variation worlds,
@@ -401,20 +443,15 @@ def verify(scene: Scene, config, genome, reported_fitness: float, key,
       at the end, the held-out worlds survived, and ``picture_qpos`` (the nominal world's state
       at the end of its last survived level's hold; None if level 0 fails).
     """
-    import jax
-
-    cfg, vcfg = config.fitness, config.variation
+    cfg = config.fitness
     engine = CEngine(scene, cfg, nthread=nthread)
     try:
         schedule = protocol.make_schedule(engine.model.opt.timestep, cfg,
                                           final_hold_s=config.verify.final_hold_s)
         seat = scene.height_cm if seat_height_cm is None else float(seat_height_cm)
         params = protocol.params_from_config(scene.object, cfg, seat / 100.0)
-        layout = scene.ids.variation
         n = config.verify.num_worlds
-        drawn = protocol.draw_variation(key, n + 1, len(layout.robot_bodies),
-                                        len(layout.servos), vcfg)
-        drawn = Variation(*(np.asarray(jax.device_get(v))[:, None] for v in drawn))
+        drawn = verification_worlds(scene, config, key)
         genomes = np.repeat(np.asarray(genome, np.float64)[None], n + 1, axis=0)
         fitness, metrics = engine.evaluate(genomes, drawn, params, schedule, required=1,
                                            record_level_qpos=True)
@@ -422,10 +459,15 @@ def verify(scene: Scene, config, genome, reported_fitness: float, key,
         engine.close()
     nominal_f, held = float(fitness[0]), fitness[1:]
     progress = np.asarray(metrics["progress"], np.float64)
-    passed = int(metrics["levels_passed"][0])
+    margin = np.asarray(metrics["margin"], np.float64)
+    level_margin = np.nan_to_num(np.asarray(metrics["level_margin"], np.float64), nan=-1.0)
+    levels = np.asarray(metrics["levels_passed"], np.int64)
+    passed = int(levels[0])
     tolerance = 1e-6
     survived = int(np.sum(held >= reported_fitness - tolerance))
-    verified = bool(nominal_f >= reported_fitness - tolerance and survived == n)
+    # What holds everywhere: the lowest F (and levels) over the nominal and held-out worlds.
+    verified_fitness = float(np.min(fitness))
+    verified = bool(verified_fitness >= reported_fitness - tolerance)
     picture = (metrics["level_qpos"][0, 0, passed - 1] if passed > 0 else None)
     code = int(metrics["fail_code"][0])
     time_s = float(metrics["fail_time_s"][0])
@@ -433,9 +475,12 @@ def verify(scene: Scene, config, genome, reported_fitness: float, key,
         "engine": "mujoco-c float64",
         "verified": verified,
         "reported_fitness": float(reported_fitness),
+        "verified_fitness": verified_fitness,
+        "verified_levels": int(np.min(levels)),
         "final_hold_s": float(config.verify.final_hold_s),
         "nominal": {"fitness": nominal_f, "levels_passed": passed,
-                    "progress": float(progress[0]),
+                    "progress": float(progress[0]), "margin": float(margin[0]),
+                    "level_margin": [round(float(x), 5) for x in level_margin[0]],
                     "first_failure": protocol.FAIL_NAMES[code],
                     "first_failure_time_s": None if np.isnan(time_s) else round(time_s, 3),
                     "seated_at_rest_at_end": bool(passed == cfg.num_levels)},
@@ -443,7 +488,12 @@ def verify(scene: Scene, config, genome, reported_fitness: float, key,
         "held_out_survived": survived,
         "held_out_fitness": [float(f) for f in held],
         "held_out_progress": [float(f) for f in progress[1:]],
-        "held_out_levels_passed": [int(n) for n in metrics["levels_passed"][1:]],
+        "held_out_margin": [float(f) for f in margin[1:]],
+        # Each world's weakest margin in each level (-1: the level was not survived).
+        "held_out_level_margin": [[round(float(x), 5) for x in row] for row in level_margin[1:]],
+        "held_out_levels_passed": [int(n) for n in levels[1:]],
+        "held_out_first_failure": [protocol.FAIL_NAMES[int(c)]
+                                   for c in metrics["fail_code"][1:]],
         "picture_qpos": None if picture is None else picture.tolist(),
     }
 

@@ -178,3 +178,35 @@ def test_a_diverging_world_shows_as_a_time_jump(box_scene):
         engine.close()
     expected = 2.0 + engine.model.opt.timestep * np.arange(1, 6)
     assert np.any(np.abs(states[0, :, 0] - expected) > 0.5 * engine.model.opt.timestep)
+
+
+def test_the_fitness_is_safe_to_call_from_several_threads(box_c):
+    """Two Python threads calling the C fitness at once (same genomes, same key) get exactly
+    the sequential result each: the engine's shared state is used by one call at a time."""
+    import threading
+
+    genomes = jnp.asarray(np.stack([DEMO, SIT, DEMO, HAND_IN_PELVIS]))
+    key = jax.random.PRNGKey(3)
+    expected = np.asarray(box_c(genomes, key)[0])
+    results, errors = [None] * 4, []
+
+    def call(i):
+        try:
+            results[i] = np.asarray(box_c(genomes, key)[0])
+        except Exception as err:  # noqa: BLE001 - reported below
+            errors.append(err)
+
+    threads = [threading.Thread(target=call, args=(i,)) for i in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors
+    for r in results:
+        np.testing.assert_array_equal(r, expected)
+
+
+@pytest.mark.parametrize("dtype", [np.complex64, np.int32, bool])
+def test_genomes_must_be_real_floating_point(box_c, dtype):
+    with pytest.raises(ValueError, match="real floating-point"):
+        box_c(np.zeros((2, 22), dtype), jax.random.PRNGKey(0))

@@ -1,0 +1,311 @@
+"""The search loop as one library call: generations, the MuJoCo C check of the poses the search
+proposes, the stop rule, the budgets and the checkpoints.
+
+``run(scene, config, seed=...)`` is what ``python -m nao_mjx.evolve`` runs after discovery: it
+builds the fitness, the strategy and the check, and returns the best *verified* pose. The
+pieces are public for callers that build their own (the CLI, ``benchmarks/bench_search.py``):
+``make_check`` (the check of one pose on fresh held-out worlds) and ``run_loop`` (the loop
+over a ``Search`` and its state).
+
+The protocol of the loop, once:
+
+1. **Check.** The search's best pose is checked (``mujoco_c.verify``: the nominal world and
+   ``verify.num_worlds`` held-out worlds, float64, a long final hold) whenever it claims more
+   levels than the best checked pose holds. The k-th check draws the k-th fresh set of
+   held-out worlds (``mujoco_c.verification_key``), so no pose is judged on worlds that
+   decided about another. What a pose *holds* is its ``verified_fitness``: the lowest F over
+   those worlds.
+2. **Keep the best checked pose** (``Record.best``): most levels held, then the highest score
+   of its worst world. It is the result, never an unchecked claim.
+3. **Tell the search.** A pose that holds less than it claimed is kept by the search at what
+   held (``ga.reject_best``: its F, score and levels those of its worst world), so the search
+   climbs what holds, not what was lucky in its K worlds.
+4. **Stop** at a verified target (F = ``ga.target_fitness`` held everywhere), at the
+   generation limit, at the time budget (no generation starts that would end past it), or
+   when ``should_stop`` says so (a signal: the caller checkpoints and leaves).
+
+Everything the loop decides depends only on the search state and the ``Record``, both saved at
+every checkpoint, so a resumed run makes exactly the calls of an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Callable, NamedTuple
+
+import numpy as np
+
+from nao_mjx.ga import GAState, Search, reject_best, score_fn
+from nao_mjx.types import HISTORY_COLUMNS
+
+# verified: the target held everywhere; target: the search's best reached it (with the checks
+# off, then checked once); generations, time: a budget spent; stopped: ``should_stop``.
+STOP_REASONS = ("verified", "target", "generations", "time", "stopped")
+
+
+class Record(NamedTuple):
+    """What the loop knows beyond the search state (host data, JSON in checkpoints)."""
+
+    checks: int = 0  # poses checked so far: the next check draws held-out set ``checks``
+    rejected: int = 0  # checked poses that held less than they claimed
+    best: dict | None = None  # the best checked pose (``_candidate``), None before any check
+    # One [generation, claimed F, verified F] per check, in order (pictures, summaries).
+    log: tuple = ()
+
+    @property
+    def verified_fitness(self) -> float:
+        return -1.0 if self.best is None else self.best["verification"]["verified_fitness"]
+
+    @property
+    def verified_levels(self) -> int:
+        return -1 if self.best is None else self.best["verification"]["verified_levels"]
+
+    def to_json(self) -> dict:
+        return {"checks": self.checks, "rejected": self.rejected, "best": self.best,
+                "log": [list(row) for row in self.log]}
+
+    @classmethod
+    def from_json(cls, data: dict) -> "Record":
+        return cls(int(data["checks"]), int(data["rejected"]), data["best"],
+                   tuple(tuple(row) for row in data["log"]))
+
+
+class Callbacks(NamedTuple):
+    """Optional hooks (brax-style): the loop never prints or writes by itself."""
+
+    # After every generation: (state, history row as a dict, record, seconds it took).
+    on_generation: Callable[[GAState, dict, Record, float], None] | None = None
+    # Before a check: (the candidate: genome, fitness, levels, generation, check number).
+    on_check_start: Callable[[dict], None] | None = None
+    # After it: (candidate, the verification dict, whether it held what it claimed).
+    on_check: Callable[[dict, dict, bool], None] | None = None
+    # Save (state, record): every ``checkpoint_every`` generations and when the loop ends.
+    checkpoint: Callable[[GAState, Record], None] | None = None
+    # Polled before every generation: True ends the loop (reason "stopped").
+    should_stop: Callable[[], bool] | None = None
+
+
+class Outcome(NamedTuple):
+    state: GAState  # the search state at the end
+    record: Record  # the checks; ``record.best`` is the result
+    reason: str  # STOP_REASONS
+
+
+def levels_of(survived) -> int:
+    """Levels passed in a row from level 0 of a per-level survival vector."""
+    return int(np.sum(np.cumprod(np.asarray(survived) > 0.5)))
+
+
+def _candidate(state: GAState, check_number: int) -> dict:
+    survived = np.asarray(state.best_survived)
+    return {"genome": [float(x) for x in np.asarray(state.best_genome)],
+            "fitness": float(state.best_fitness), "score": float(state.best_score),
+            "survived": [bool(s > 0.5) for s in survived], "levels": levels_of(survived),
+            "generation": int(state.generation), "check": check_number}
+
+
+def world_scores(verification: dict, num_levels: int, ga_cfg):
+    """(F, score, levels) ``[1 + held-out]`` of a verification's worlds, nominal first, in
+    the search's own ranking (``ga.score_fn``)."""
+    v = verification
+    fitness = np.array([v["nominal"]["fitness"]] + v["held_out_fitness"], np.float32)
+    levels = np.array([v["nominal"]["levels_passed"]] + v["held_out_levels_passed"])
+    metrics = {"progress": np.array([v["nominal"]["progress"]] + v["held_out_progress"],
+                                    np.float32),
+               "margin": np.array([v["nominal"]["margin"]] + v["held_out_margin"], np.float32),
+               "levels_passed": levels,
+               "level_margin": np.array([v["nominal"]["level_margin"]]
+                                        + v["held_out_level_margin"], np.float32),
+               "survived": levels[:, None] > np.arange(num_levels)[None, :]}
+    rank = score_fn(ga_cfg.strategy, ga_cfg.objective, ga_cfg.robust_margin)
+    return fitness, np.asarray(rank(fitness, metrics)), levels
+
+
+def _rank(candidate: dict, num_levels: int, ga_cfg) -> tuple:
+    """Order of checked poses: levels held everywhere, then the score of the worst world."""
+    v = candidate["verification"]
+    _, score, _ = world_scores(v, num_levels, ga_cfg)
+    return (v["verified_levels"], float(np.min(score)))
+
+
+def _check(state: GAState, record: Record, check, cfg, callbacks: Callbacks):
+    """Steps 1-3 of the protocol for the current best, a no-op unless it claims more levels
+    than the best checked pose holds. Returns (state, record, whether it checked)."""
+    num_levels = int(np.asarray(state.best_survived).shape[0])
+    candidate = _candidate(state, record.checks)
+    if record.best is not None and candidate["levels"] <= record.verified_levels:
+        return state, record, False
+    if callbacks.on_check_start:
+        callbacks.on_check_start(candidate)
+    verification = dict(check(np.asarray(state.best_genome), candidate["fitness"],
+                              record.checks), check=record.checks)
+    held = verification["verified_levels"] >= candidate["levels"]
+    candidate = {**candidate, "verification": verification}
+    best = record.best
+    if best is None or _rank(candidate, num_levels, cfg.ga) > _rank(best, num_levels, cfg.ga):
+        best = candidate
+    entry = (candidate["generation"], candidate["fitness"], verification["verified_fitness"])
+    record = Record(record.checks + 1, record.rejected + (not held), best,
+                    record.log + (entry,))
+    if not held:
+        fitness, score, levels = world_scores(verification, num_levels, cfg.ga)
+        worst = int(np.lexsort((score, fitness))[0])
+        state = _reject_fn()(state, float(fitness[worst]), float(score[worst]),
+                             int(levels[worst]), cfg.ga)
+    if callbacks.on_check:
+        callbacks.on_check(candidate, verification, held)
+    return state, record, True
+
+
+def _check_all(state, record, check, cfg, callbacks, to_host):
+    """Check until the search's best claims no more than the best checked pose holds (a
+    rejected best may hand over to the one before it, which may claim more too)."""
+    for _ in range(MAX_CHECKS_IN_A_ROW):
+        state, record, checked = _check(to_host(state), record, check, cfg, callbacks)
+        if not checked:
+            break
+    return state, record
+
+
+# A rejected best hands over to the pose before it (``ga.reject_best``), which may need its
+# own check; two poses swap, so two checks settle it. The bound only guards the loop.
+MAX_CHECKS_IN_A_ROW = 3
+
+
+_REJECT = {}
+
+
+def _reject_fn():
+    """``ga.reject_best`` jitted once per process (the GA config is static)."""
+    if "fn" not in _REJECT:
+        import jax
+
+        _REJECT["fn"] = jax.jit(reject_best, static_argnums=4)
+    return _REJECT["fn"]
+
+
+def run_loop(search: Search, state: GAState, check, cfg, *, record: Record | None = None,
+             time_budget_s: float | None = None, checkpoint_every: int = 5,
+             callbacks: Callbacks | None = None, to_host=None) -> Outcome:
+    """Run ``search`` from ``state`` under the loop's protocol (module docstring).
+
+    Args:
+      search: a strategy's ``Search`` (``search.make_search``); ``state`` its state (after
+        ``init``, or restored from a checkpoint together with its ``record``).
+      check: ``check(genome f64[22], claimed F, check number) -> verification dict``
+        (``make_check``); with ``cfg.verify.confirm_target`` off only the final best is checked.
+      cfg: the run's ``Config`` (ga: strategy, objective, target; verify).
+      time_budget_s: wall seconds for the loop (None: no limit); no generation starts that
+        would end past it (the median of the last generations' times).
+      to_host: ``state -> host state`` (gathers a sharded state; default ``jax.device_get``).
+    Returns:
+      ``Outcome(state, record, reason)``; ``record.best`` is the best checked pose.
+    """
+    import jax
+
+    callbacks = callbacks or Callbacks()
+    record = record or Record()
+    to_host = to_host or jax.device_get
+    gating = cfg.verify.confirm_target
+    began, times = time.perf_counter(), []
+    reason = None
+    while reason is None:
+        if callbacks.should_stop and callbacks.should_stop():
+            reason = "stopped"
+            break
+        if gating:
+            state, record = _check_all(state, record, check, cfg, callbacks, to_host)
+        host = to_host(state)
+        if record.verified_fitness >= cfg.ga.target_fitness - 1e-6:
+            reason = "verified"
+        elif int(host.generation) >= cfg.ga.generations:
+            reason = "generations"
+        elif not gating and bool(host.done):  # the search's best at its target, unchecked
+            reason = "target"
+        elif time_budget_s is not None and times and (
+                time.perf_counter() - began + float(np.median(times[-5:])) > time_budget_s):
+            reason = "time"
+        if reason is not None:
+            break
+        t0 = time.perf_counter()
+        state, row = search.step(state)
+        row = dict(zip(HISTORY_COLUMNS, np.asarray(to_host(row)).tolist()))
+        row["generation"] = int(row["generation"])
+        times.append(time.perf_counter() - t0)
+        if callbacks.on_generation:
+            callbacks.on_generation(state, row, record, times[-1])
+        if callbacks.checkpoint and row["generation"] % checkpoint_every == 0:
+            callbacks.checkpoint(state, record)
+    if reason != "stopped" and not gating:  # the final best, checked once
+        state, record, _ = _check(to_host(state), record, check, cfg, callbacks)
+    if callbacks.checkpoint:
+        callbacks.checkpoint(state, record)
+    return Outcome(state, record, reason)
+
+
+def make_check(scene, config, seed: int, seat_height_cm: float | None = None,
+               nthread: int | None = None):
+    """``check(genome, claimed F, k)``: ``mujoco_c.verify`` of one pose on the k-th fresh set
+    of held-out worlds of a run with ``seed``."""
+    from nao_mjx import mujoco_c
+
+    def check(genome, fitness: float, k: int) -> dict:
+        return mujoco_c.verify(scene, config, genome, fitness,
+                               mujoco_c.verification_key(seed, k),
+                               seat_height_cm=seat_height_cm, nthread=nthread)
+
+    return check
+
+
+class Setup(NamedTuple):
+    """What ``run`` builds (``prepare``), for callers that drive the loop themselves."""
+
+    fitness: object  # nao_mjx.fitness.Fitness
+    search: Search
+    check: Callable
+
+
+def prepare(scene, config, *, seed: int = 0, engine: str = "auto",
+            seat_height_cm: float | None = None, mesh=None, nthread: int | None = None,
+            start=None) -> Setup:
+    """The fitness (placed at ``seat_height_cm``: the discovered height), the strategy of
+    ``config.ga`` and the check of a run with ``seed``; ``nthread``: MuJoCo C threads of the
+    fitness and the check (default: every core); ``start``: a pose ``f32[22]`` to continue
+    from (``search.make_search``)."""
+    from nao_mjx.fitness import make_fitness_fn
+    from nao_mjx.search import make_search
+
+    fitness_fn = make_fitness_fn(scene, config, engine=engine, seat_height_cm=seat_height_cm,
+                                 mesh=mesh, nthread=nthread)
+    delta = float(np.deg2rad(config.fitness.sitting_delta_deg))
+    search = make_search(fitness_fn, config.ga, delta, valid_fn=fitness_fn.placeable,
+                         start=start)
+    return Setup(fitness_fn, search, make_check(scene, config, seed, seat_height_cm, nthread))
+
+
+def run(scene, config=None, *, seed: int = 0, engine: str = "auto",
+        seat_height_cm: float | None = None, time_budget_s: float | None = None,
+        callbacks: Callbacks | None = None, start=None) -> Outcome:
+    """Search ``scene`` for a verified sitting pose: what the CLI does after discovery.
+
+    ``time_budget_s`` defaults to ``config.ga.time_budget_min`` (0: none); ``start``: a pose
+    to continue from (a verified pose of a neighbouring height). Returns an
+    ``Outcome``; ``outcome.record.best`` holds the best verified pose (``genome`` f32[22] rad,
+    its search ``fitness`` and the ``verification`` with ``verified_fitness``).
+    """
+    import jax
+
+    from nao_mjx.config import Config
+
+    config = Config() if config is None else config
+    setup = prepare(scene, config, seed=seed, engine=engine, seat_height_cm=seat_height_cm,
+                    start=start)
+    if time_budget_s is None and config.ga.time_budget_min > 0:
+        time_budget_s = 60.0 * config.ga.time_budget_min
+    state = setup.search.init(jax.random.PRNGKey(seed))
+    try:
+        return run_loop(setup.search, state, setup.check, config,
+                        time_budget_s=time_budget_s, callbacks=callbacks)
+    finally:
+        if setup.fitness.host is not None:
+            setup.fitness.host.close()

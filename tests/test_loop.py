@@ -1,0 +1,193 @@
+"""The search loop (``nao_mjx.loop``): a pose is checked when it claims more than the best
+checked pose holds; one that holds less is kept by the search at what held; the best checked
+pose is the result; the stop at a verified target, the generation limit and the time budget;
+the record survives a checkpoint and a resumed loop makes the calls of an uninterrupted one."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from nao_mjx import config as config_lib
+from nao_mjx import loop
+from nao_mjx import results as results_lib
+from nao_mjx.checkpoint import Checkpointer
+from nao_mjx.search import make_search
+
+LEVELS = 6
+DELTA = np.deg2rad(45.0)
+
+
+def staircase_fitness(genomes, key):
+    """F rises in levels as the left hip pitch flexes: a cheap stand-in with the real
+    fitness's metrics (levels, progress, margin, survival)."""
+    del key
+    from nao_mjx import genome as genome_lib
+
+    hip = genomes[:, genome_lib.GENE_INDEX["LHipPitch"]]
+    x = jnp.clip((-hip - DELTA) / (np.deg2rad(88.0) - DELTA), 0.0, 1.0)  # 0..1
+    levels = jnp.floor(x * LEVELS + 0.5).astype(jnp.int32)
+    fitness = jnp.where(levels > 0, (levels - 1) / (LEVELS - 1), 0.0).astype(jnp.float32)
+    survived = jnp.arange(LEVELS)[None, :] < levels[:, None]
+    return fitness, {"progress": (levels / LEVELS).astype(jnp.float32),
+                     "levels_passed": levels, "margin": x.astype(jnp.float32),
+                     "survived": survived}
+
+
+def fake_check(holds_levels):
+    """A check whose poses hold ``holds_levels(claimed levels, k)`` levels in every world
+    (the real one: ``loop.make_check``); it records what it was asked."""
+    asked = []
+
+    def check(genome, fitness, k):
+        claimed = int(round(fitness * (LEVELS - 1))) + 1 if fitness > 0 else 1
+        n = holds_levels(claimed, k)
+        asked.append((round(float(fitness), 3), k))
+        f = max(0.0, (n - 1) / (LEVELS - 1))
+        margins = [0.5 if lv < n else -1.0 for lv in range(LEVELS)]
+        return {"verified": f >= fitness - 1e-6, "reported_fitness": float(fitness),
+                "verified_fitness": f, "verified_levels": n, "final_hold_s": 5.0,
+                "nominal": {"fitness": f, "levels_passed": n, "progress": n / LEVELS,
+                            "margin": 0.5, "level_margin": margins, "first_failure": "tilted",
+                            "first_failure_time_s": 1.0,
+                            "seated_at_rest_at_end": n == LEVELS},
+                "held_out_worlds": 2, "held_out_survived": 2, "held_out_fitness": [f, f],
+                "held_out_progress": [n / LEVELS] * 2, "held_out_margin": [0.5, 0.5],
+                "held_out_level_margin": [margins, margins],
+                "held_out_levels_passed": [n, n], "held_out_first_failure": ["tilted"] * 2,
+                "picture_qpos": None}
+
+    check.asked = asked
+    return check
+
+
+def _cfg(**ga):
+    cfg = config_lib.Config()
+    return dataclasses.replace(cfg, ga=dataclasses.replace(
+        cfg.ga, **{"strategy": "cmaes", "population_size": 8, "sample_factor": 1,
+                   "generations": 12, "objective": "margin", **ga}))
+
+
+def _search(cfg):
+    return make_search(staircase_fitness, cfg.ga, DELTA)
+
+
+def test_stops_at_a_verified_target_and_the_result_is_the_checked_pose():
+    cfg = _cfg()
+    search = _search(cfg)
+    check = fake_check(lambda claimed, k: claimed)  # every pose holds what it claims
+    out = loop.run_loop(search, search.init(jax.random.PRNGKey(0)), check, cfg)
+    assert out.reason == "verified"
+    best = out.record.best
+    assert best["verification"]["verified_fitness"] == pytest.approx(1.0)
+    assert best["fitness"] == pytest.approx(1.0) and best["levels"] == LEVELS
+    # Checked only when the best claimed more than the best checked pose held; the k-th
+    # check got held-out set k.
+    claims = [f for f, _ in check.asked]
+    assert claims == sorted(set(claims)) and [k for _, k in check.asked] == list(
+        range(len(claims)))
+    assert out.record.checks == len(claims) and out.record.rejected == 0
+
+
+def test_a_pose_that_holds_less_is_kept_at_what_held_and_the_search_goes_on():
+    cfg = _cfg(generations=6)
+    search = _search(cfg)
+    # Nothing holds more than 3 levels (F = 0.4): every higher claim is rejected.
+    check = fake_check(lambda claimed, k: min(claimed, 3))
+    out = loop.run_loop(search, search.init(jax.random.PRNGKey(1)), check, cfg)
+    assert out.reason == "generations" and int(out.state.generation) == 6
+    assert out.record.rejected >= 1
+    assert out.record.best["verification"]["verified_levels"] == 3
+    # The search's best was brought down to what held: never above the best checked level.
+    assert float(out.state.best_fitness) <= 0.4 + 1e-6
+
+
+def test_the_time_budget_ends_the_loop_before_the_generation_limit():
+    cfg = _cfg(generations=1000)
+    search = _search(cfg)
+    check = fake_check(lambda claimed, k: 1)  # never verified: only a budget stops it
+    out = loop.run_loop(search, search.init(jax.random.PRNGKey(2)), check, cfg,
+                        time_budget_s=0.5)
+    assert out.reason == "time" and 2 <= int(out.state.generation) < 1000
+
+
+def test_should_stop_ends_the_loop_and_checkpoints_the_state_and_record():
+    cfg = _cfg()
+    search = _search(cfg)
+    saved, generations = [], []
+    hooks = loop.Callbacks(on_generation=lambda s, row, r, dt: generations.append(row),
+                           checkpoint=lambda s, r: saved.append((int(s.generation), r)),
+                           should_stop=lambda: len(generations) >= 2)
+    out = loop.run_loop(search, search.init(jax.random.PRNGKey(3)),
+                        fake_check(lambda c, k: 1), cfg, callbacks=hooks)
+    assert out.reason == "stopped" and int(out.state.generation) == 3
+    assert saved[-1][0] == 3 and saved[-1][1] == out.record
+
+
+def test_resumed_from_a_checkpoint_equals_an_uninterrupted_loop(tmp_path):
+    """Stop after 2 generations, checkpoint state and record through orbax, restore, run on:
+    the same checks, state and result as one uninterrupted loop."""
+    cfg = _cfg(generations=8)
+    search = _search(cfg)
+    holds = lambda claimed, k: min(claimed, 2 + k % 3)  # noqa: E731 - depends on k
+    whole_check = fake_check(holds)
+    whole = loop.run_loop(search, search.init(jax.random.PRNGKey(4)), whole_check, cfg)
+    ck = Checkpointer(tmp_path / "ck", {"run": "loop"})
+    count = []
+    first_check = fake_check(holds)
+    half = loop.run_loop(search, search.init(jax.random.PRNGKey(4)), first_check, cfg,
+                         callbacks=loop.Callbacks(
+                             on_generation=lambda *a: count.append(1),
+                             checkpoint=ck.save, should_stop=lambda: len(count) >= 2))
+    ck.close()
+    template = jax.tree.map(lambda a: np.zeros(a.shape, a.dtype),
+                            jax.eval_shape(search.init, jax.random.PRNGKey(4)))
+    state, saved = Checkpointer(tmp_path / "ck", {"run": "loop"}).restore(template)
+    record = loop.Record.from_json(saved)
+    assert record == half.record
+    rest_check = fake_check(holds)
+    resumed = loop.run_loop(search, state, rest_check, cfg, record=record)
+    assert first_check.asked + rest_check.asked == whole_check.asked
+    assert resumed.record == whole.record and resumed.reason == whole.reason
+    for a, b in zip(jax.tree.leaves(resumed.state), jax.tree.leaves(whole.state)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_record_json_round_trip():
+    record = loop.Record(3, 1, {"genome": [0.0] * 22, "verification": {
+        "verified_fitness": 0.4, "verified_levels": 3}})
+    import json
+
+    assert loop.Record.from_json(json.loads(json.dumps(record.to_json()))) == record
+    assert record.verified_fitness == 0.4 and loop.Record().verified_levels == -1
+
+
+# A symmetric variation of the demo pose that passes levels 0-4 in the nominal world and
+# fails level 3 in one of two held-out worlds (found by perturbing the demo pose, degrees).
+WEAK_DEG = (9, 31, 53, -9, 36, -9, 31, -53, 9, -36, -15, -88, 67, 24, 2, 12,
+            -15, -88, 67, 24, -2, -12)
+
+
+def test_verified_fitness_is_what_every_checked_world_reaches(box_scene):
+    """``verified_fitness`` on hand-made poses, the real MuJoCo C check: the demo pose holds
+    all six levels everywhere (1.0); the weak pose claims 0.8 (its nominal world) and holds
+    0.4 (3 levels) in every world, so it verifies at 0.4, not at 0.8."""
+    from nao_mjx import genome as genome_lib
+
+    cfg = config_lib.Config()
+    cfg = dataclasses.replace(cfg, verify=dataclasses.replace(cfg.verify, num_worlds=2,
+                                                              final_hold_s=1.0))
+    check = loop.make_check(box_scene, cfg, seed=0)
+    demo = check(genome_lib.genome_from_degrees(genome_lib.SEATED_DEMO_DEG), 1.0, 0)
+    assert demo["verified"] and demo["verified_fitness"] == pytest.approx(1.0)
+    assert demo["verified_levels"] == LEVELS
+    weak = check(genome_lib.genome_from_degrees(WEAK_DEG), 0.8, 0)
+    levels = [weak["nominal"]["levels_passed"]] + weak["held_out_levels_passed"]
+    assert levels == [5, 6, 3]
+    assert weak["verified_levels"] == 3 and weak["verified_fitness"] == pytest.approx(0.4)
+    assert not weak["verified"]  # it claimed 0.8
+    line = results_lib.holds_line(weak, "box", cfg.fitness)
+    assert line.startswith("holds levels 0–2 (shakes up to 1.6 cm) in the nominal world and "
+                           "2/2 held-out worlds; level 3 (shakes up to 2.4 cm) fails in 1 of 3")
