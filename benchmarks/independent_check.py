@@ -7,8 +7,11 @@ robot is lowered until nothing touches, dropped onto the seat and left 2 s to la
 shaken sideways at 2 Hz for 2 s (0, 1, 2, 3, 4, 5 cm), the ball pushed towards the hips
 (0–25 N for 0.25 s); after each level 2 s still, after the last 10 s. Every step: torso tilt,
 head height, hips over the seat; at the end of each hold: the share of the weight the object
-carries (contact forces) and the torso's speed. Exit 0 when the robot sits at rest on the seat
-after the last hold.
+carries (contact forces) and the torso's speed; a simulation that goes unstable (MuJoCo's
+warnings, a non-finite state) fails. Exit 0 when the robot sits at rest on the seat after the
+last hold, 1 when it does not, 2 (one line) for a result it cannot check: not a JSON object, an
+object other than box or ball, a height outside the accepted range, a pose that does not give
+every hinge a finite angle inside its joint limits.
 
   python benchmarks/independent_check.py runs/box15cm-cpu-seed0/result.json
 """
@@ -22,13 +25,72 @@ import sys
 import mujoco
 import numpy as np
 
-from nao_mjx.scene import build_scene
+from nao_mjx import nao
+from nao_mjx.scene import HEIGHT_RANGE_CM, build_scene
 
 DROP_M = 0.005  # clearance the robot is dropped from, above its first contact
 LAND_S, DRIVE_S, HOLD_S, FINAL_HOLD_S = 2.0, 2.0, 2.0, 10.0
 BOX_HZ, BOX_CM = 2.0, (0.0, 1.0, 2.0, 3.0, 4.0, 5.0)
 BALL_PUSH_S, BALL_N = 0.25, (0.0, 5.0, 10.0, 15.0, 20.0, 25.0)
 TILT_MAX_DEG, HEAD_MIN_M, SHARE_MIN, SPEED_MAX = 45.0, 0.25, 0.5, 0.05
+RESULT_MAX_BYTES = 1 << 20
+UNSTABLE = (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQPOS,
+            mujoco.mjtWarning.mjWARN_BADQVEL)
+
+
+class BadResult(ValueError):
+    """A result this script cannot check (one line, exit 2)."""
+
+
+def read_result(path: str) -> dict:
+    """The object, height and 24 joint angles of a result.json, checked: never a guess."""
+    import math
+    import os
+    import stat
+
+    try:
+        if not stat.S_ISREG(os.stat(path).st_mode):
+            raise BadResult(f"{path} is not a regular file")
+        with open(path, "rb") as f:
+            raw = f.read(RESULT_MAX_BYTES + 1)
+    except OSError as err:
+        raise BadResult(f"cannot read {path}: {err.strerror or err}") from None
+    if len(raw) > RESULT_MAX_BYTES:
+        raise BadResult(f"{path} is larger than {RESULT_MAX_BYTES >> 10} KiB")
+    try:
+        result = json.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, ValueError, RecursionError) as err:
+        raise BadResult(f"{path} is not JSON: {type(err).__name__}") from None
+    if not isinstance(result, dict):
+        raise BadResult("a result is a JSON object")
+    obj, height, pose = result.get("object"), result.get("true_height_cm"), result.get(
+        "best_pose")
+    if obj not in ("box", "ball"):
+        raise BadResult(f"object must be box or ball, got {obj!r}")
+    lo, hi = HEIGHT_RANGE_CM
+    if (isinstance(height, bool) or not isinstance(height, (int, float))
+            or not math.isfinite(height) or not lo <= height <= hi):
+        raise BadResult(f"true_height_cm must be a number in {lo:g}..{hi:g}, got {height!r}")
+    if not isinstance(pose, dict):
+        raise BadResult("best_pose must be an object of joint names")
+    unknown = sorted(set(pose) - set(nao.JOINT_NAMES))
+    missing = [n for n in nao.JOINT_NAMES if n not in pose]
+    if unknown or missing:
+        raise BadResult("best_pose: " + "; ".join(
+            ([f"unknown joints {', '.join(map(repr, unknown[:3]))}"] if unknown else [])
+            + ([f"missing joints {', '.join(missing[:3])}"] if missing else [])))
+    joints = {}
+    for name in nao.JOINT_NAMES:
+        entry = pose[name]
+        q = entry.get("rad") if isinstance(entry, dict) else None
+        if isinstance(q, bool) or not isinstance(q, (int, float)) or not math.isfinite(q):
+            raise BadResult(f"best_pose.{name}.rad must be a finite number, got {q!r}")
+        lo_q, hi_q = nao.joint_limits_rad(name)
+        if not lo_q - 1e-6 <= q <= hi_q + 1e-6:
+            raise BadResult(f"best_pose.{name}.rad = {q:g} is outside the joint's limits "
+                            f"{lo_q:.4f}..{hi_q:.4f}")
+        joints[name] = float(q)
+    return {"object": obj, "true_height_cm": float(height), "joints": joints}
 
 
 class World:
@@ -132,6 +194,10 @@ class World:
                     towards /= max(np.linalg.norm(towards), 1e-9)
                     d.xfrc_applied[self.object, :2] = BALL_N[level] * towards
             mujoco.mj_step(m, d)
+            if (any(d.warning[w].number for w in UNSTABLE)
+                    or not np.all(np.isfinite(d.qpos))):
+                worst["unstable"] = True
+                break
             s = self.state()
             worst["tilt_deg"] = max(worst["tilt_deg"], s["tilt_deg"])
             worst["head_m"] = min(worst["head_m"], s["head_m"])
@@ -143,24 +209,25 @@ def check(result: dict) -> list[dict]:
     """One row per level: worst tilt, lowest head, hips always over the seat, then at the end
     of the hold the weight share and speed, and whether the robot is still seated."""
     world = World(result["object"], float(result["true_height_cm"]))
-    world.pose({name: v["rad"] for name, v in result["best_pose"].items()})
+    world.pose(result["joints"])
     world.place()
     mujoco.mj_step(world.m, world.d, nstep=round(LAND_S / world.m.opt.timestep))
     rows = []
     levels = len(BOX_CM)
     for level in range(levels):
-        worst = {"tilt_deg": 0.0, "head_m": np.inf, "on_seat": True}
+        worst = {"tilt_deg": 0.0, "head_m": np.inf, "on_seat": True, "unstable": False}
         hold = FINAL_HOLD_S if level == levels - 1 else HOLD_S
         world.run(DRIVE_S + hold, level, world.d.time, worst)
         share, speed = world.share_and_speed()
         seated = (worst["tilt_deg"] < TILT_MAX_DEG and worst["head_m"] > HEAD_MIN_M
-                  and worst["on_seat"] and share >= SHARE_MIN)
+                  and worst["on_seat"] and share >= SHARE_MIN and not worst["unstable"])
         rows.append({"level": level, "shake": (f"{BOX_CM[level]:g} cm" if world.obj == "box"
                                                else f"{BALL_N[level]:g} N"),
                      "worst_tilt_deg": round(worst["tilt_deg"], 1),
                      "lowest_head_m": round(float(worst["head_m"]), 3),
                      "hips_on_seat": worst["on_seat"], "weight_share": round(share, 3),
-                     "speed_m_s": round(speed, 4), "seated": bool(seated),
+                     "speed_m_s": round(speed, 4), "unstable": worst["unstable"],
+                     "seated": bool(seated),
                      "at_rest": bool(speed < SPEED_MAX)})
         if not seated:
             break
@@ -173,11 +240,15 @@ def main(argv=None) -> int:
     ap.add_argument("--json", help="write the rows here")
     args = ap.parse_args(argv)
     try:
-        with open(args.result) as f:
-            result = json.load(f)
-        result["object"], result["best_pose"], result["true_height_cm"]
-    except (OSError, ValueError, KeyError) as err:
-        print(f"error: cannot read a result from {args.result}: {err}", file=sys.stderr)
+        result = read_result(args.result)
+        if args.json:  # a --json that cannot be written is said now, not after the minute
+            open(args.json, "a").close()
+    except BadResult as err:
+        print(f"error: cannot check {args.result}: {err}", file=sys.stderr)
+        return 2
+    except OSError as err:
+        print(f"error: cannot write --json {args.json}: {err.strerror or err}",
+              file=sys.stderr)
         return 2
     rows = check(result)
     print("| " + " | ".join(rows[0]) + " |\n|" + "---|" * len(rows[0]))

@@ -1,14 +1,18 @@
 """GA checkpoints with orbax-checkpoint: the whole ``GAState`` plus the run's identity.
 
 Each checkpoint holds the state (population, fitness, best, generation, key, history) as host
-numpy arrays, so one written on a GPU restores on a CPU, and a JSON ``meta`` item (object,
-heights, seed, resolved config). ``restore`` refuses a checkpoint whose meta differs from the
-run asking for it, and turns unreadable ones into a ``CheckpointError``: never a silent fresh
-start.
+numpy arrays, so one written on a GPU restores on a CPU, a JSON ``meta`` item (object,
+heights, seed, resolved config), the search loop's record (``loop``) and a SHA-256 ``digest``
+of every state array. ``check_meta`` (before any long work) and ``restore`` refuse a
+checkpoint whose meta differs from the run asking for it or whose arrays no longer match their
+digest (one flipped byte), and turn unreadable ones into a ``CheckpointError``: never a silent
+fresh start, never a resumed run on damaged numbers.
 """
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import json
 import os
 import sys
@@ -26,6 +30,41 @@ class CheckpointError(RuntimeError):
     """No usable checkpoint: damaged, or written by a different run."""
 
 
+@contextlib.contextmanager
+def _held_stderr():
+    """orbax's threads print tracebacks of a failed read ("Event loop is closed") to stderr:
+    held in a file while it reads, replayed only when the read worked."""
+    sys.stderr.flush()
+    terminal = os.dup(2)
+    held = tempfile.TemporaryFile()
+    os.dup2(held.fileno(), 2)
+    worked = False
+    try:
+        yield
+        worked = True
+    finally:
+        sys.stderr.flush()
+        os.dup2(terminal, 2)
+        os.close(terminal)
+        if worked:
+            held.seek(0)
+            said = held.read()
+            if said:
+                os.write(2, said)
+        held.close()
+
+
+def digest(tree) -> str:
+    """SHA-256 over every array of a state (path, dtype, shape and bytes, in path order)."""
+    h = hashlib.sha256()
+    leaves = jax.tree_util.tree_flatten_with_path(tree)[0]
+    for path, leaf in sorted(leaves, key=lambda item: jax.tree_util.keystr(item[0])):
+        a = np.ascontiguousarray(np.asarray(leaf))
+        h.update(f"{jax.tree_util.keystr(path)}|{a.dtype.str}|{a.shape}|".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
 def _manager(directory: Path, max_to_keep: int = 2):
     import orbax.checkpoint as ocp
 
@@ -41,7 +80,7 @@ def _manager(directory: Path, max_to_keep: int = 2):
             directory.mkdir(parents=True, exist_ok=True)
     options = ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, **kwargs)
     return ocp.CheckpointManager(directory.resolve(), options=options,
-                                 item_names=("state", "meta"))
+                                 item_names=("state", "meta", "loop", "digest"))
 
 
 def _diff(saved: dict, wanted: dict, prefix: str = "") -> list[str]:
@@ -71,9 +110,32 @@ class Checkpointer:
         return self._mgr
 
     def check_meta(self) -> None:
-        """Raise ``CheckpointError`` now unless the latest checkpoint is this run's (before
-        minutes of work that a mismatched --resume would waste)."""
-        self._latest_meta()
+        """Raise ``CheckpointError`` now unless the latest checkpoint is this run's and its
+        state matches its digest (before minutes of work that a mismatched or damaged
+        --resume would waste)."""
+        import orbax.checkpoint as ocp
+
+        with _held_stderr():
+            step = self._latest_meta()
+            self._check_digest(step, self._read(step, "state", ocp.args.StandardRestore()))
+
+    def _read(self, step: int, item: str, args):
+        """One item of checkpoint ``step``; a ``CheckpointError`` (damaged) when unreadable."""
+        import orbax.checkpoint as ocp
+
+        try:
+            return self.mgr.restore(step, args=ocp.args.Composite(**{item: args}))[item]
+        except Exception as err:  # noqa: BLE001 - orbax raises many kinds on bad files
+            raise CheckpointError(f"checkpoint {step} in {self.directory} is damaged "
+                                  f"({item} unreadable: {type(err).__name__})") from None
+
+    def _check_digest(self, step: int, state) -> None:
+        import orbax.checkpoint as ocp
+
+        saved = self._read(step, "digest", ocp.args.JsonRestore())
+        if not isinstance(saved, dict) or digest(state) != saved.get("sha256"):
+            raise CheckpointError(f"checkpoint {step} in {self.directory} is damaged (its "
+                                  "state does not match its checksum)")
 
     def _latest_meta(self) -> int:
         import orbax.checkpoint as ocp
@@ -84,20 +146,16 @@ class Checkpointer:
             raise CheckpointError(f"cannot read checkpoints in {self.directory}: {err}") from None
         if step is None:
             raise CheckpointError(f"no checkpoint to resume in {self.directory}")
-        try:
-            saved = self.mgr.restore(step, args=ocp.args.Composite(
-                meta=ocp.args.JsonRestore()))["meta"]
-        except Exception as err:  # noqa: BLE001
-            raise CheckpointError(f"checkpoint {step} in {self.directory} is damaged "
-                                  f"(meta unreadable: {type(err).__name__})") from None
+        saved = self._read(step, "meta", ocp.args.JsonRestore())
         differences = _diff(saved, self.meta)
         if differences:
             raise CheckpointError("checkpoint was written by another run: "
                                   + "; ".join(differences[:4]))
         return step
 
-    def save(self, state: GAState) -> int:
-        """Write ``state`` under its generation number (blocking until it is on disk).
+    def save(self, state: GAState, record=None) -> int:
+        """Write ``state`` (and the search loop's ``record``, a ``loop.Record``: what was
+        checked) under its generation number (blocking until it is on disk).
 
         With several processes every process calls this (the state is gathered), and only
         process 0 writes."""
@@ -118,9 +176,12 @@ class Checkpointer:
         try:
             if self.mgr.latest_step() == step:  # already on disk (a finished run's last save)
                 return step
-            self.mgr.save(step, args=ocp.args.Composite(
-                state=ocp.args.StandardSave(host._asdict()), meta=ocp.args.JsonSave(self.meta)),
-                force=True)
+            items = {"state": ocp.args.StandardSave(host._asdict()),
+                     "meta": ocp.args.JsonSave(self.meta),
+                     "digest": ocp.args.JsonSave({"sha256": digest(host._asdict())})}
+            if record is not None:
+                items["loop"] = ocp.args.JsonSave(record.to_json())
+            self.mgr.save(step, args=ocp.args.Composite(**items), force=True)
             self.mgr.wait_until_finished()
         except Exception as err:  # noqa: BLE001 - a full disk shows as many orbax errors
             sys.stderr.flush()
@@ -166,20 +227,21 @@ class Checkpointer:
                 return
             time.sleep(0.05)
 
-    def restore(self, template: GAState) -> GAState:
-        """The latest checkpoint's state, checked against this run's meta and shapes."""
+    def restore(self, template: GAState):
+        """(state, loop record JSON or None) of the latest checkpoint, checked against this
+        run's meta, shapes and digest."""
+        with _held_stderr():
+            return self._restore(template)
+
+    def _restore(self, template: GAState):
         import orbax.checkpoint as ocp
 
         step = self._latest_meta()
         host_template = jax.tree.map(np.asarray, template)._asdict()
-        try:
-            restored = self.mgr.restore(step, args=ocp.args.Composite(
-                state=ocp.args.StandardRestore(host_template)))["state"]
-        except Exception as err:  # noqa: BLE001
-            raise CheckpointError(f"checkpoint {step} in {self.directory} is damaged "
-                                  f"(state unreadable: {type(err).__name__})") from None
+        restored = self._read(step, "state", ocp.args.StandardRestore(host_template))
         restored = {k: restored.get(k, {} if k == "extra" else None) for k in GAState._fields}
         state = GAState(**jax.tree.map(np.asarray, restored))
+        self._check_digest(step, state._asdict())
         got = jax.tree_util.tree_flatten_with_path(state)[0]
         want = jax.tree_util.tree_flatten_with_path(template)[0]
         if [p for p, _ in got] != [p for p, _ in want]:
@@ -196,7 +258,10 @@ class Checkpointer:
                     not np.all(np.isfinite(a)):
                 raise CheckpointError(f"checkpoint {step} in {self.directory} is damaged "
                                       f"({name} is not finite)")
-        return jax.tree.map(jax.numpy.asarray, state)
+        loop = None
+        if (self.directory / str(step) / "loop").exists():
+            loop = self._read(step, "loop", ocp.args.JsonRestore())
+        return jax.tree.map(jax.numpy.asarray, state), loop
 
     def close(self):
         if self._mgr is not None:

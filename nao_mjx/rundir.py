@@ -6,6 +6,9 @@ lock file held with an exclusive ``flock`` for as long as the run lives, so a se
 same folder stops at once. A non-empty folder without the marker is refused. ``--overwrite``
 removes only the files a run writes (``RUN_FILES``, the checkpoints, unfinished writes), before
 the new run's first checkpoint, so an interrupted overwrite never leaves a mixed folder.
+Nothing of ours is written through a symbolic link (a link where one of our files would be is
+refused, the marker and lock are opened with ``O_NOFOLLOW``), and a run folder never lies
+inside another run's folder (whose ``--overwrite`` would delete it).
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ LOCK = ".nao_mjx.lock"
 CHECKPOINTS = "checkpoints"
 # Every file a finished run writes (results.write_results).
 RUN_FILES = ("result.json", "history.csv", "fitness.png", "best_pose.png", "config.toml",
-             "naoqi_pose.json")
+             "naoqi_pose.json", "best_pose.mp4", "best_pose.gif")
 _TEMP_PREFIX = ".writing-"  # results.write_results' temporary folder
 
 
@@ -75,12 +78,38 @@ def inspect(path: Path, *, resume: bool, overwrite: bool) -> None:
     """Check ``path`` may be used, writing nothing (RunDirError otherwise)."""
     if resume and overwrite:
         raise RunDirError("--resume and --overwrite exclude each other")
+    try:
+        _inspect(Path(path), resume=resume, overwrite=overwrite)
+    except (OSError, RuntimeError) as err:  # a name too long, a symlink loop, no access
+        why = err.strerror if isinstance(err, OSError) and err.strerror else str(err)
+        raise RunDirError(f"cannot use --out {_short(path)}: {why}") from None
+
+
+def _short(path) -> str:
+    text = repr(str(path))
+    return text if len(text) <= 120 else text[:80] + "..." + text[-30:]
+
+
+def _inspect(path: Path, *, resume: bool, overwrite: bool) -> None:
     if path.exists() and not path.is_dir():
-        raise RunDirError(f"--out {str(path)!r} is a file, not a folder")
+        raise RunDirError(f"--out {_short(path)} is a file, not a folder")
+    resolved = path.resolve()
+    for parent in resolved.parents:
+        if (parent / MARKER).is_file() or (parent / MARKER).is_symlink():
+            raise RunDirError(f"--out {_short(path)} lies inside the nao_mjx run folder "
+                              f"{str(parent)!r} (its --overwrite would delete it): choose a "
+                              "folder outside it")
     entries = {p.name for p in path.iterdir()} if path.is_dir() else set()
+    for name in sorted(entries & ({MARKER, LOCK, CHECKPOINTS} | set(RUN_FILES))):
+        if (path / name).is_symlink():
+            raise RunDirError(f"--out {_short(path)}: {name} is a symbolic link; a run never "
+                              "writes through one (remove it or choose another folder)")
+        if name != CHECKPOINTS and not (path / name).is_file():
+            raise RunDirError(f"--out {_short(path)}: {name} is not a file, so not a run's: "
+                              "remove it or choose another folder")
     ours = MARKER in entries
     if entries - {MARKER, LOCK} and not ours:
-        raise RunDirError(f"--out {str(path)!r} is not empty and holds no nao_mjx run: choose "
+        raise RunDirError(f"--out {_short(path)} is not empty and holds no nao_mjx run: choose "
                           "an empty or new folder")
     saved = has_checkpoint(path / CHECKPOINTS)
     has_run = saved or bool(entries & set(RUN_FILES))
@@ -101,7 +130,7 @@ def claim(path: Path, *, resume: bool, overwrite: bool) -> RunDir:
     created = not path.exists()
     try:
         path.mkdir(parents=True, exist_ok=True)
-        fd = os.open(path / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+        fd = os.open(path / LOCK, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW, 0o644)
     except OSError as err:
         raise RunDirError(f"cannot write to --out {str(path)!r}: {err.strerror or err}") from None
     try:
@@ -111,12 +140,16 @@ def claim(path: Path, *, resume: bool, overwrite: bool) -> RunDir:
         raise RunDirError(f"another nao_mjx run is using --out {str(path)!r}") from None
     run = RunDir(path, fd, created)
     try:
-        (path / MARKER).write_text(json.dumps({"tool": "nao_mjx", "note": "a nao_mjx run "
-                                               "folder; --overwrite removes only its files"})
-                                   + "\n")
+        marker = os.open(path / MARKER, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_NOFOLLOW,
+                         0o644)
+        with os.fdopen(marker, "w") as f:
+            f.write(json.dumps({"tool": "nao_mjx", "note": "a nao_mjx run folder; "
+                                "--overwrite removes only its files"}) + "\n")
     except OSError as err:
         run.release(remove_if_unused=True)
         raise RunDirError(f"cannot write to --out {str(path)!r}: {err.strerror or err}") from None
     if overwrite:
         run.clear()
+    for p in path.glob(_TEMP_PREFIX + "*"):  # results a killed run left half-written
+        shutil.rmtree(p, ignore_errors=True)
     return run

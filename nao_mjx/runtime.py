@@ -36,20 +36,28 @@ def enable_compilation_cache(path: str | os.PathLike | None = None) -> Path:
     return path
 
 
+# Headless GL back ends, in the order tried when MUJOCO_GL is unset and no display is set:
+# EGL (Mesa's on a CPU, the driver's on a GPU), then OSMesa (software).
+HEADLESS_GL = (("egl", ("libEGL.so.1", "libEGL.so")), ("osmesa", ("libOSMesa.so.8",
+                                                                  "libOSMesa.so")))
+
+
 def default_gl_backend() -> str | None:
-    """Set ``MUJOCO_GL=egl`` (headless) when unset and an EGL library loads; call before mujoco
-    is imported. Without EGL (e.g. a GPU image with no libEGL) it is left unset: MuJoCo then
-    imports fine and only rendering fails, which callers report instead of crashing."""
-    if "MUJOCO_GL" not in os.environ:
+    """Pick ``MUJOCO_GL`` when it is unset: with no ``DISPLAY``, the first headless back end
+    whose library loads (EGL, then OSMesa); call before mujoco is imported. Where none loads it
+    stays unset: MuJoCo then imports fine and only rendering fails, which callers report
+    instead of crashing."""
+    if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
         import ctypes
 
-        for name in ("libEGL.so.1", "libEGL.so"):
-            try:
-                ctypes.CDLL(name)
-            except OSError:
-                continue
-            os.environ["MUJOCO_GL"] = "egl"
-            break
+        for backend, names in HEADLESS_GL:
+            for name in names:
+                try:
+                    ctypes.CDLL(name)
+                except OSError:
+                    continue
+                os.environ["MUJOCO_GL"] = backend
+                return backend
     return os.environ.get("MUJOCO_GL")
 
 

@@ -84,8 +84,12 @@ def distributed_settings(coordinator: str | None = None, num_processes: int | No
     if num < 1 or not 0 <= pid < num:
         raise ValueError(f"need --num-processes >= 1 and 0 <= --process-id < {num}; "
                          f"got {num} and {pid}")
-    if ":" not in str(values[0]):
-        raise ValueError(f"--coordinator must be HOST:PORT, got {values[0]!r}")
+    host, _, port = str(values[0]).rpartition(":")
+    if not host or not port.isascii() or not port.isdigit() or not 1 <= int(port) <= 65535:
+        raise ValueError(f"--coordinator must be HOST:PORT with a port in 1..65535, got "
+                         f"{values[0]!r}")
+    if num > 65536:
+        raise ValueError(f"--num-processes {num}: at most 65536")
     return str(values[0]), num, pid
 
 

@@ -47,7 +47,9 @@ def test_round_trip_is_exact_and_the_latest_is_restored(states, tmp_path):
     ckpt.close()
     again = Checkpointer(tmp_path / "checkpoints", META)
     again.check_meta()
-    _equal(again.restore(_template(search)), second)
+    restored, record = again.restore(_template(search))
+    _equal(restored, second)
+    assert record is None  # saved without a loop record
     again.close()
 
 
@@ -80,3 +82,39 @@ def test_an_unfinished_save_is_removed(tmp_path):
     (unfinished / "state").mkdir(parents=True)
     ckpt.drop_unfinished(quiet_s=0.05)
     assert not unfinished.exists()
+
+
+def test_a_flipped_byte_in_the_state_is_damage_before_any_work(states, tmp_path):
+    """One byte changed inside the saved state (here: the CMA-ES distribution) no longer
+    matches the checkpoint's digest: ``check_meta`` (the CLI calls it before discovery) and
+    ``restore`` both refuse it; the untouched checkpoint passes."""
+    search, first, _ = states
+    ckpt = Checkpointer(tmp_path / "checkpoints", META)
+    ckpt.save(first)
+    ckpt.close()
+    Checkpointer(tmp_path / "checkpoints", META).check_meta()  # intact: fine
+    # The digest covers every array: change one value of the saved state in place.
+    from nao_mjx.checkpoint import digest
+
+    state = first._asdict()
+    changed = jax.tree.map(np.asarray, state)
+    changed["extra"] = dict(changed["extra"])
+    name = sorted(changed["extra"])[0]
+    flipped = np.array(changed["extra"][name], copy=True)
+    flipped.reshape(-1).view(np.uint8)[0] ^= 1
+    changed["extra"][name] = flipped
+    assert digest(changed) != digest(state)
+    # Write the changed state under the old digest: what a flipped byte on disk amounts to.
+    import orbax.checkpoint as ocp
+
+    mgr = ocp.CheckpointManager((tmp_path / "checkpoints").resolve(),
+                                item_names=("state", "meta", "loop", "digest"))
+    mgr.save(7, args=ocp.args.Composite(
+        state=ocp.args.StandardSave(changed), meta=ocp.args.JsonSave(META),
+        digest=ocp.args.JsonSave({"sha256": digest(state)})))
+    mgr.wait_until_finished()
+    mgr.close()
+    with pytest.raises(CheckpointError, match="checkpoint 7 .* damaged .*checksum"):
+        Checkpointer(tmp_path / "checkpoints", META).check_meta()
+    with pytest.raises(CheckpointError, match="damaged"):
+        Checkpointer(tmp_path / "checkpoints", META).restore(_template(search))
