@@ -13,6 +13,12 @@
 #   profile  profile_step.py over PROF_POPS (mjx.step phase by phase)
 #   sweep    sweep_physics.py: VARIANTS on SWEEP_POSES fixed poses, MJX and C
 #   memory   bench_fitness.py --short over MEM_POPS (largest population that fits)
+#   cases    python -m nao_mjx.evolve for each of CASES (default "ball:15 box:15 ball:12 box:12")
+#            REPEAT times each (default 2: the second with warm caches), EVOLVE_EXTRA added;
+#            one summary row per run in cases.txt (wall, verified F, generations, stop)
+#   search   bench_search.py with SEARCH_ARGS on the host's cores (MuJoCo C, --jobs seeds at
+#            a time, JAX on the CPU as on a laptop: the GPU stays free): the many-seed search
+#            benchmark; its JSON-lines log comes back
 # Logs (every row), gpu.txt and the run's result/history/pose come back under $OUT.
 # Usage (repo root, wheels in .whl/ from shared/tools/gpu-wheels.sh, plus evosax, which the
 # lent image lacks too and the cmaes presets need:
@@ -78,6 +84,30 @@ for stage in ${STAGES:-cfit fitness}; do
     sweep) logged sweep.log python3 benchmarks/sweep_physics.py --object box --height 15 \
              --poses ${SWEEP_POSES:-1024} --variants ${VARIANTS:-base ls8} --c-variants \
              --npz "$OUT/sweep.npz" ;;
+    cases) for c in ${CASES:-ball:15 box:15 ball:12 box:12}; do
+             for i in $(seq 1 ${REPEAT:-2}); do
+               o=/tmp/case-${c/:/}-$i; rm -rf "$o"; t0=$(date +%s.%N)
+               python3 -m nao_mjx.evolve --object ${c%%:*} --height ${c##*:} ${EVOLVE_EXTRA:-} \
+                 --out "$o" 2>&1 | grep -v -i 'import warp' >> "$OUT/cases.log"
+               t1=$(date +%s.%N)
+               python3 - "$o/result.json" "$c" "$i" "$t0" "$t1" <<'PY' | tee -a "$OUT/cases.txt"
+import json, sys
+path, case, i, t0, t1 = sys.argv[1:]
+wall = float(t1) - float(t0)
+try:
+    r = json.load(open(path))
+except OSError:
+    print(f"{case} run {i}: no result ({wall} s)"); sys.exit()
+v = r["verification"]
+print(f"{case} run {i}: {float(wall):.1f} s process wall, run {r['wall_time_s']} s, verified F "
+      f"{v['verified_fitness']:.1f}, search F {r['best_fitness']:.1f}, generations "
+      f"{r['generations']}, evaluations {r['evaluations']}, checks {r['checks']}, stop "
+      f"{r['stop_reason']}, timings {r['timings_s']}, {r['engine_detail']}")
+PY
+             done
+           done ;;
+    search) logged search.log env JAX_PLATFORMS=cpu python3 benchmarks/bench_search.py \
+              ${SEARCH_ARGS:---seeds 8} --log "$OUT/search.jsonl" ;;
     memory) logged memory.log python3 benchmarks/bench_fitness.py --object box --height 15 \
               --engines mjx --short --pops ${MEM_POPS:-16384 32768} --repeats 1 ;;
   esac

@@ -1,19 +1,26 @@
 """``python -m nao_mjx.evolve --object {box,ball} --height CM``: the whole job.
 
-Builds the scene, discovers the object's height with NAO's lowering motion, evolves a sitting
-pose with the device GA (fitness: the six-level shake ladder, placed at the *discovered*
-height) and writes the results: result.json, history.csv, fitness.png, best_pose.png,
-config.toml and naoqi_pose.json. Checkpoints (orbax) every --checkpoint-every generations and on
-Ctrl-C / SIGTERM; --resume continues the latest one.
+Builds the scene, discovers the object's height with NAO's lowering motion, searches for a
+sitting pose (fitness: the six-level shake ladder, placed at the *discovered* height), checks
+every pose that claims more than the best checked one holds in plain MuJoCo on fresh held-out
+worlds, stops at a verified F = 1 or its budget (--time-budget, --generations) and writes the
+best verified pose: result.json, history.csv, fitness.png, best_pose.png, best_pose.mp4 and
+.gif (its check, filmed), config.toml and naoqi_pose.json. Checkpoints (orbax) every
+--checkpoint-every generations and on Ctrl-C / SIGTERM; --resume continues the latest one.
 
 Settings: code defaults, then the preset (--preset; by default ``cpu`` on a CPU and ``gpu`` on
 an accelerator, see configs/), then --config TOML, then the flags.
+
+Exit status: 0 a pose verified at the target (F = 1 by default) was found; 3 the run ended (its
+time budget or generations spent) and its result holds less: the summary says what it holds;
+2 a user mistake (one line, nothing written); 1 a fault of the machine (a full disk, a
+missing peer, discovery failed); 130/143 Ctrl-C/SIGTERM (resumable). JAX's compilation cache
+lives in ~/.cache/nao_mjx/jax (NAO_MJX_JAX_CACHE moves it): later runs start faster.
 """
 
 from __future__ import annotations
 
 import argparse
-import functools
 import os
 import signal
 import sys
@@ -23,6 +30,7 @@ from typing import NamedTuple
 
 EXIT_USAGE = 2
 EXIT_FAILED = 1
+EXIT_BELOW_TARGET = 3  # finished; the result holds less than the target (the summary says what)
 ENGINES = ("auto", "mjx", "c")
 # Seeds are jax.random.PRNGKey seeds: one 32-bit word (a larger seed would silently wrap).
 MAX_SEED = 2**32 - 1
@@ -38,6 +46,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from nao_mjx import atlas
     from nao_mjx.config import PRESETS, STRATEGIES
     from nao_mjx.scene import HEIGHT_RANGE_CM, OBJECTS
 
@@ -63,7 +72,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--population", default=None, metavar="N",
                    help="|G|, poses kept per generation (> elites); children = sample_factor x N")
     p.add_argument("--generations", default=None, metavar="N",
-                   help="generation limit (the run also stops at F = 1)")
+                   help="generation limit (the run also stops at a verified F = 1)")
+    p.add_argument("--time-budget", default=None, metavar="MIN",
+                   help="minutes for the search (no generation starts that would end past "
+                        "it; 0: none; default: the preset's, 2.5 on a CPU)")
+    p.add_argument("--start", default=None, metavar="RESULT.json",
+                   help="continue from the pose of an earlier run's result.json (e.g. a "
+                        "neighbouring height's verified pose; the cmaes strategy)")
+    p.add_argument("--init", default="atlas", metavar="{atlas,random}",
+                   help="where the cmaes search starts: atlas (default): at the shipped "
+                        "atlas's verified pose nearest in height (within "
+                        f"{atlas.REACH_CM:g} cm; random where there is none); random: from "
+                        "random sitting poses")
     p.add_argument("--out", default=None, metavar="DIR",
                    help="output folder (default runs/<object><height>cm-<preset>-seed<seed>)")
     p.add_argument("--resume", action="store_true",
@@ -80,6 +100,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="processes in the run (or JAX_NUM_PROCESSES)")
     p.add_argument("--process-id", default=None, metavar="I",
                    help="this process, 0..N-1 (or JAX_PROCESS_ID); process 0 writes --out")
+    p.add_argument("--no-video", action="store_true",
+                   help="skip best_pose.mp4 and best_pose.gif (the result's check, filmed)")
     p.add_argument("--checkpoint-every", default="5", metavar="K",
                    help="generations between checkpoints (default 5)")
     p.add_argument("--interrupt-after", default=None, help=argparse.SUPPRESS)  # tests
@@ -99,6 +121,18 @@ def _positive_int(text, name, minimum=1, maximum=None):
     return value
 
 
+def _minutes(text, name) -> float:
+    import math
+
+    try:
+        value = float(str(text)) if str(text).isascii() else math.nan
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value) or value < 0:
+        raise UsageError(f"{name} must be a number of minutes >= 0, got {text!r}")
+    return value
+
+
 class RunSpec(NamedTuple):
     """What a run is, resolved from the flags before any JAX work."""
 
@@ -109,6 +143,8 @@ class RunSpec(NamedTuple):
     out: Path
     checkpoint_every: int
     engine: str  # "auto", "mjx" or "c" ("auto" is settled by ``run`` once devices are known)
+    start: object = None  # f32[22] pose to continue from (--start, --init atlas), or None
+    started_from: str | None = None  # where ``start`` came from, in words (result.json)
 
 
 def resolve(args, backend: str) -> RunSpec:
@@ -126,10 +162,12 @@ def resolve(args, backend: str) -> RunSpec:
     every = _positive_int(args.checkpoint_every, "--checkpoint-every")
     if args.engine not in ENGINES:
         raise UsageError(f"--engine must be one of {', '.join(ENGINES)}, got {args.engine!r}")
-    preset = args.preset or config_lib.default_preset(backend)
+    preset = config_lib.default_preset(backend) if args.preset is None else args.preset
     try:
-        cfg = config_lib.load_preset(preset)
-        if args.config:
+        cfg = config_lib.load_preset(preset)  # an empty --preset is an unknown one
+        if args.config is not None:
+            if not args.config:
+                raise config_lib.ConfigError("--config: an empty path names no file")
             cfg = config_lib.load_toml(args.config, cfg)
         ga = {}
         if args.strategy is not None:
@@ -138,6 +176,8 @@ def resolve(args, backend: str) -> RunSpec:
             ga["population_size"] = _positive_int(args.population, "--population")
         if args.generations is not None:
             ga["generations"] = _positive_int(args.generations, "--generations")
+        if args.time_budget is not None:
+            ga["time_budget_min"] = _minutes(args.time_budget, "--time-budget")
         if ga:
             cfg = config_lib.merge(cfg, {"ga": ga})
         protocol.make_schedule(cfg.physics.timestep_s, cfg.fitness,
@@ -146,37 +186,80 @@ def resolve(args, backend: str) -> RunSpec:
         raise UsageError(str(err)) from None
     except ValueError as err:  # a protocol window of too few steps
         raise UsageError(f"config: {err}") from None
+    start, started_from = _start(args, cfg, height)
     out = Path(args.out or f"runs/{args.object}{height:g}cm-{preset}-seed{seed}")
-    return RunSpec(cfg, preset, height, seed, out, every, args.engine)
+    return RunSpec(cfg, preset, height, seed, out, every, args.engine, start, started_from)
+
+
+def _start(args, cfg, height_cm: float):
+    """The pose the search continues from and where it came from: ``--start``'s result, the
+    atlas's nearest verified pose (``--init atlas``, the cmaes strategy), or (None, None)."""
+    from nao_mjx import results as results_lib
+
+    if args.init not in ("atlas", "random"):
+        raise UsageError(f"--init must be atlas or random, got {args.init!r}")
+    if args.start is not None:
+        try:
+            start = results_lib.read_pose_file(args.start)
+        except ValueError as err:
+            raise UsageError(f"--start: {err}") from None
+        if cfg.ga.strategy != "cmaes":
+            raise UsageError(f"--start continues CMA-ES: the strategy is {cfg.ga.strategy}")
+        return start, str(args.start)
+    if args.init == "random" or cfg.ga.strategy != "cmaes":
+        return None, None  # the other strategies draw their own first generation
+    from nao_mjx import atlas
+
+    try:
+        entry = atlas.start_for(args.object, height_cm)
+    except (OSError, ValueError, KeyError) as err:  # a damaged shipped atlas: say, go on
+        print(f"warning: the shipped atlas could not be read ({err}); starting from random "
+              "poses", file=sys.stderr)
+        return None, None
+    if entry is None:
+        return None, None
+    return (atlas.start_pose(entry),
+            f"atlas: {entry['object']} {entry['height_cm']:g} cm (verified F "
+            f"{entry['verified_fitness']:.1f})")
 
 
 class _Progress:
-    """Per-generation progress: a rich bar on a terminal, plain lines otherwise."""
+    """Per-generation progress: a rich bar on a terminal, plain lines otherwise. It shows the
+    search's best F and the best *verified* F (what a checked pose holds everywhere); with a
+    time budget the bar runs over the budget's seconds, else over the generations."""
 
-    def __init__(self, total: int, start: int, enabled: bool = True):
+    def __init__(self, total: int, start: int, budget_s: float | None, enabled: bool = True):
         from rich.console import Console
 
         self.console = Console(stderr=True, quiet=not enabled)
-        self.total, self.live = total, enabled and self.console.is_terminal
+        self.total, self.budget = total, budget_s
+        self.live = enabled and self.console.is_terminal
+        self.started = time.perf_counter()
         self._bar = None
         if self.live:
-            from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
-                                       TimeElapsedColumn, TimeRemainingColumn)
-            self._bar = Progress(TextColumn("generation"), MofNCompleteColumn(), BarColumn(),
-                                 TextColumn("{task.fields[info]}"), TimeElapsedColumn(),
-                                 TextColumn("left"), TimeRemainingColumn(),
-                                 console=self.console, transient=False)
-            self._task = self._bar.add_task("ga", total=total, completed=start, info="")
+            from rich.progress import (BarColumn, Progress, TextColumn, TimeElapsedColumn,
+                                       TimeRemainingColumn)
+            self._bar = Progress(TextColumn("{task.fields[gen]}"), BarColumn(),
+                                 TextColumn("{task.fields[info]}"), TextColumn("elapsed"),
+                                 TimeElapsedColumn(), TextColumn("left"),
+                                 TimeRemainingColumn(), console=self.console, transient=False)
+            self._task = self._bar.add_task("search", total=budget_s or total,
+                                            completed=0 if budget_s else start, info="",
+                                            gen=f"generation {start}")
             self._bar.start()
 
-    def update(self, row: dict, evals_per_s: float, seconds_left: float):
-        info = (f"best {row['best_ever']:.1f}  mean {row['mean']:.2f}  "
+    def update(self, row: dict, verified: str, evals_per_s: float, seconds_left: float):
+        info = (f"best {row['best_ever']:.1f}  verified {verified}  mean {row['mean']:.2f}  "
                 f"{evals_per_s:,.1f} evals/s")
+        gen = f"generation {row['generation']}"
         if self.live:
-            self._bar.update(self._task, completed=row["generation"], info=info)
+            done = (min(self.budget, time.perf_counter() - self.started) if self.budget
+                    else row["generation"])
+            self._bar.update(self._task, completed=done, info=info, gen=gen)
         else:
-            self.console.print(f"generation {row['generation']}/{self.total}  {info}  "
-                               f"~{seconds_left:.0f} s left", highlight=False)
+            limit = f"/{self.total}" if not self.budget else ""
+            self.console.print(f"{gen}{limit}  {info}  ~{seconds_left:.0f} s left",
+                               highlight=False)
 
     def close(self):
         if self._bar is not None:
@@ -258,122 +341,86 @@ class _Signals:
             signal.signal(s, handler)
 
 
-class _Verifier:
-    """The MuJoCo C check of best poses (``mujoco_c.verify``), run on every process (it is
-    deterministic: each reaches the same state); the k-th pose checked gets the k-th fresh set
-    of held-out worlds (``GAState.rejected`` counts the poses before it)."""
+class _LoopCallbacks:
+    """The CLI's side of ``loop.run_loop``: progress lines, what each check found, checkpoints
+    and signals (``--interrupt-after`` stands in for a signal in tests)."""
 
-    def __init__(self, spec: RunSpec, scene, seat_height_cm: float, console):
-        self.spec, self.scene, self.seat, self.console = spec, scene, seat_height_cm, console
-        self._done = {}  # (attempt, genome bytes, F) -> the verification
+    def __init__(self, spec: RunSpec, obj: str, console, progress: _Progress, checkpointer,
+                 signals, interrupt_after: int | None, time_budget_s: float | None):
+        self.spec, self.obj, self.console, self.progress = spec, obj, console, progress
+        self.checkpointer, self.signals, self.interrupt_after = (checkpointer, signals,
+                                                                 interrupt_after)
+        self.budget, self.started, self.generations_run = time_budget_s, time.perf_counter(), 0
+        self.times = []
 
-    def check(self, state) -> dict:
-        """The verification of ``state``'s best pose (host numpy state)."""
+    def callbacks(self):
+        from nao_mjx import loop
+
+        return loop.Callbacks(on_generation=self.on_generation,
+                              on_check_start=self.on_check_start, on_check=self.on_check,
+                              checkpoint=self.checkpointer.save,
+                              should_stop=lambda: self.signals.pending is not None)
+
+    def on_generation(self, state, row, record, seconds):
         import numpy as np
 
-        from nao_mjx import mujoco_c
-
-        genome = np.asarray(state.best_genome)
-        fitness, attempt = float(state.best_fitness), int(state.rejected)
-        key = (attempt, genome.tobytes(), fitness)
-        if key not in self._done:
-            vcfg = self.spec.config.verify
-            self.console.print(f"verifying the best pose (F = {fitness:.1f}) in MuJoCo C "
-                               f"({vcfg.num_worlds} held-out worlds, {vcfg.final_hold_s:g} s "
-                               "final hold)...", highlight=False)
-            self._done[key] = mujoco_c.verify(
-                self.scene, self.spec.config, genome, fitness,
-                mujoco_c.verification_key(self.spec.seed, attempt), seat_height_cm=self.seat)
-        return self._done[key]
-
-    def confirm(self, state):
-        """``state`` unchanged unless its best pose reached the target and failed its check:
-        then ``ga.reject_best`` keeps it at what held in every world tried, and the search
-        goes on (``VerifyConfig.confirm_target``)."""
-        import numpy as np
-
-        from nao_mjx import ga as ga_lib
         from nao_mjx import results as results_lib
-        from nao_mjx import sharding
 
-        cfg = self.spec.config
-        host = sharding.to_host(state)
-        if (not cfg.verify.confirm_target
-                or float(host.best_fitness) < cfg.ga.target_fitness):
-            return state
-        v = self.check(host)
-        if v["verified"]:
-            return state
-        fitness = np.array([v["nominal"]["fitness"]] + v["held_out_fitness"])
-        progress = np.array([v["nominal"]["progress"]] + v["held_out_progress"])
-        levels = np.array([v["nominal"]["levels_passed"]] + v["held_out_levels_passed"])
-        score = ga_lib.score_fn(cfg.ga.strategy)(fitness, {"progress": progress})
-        worst = int(np.lexsort((score, fitness))[0])
-        state = _reject(state, float(fitness[worst]), float(score[worst]),
-                        int(levels[worst]), cfg.ga)
-        self.console.print(
-            f"generation {int(host.generation)}: the F = {float(host.best_fitness):.1f} pose "
-            f"failed its MuJoCo C check ({results_lib.verification_line(v)}); it holds "
-            f"F = {fitness[worst]:.1f}; best now F = "
-            f"{float(sharding.to_host(state.best_fitness)):.1f}, searching on", style="yellow",
-            highlight=False, soft_wrap=True)
-        return state
+        self.times.append(seconds)
+        self.generations_run += 1
+        per_generation = float(np.median(self.times[-5:]))
+        left = per_generation * (self.spec.config.ga.generations - row["generation"])
+        if self.budget is not None:
+            left = min(left, max(0.0, self.budget - (time.perf_counter() - self.started)))
+        self.progress.update(row, results_lib.verified_short(record.best),
+                             self.spec.config.ga.num_children / seconds, left)
+        if self.interrupt_after is not None and self.generations_run >= self.interrupt_after:
+            self.signals.pending = signal.SIGINT
 
+    def on_check_start(self, candidate):
+        vcfg = self.spec.config.verify
+        self.console.print(f"checking the best pose (F = {candidate['fitness']:.1f}) in MuJoCo "
+                           f"C: the nominal world and {vcfg.num_worlds} held-out worlds, "
+                           f"{vcfg.final_hold_s:g} s final hold...", highlight=False,
+                           soft_wrap=True)
 
-@functools.cache
-def _reject_fn():
-    import jax
+    def on_check(self, candidate, verification, held):
+        from nao_mjx import results as results_lib
 
-    from nao_mjx import ga as ga_lib
-
-    return jax.jit(ga_lib.reject_best, static_argnums=4)  # compiled once a run
+        line = results_lib.holds_line(verification, self.obj, self.spec.config.fitness)
+        if held:
+            self.console.print(f"  it holds what it claimed: {line}", highlight=False,
+                               soft_wrap=True)
+        else:
+            self.console.print(f"  it holds less than its F = {candidate['fitness']:.1f}: "
+                               f"{line}; searching on", style="yellow", highlight=False,
+                               soft_wrap=True)
 
 
-def _reject(state, fitness: float, score: float, levels_passed: int, ga_cfg):
-    return _reject_fn()(state, fitness, score, levels_passed, ga_cfg)
-
-
-def _evolve(spec: RunSpec, state, step, checkpointer, console, interrupt_after, primary,
-            signals: _Signals, verifier: _Verifier):
-    """The generation loop: progress, checkpoints, signals, and the check of a best pose at
-    the target. Returns (state, exit status or None when finished)."""
-    import numpy as np
-
+def _evolve(spec: RunSpec, setup, state, record, checkpointer, console, interrupt_after,
+            primary, signals, obj: str, first_seconds: float | None):
+    """The generation loop (``loop.run_loop``) with the CLI's progress, check lines,
+    checkpoints and signals; ``first_seconds``: how long G1 took (its line; None on resume).
+    Returns the ``loop.Outcome``."""
+    from nao_mjx import loop, sharding
     from nao_mjx import results as results_lib
-    from nao_mjx import sharding
 
-    host = sharding.to_host  # also gathers what other processes hold
     ga = spec.config.ga
-    progress = _Progress(ga.generations, int(host(state.generation)), enabled=primary)
-    gen_times = []
+    budget = 60.0 * ga.time_budget_min if ga.time_budget_min > 0 else None
+    host = sharding.to_host(state)
+    progress = _Progress(ga.generations, int(host.generation), budget, enabled=primary)
+    if first_seconds is not None:  # G1's line (its time includes compiling the step)
+        progress.update(results_lib.history_rows(host.history)[-1], "-",
+                        int(host.evaluations) / first_seconds, 0.0)
+    hooks = _LoopCallbacks(spec, obj, console, progress, checkpointer, signals,
+                           interrupt_after, budget)
     try:
-        progress.update(results_lib.history_rows(host(state.history))[-1], 0.0, 0.0)
-        generations_run = 0
-        while not bool(host((state := verifier.confirm(state)).done)):
-            t0 = time.perf_counter()
-            state, row = step(state)
-            row = dict(zip(results_lib.HISTORY_COLUMNS, host(row).tolist()))
-            row["generation"] = int(row["generation"])
-            dt = time.perf_counter() - t0
-            gen_times.append(dt)
-            generations_run += 1
-            left = float(np.median(gen_times[-5:])) * (ga.generations - row["generation"])
-            progress.update(row, ga.num_children / dt, left)
-            if interrupt_after is not None and generations_run >= interrupt_after:
-                signals.pending = signal.SIGINT
-            if signals.pending is not None or row["generation"] % spec.checkpoint_every == 0:
-                checkpointer.save(state)
-            if signals.pending is not None and not bool(host(state.done)):
-                progress.close()
-                console.print(f"interrupted: checkpoint at generation {row['generation']} in "
-                              f"{checkpointer.directory}; continue with --resume",
-                              highlight=False)
-                return state, 128 + int(signals.pending)  # 130 SIGINT, 143 SIGTERM
-        checkpointer.save(state)
+        return loop.run_loop(setup.search, state, setup.check, spec.config, record=record,
+                             time_budget_s=budget, checkpoint_every=spec.checkpoint_every,
+                             callbacks=hooks.callbacks(), to_host=sharding.to_host)
     finally:
         progress.close()
         checkpointer.close()
-    return state, None
 
 
 def _memory_check(spec: RunSpec, scene, jax) -> None:
@@ -463,7 +510,12 @@ def run(args, signals: _Signals) -> int:
         return EXIT_FAILED
     import jax
 
-    spec = resolve(args, jax.default_backend())
+    try:
+        backend = jax.default_backend()
+    except RuntimeError as err:  # JAX_PLATFORMS naming a backend that is not here
+        raise UsageError(f"JAX could not start a backend ({str(err).splitlines()[0]}); check "
+                         "JAX_PLATFORMS") from None
+    spec = resolve(args, backend)
     mesh, n_devices = _devices(args, jax)
     spec = _settle_engine(spec, mesh, jax)
     primary = sharding.is_primary()
@@ -481,14 +533,19 @@ def run(args, signals: _Signals) -> int:
     scene = scene_lib.build_scene(args.object, spec.height_cm, physics=cfg.physics,
                                   config=cfg.scene)
     _memory_check(spec, scene, jax)
+    # What makes the run: a resume with other settings is refused (the time budget may change:
+    # it only says when to stop).
+    identity = config_lib.to_dict(cfg)
+    identity["ga"].pop("time_budget_min")
     meta = {"object": args.object, "true_height_cm": spec.height_cm, "seed": spec.seed,
-            "engine": spec.engine, "config": config_lib.to_dict(cfg)}
+            "engine": spec.engine, "config": identity,
+            "start_pose": None if spec.start is None else [float(x) for x in spec.start]}
     checkpointer = ckpt_lib.Checkpointer(spec.out / rundir.CHECKPOINTS, meta)
     if args.resume:
         try:
-            checkpointer.check_meta()  # another run's checkpoint: say so before discovery
+            checkpointer.check_meta()  # another run's or damaged: say so before discovery
         except ckpt_lib.CheckpointError as err:
-            raise UsageError(str(err)) from None
+            _leave_quietly(f"error: {err}", EXIT_USAGE)
     folder = None
     signals.resume = bool(args.resume)
     if primary:  # the only process that writes
@@ -518,10 +575,8 @@ def _pipeline(args, spec, scene, mesh, n_devices, primary, checkpointer, interru
     from rich.console import Console
 
     from nao_mjx import checkpoint as ckpt_lib
-    from nao_mjx import mujoco_c, runtime, sharding
+    from nao_mjx import loop, mujoco_c, runtime, sharding
     from nao_mjx import results as results_lib
-    from nao_mjx.fitness import make_fitness_fn
-    from nao_mjx.search import make_search
 
     cfg = spec.config
     if jax.process_count() == 1:
@@ -540,7 +595,8 @@ def _pipeline(args, spec, scene, mesh, n_devices, primary, checkpointer, interru
                   f"(strategy {cfg.ga.strategy}, |G| {cfg.ga.population_size}, "
                   f"{cfg.ga.num_children} children, "
                   f"{cfg.ga.generations} generations, {cfg.variation.num_worlds} worlds a "
-                  f"pose), seed {spec.seed}, fitness: {engine_name}"
+                  f"pose), seed {spec.seed}, fitness: {engine_name}, search from "
+                  f"{spec.started_from or 'random sitting poses'}"
                   + (f" over {jax.process_count()} processes" if jax.process_count() > 1
                      else ""), highlight=False, soft_wrap=True)
     found = _discover(spec, scene, console, args.engine)
@@ -548,29 +604,34 @@ def _pipeline(args, spec, scene, mesh, n_devices, primary, checkpointer, interru
         return EXIT_FAILED
 
     t_found = time.perf_counter()
-    fitness_fn = make_fitness_fn(scene, cfg, engine=spec.engine,
-                                 seat_height_cm=found.height_cm, mesh=mesh)
-    delta = float(np.deg2rad(cfg.fitness.sitting_delta_deg))
-    init, step, _ = make_search(fitness_fn, cfg.ga, delta, valid_fn=fitness_fn.placeable)
+    setup = loop.prepare(scene, cfg, seed=spec.seed, engine=spec.engine,
+                         seat_height_cm=found.height_cm, mesh=mesh, start=spec.start)
     key = jax.random.PRNGKey(spec.seed)
+    record = loop.Record()
     if args.resume:
-        template = jax.tree.map(lambda a: np.zeros(a.shape, a.dtype), jax.eval_shape(init, key))
+        template = jax.tree.map(lambda a: np.zeros(a.shape, a.dtype),
+                                jax.eval_shape(setup.search.init, key))
         try:
-            state = checkpointer.restore(template)
+            state, saved = checkpointer.restore(template)
         except ckpt_lib.CheckpointError as err:
-            raise UsageError(str(err)) from None
+            _leave_quietly(f"error: {err}", EXIT_USAGE)
+        record = loop.Record.from_json(saved) if saved is not None else record
         console.print(f"resumed at generation {int(np.asarray(state.generation))}",
                       highlight=False)
     else:
-        state = init(key)
-    verifier = _Verifier(spec, scene, found.height_cm, console)
+        console.print(f"generation 1: drawing {cfg.ga.num_children} placeable poses and "
+                      "scoring them (the first call compiles the search step)...",
+                      highlight=False, soft_wrap=True)
+        state = setup.search.init(key)
+        jax.block_until_ready(state)
+    first_seconds = None if args.resume else time.perf_counter() - t_found
     signals.deferred = True  # from here on a signal ends the running generation first
     try:
         if not args.resume:
-            checkpointer.save(state)
+            checkpointer.save(state, record)
         t_ga = time.perf_counter()
-        state, status = _evolve(spec, state, step, checkpointer, console, interrupt_after,
-                                primary, signals, verifier)
+        outcome = _evolve(spec, setup, state, record, checkpointer, console, interrupt_after,
+                          primary, signals, args.object, first_seconds)
     except ckpt_lib.CheckpointError as err:
         # orbax's writer threads may still touch the failed save and its closed event loop
         # (tracebacks, sent nowhere by ``save``) while its unfinished folder is removed: the
@@ -579,35 +640,40 @@ def _pipeline(args, spec, scene, mesh, n_devices, primary, checkpointer, interru
         os.write(checkpointer.error_fd, f"error: {err}\n".encode())
         checkpointer.drop_unfinished()
         os._exit(EXIT_FAILED)
-    if status is not None:
-        return status
-    ga_seconds = time.perf_counter() - t_ga
-    state = sharding.to_host(state)  # numpy from here on (every process gathers)
-    if not primary:
-        return 0
-
-    t_verify = time.perf_counter()
-    verification = dict(verifier.check(state), attempt=int(state.rejected))
+    finally:
+        if setup.fitness.host is not None:
+            setup.fitness.host.close()
+    if outcome.reason == "stopped":
+        console.print(f"interrupted: checkpoint at generation "
+                      f"{int(sharding.to_host(outcome.state.generation))} in "
+                      f"{checkpointer.directory}; continue with --resume", highlight=False)
+        return 128 + int(signals.pending)  # 130 SIGINT, 143 SIGTERM
     t_done = time.perf_counter()
+    state = sharding.to_host(outcome.state)  # numpy from here on (every process gathers)
+    reached = outcome.record.verified_fitness >= cfg.ga.target_fitness - 1e-6
+    if not primary:  # every process ran the same checks: the same status
+        return 0 if reached else EXIT_BELOW_TARGET
     timings = {"start_and_discovery": t_found - t_start,
-               "initial_set_and_checkpoint": t_ga - t_found, "generations": ga_seconds,
-               "verification": t_done - t_verify}
+               "initial_set_and_checkpoint": t_ga - t_found, "search": t_done - t_ga}
     result = results_lib.run_result(
-        spec._asdict(), args.object, found, state, cfg, verification, timings,
-        wall_s=t_done - t_start, device=device_name, engine_detail=engine_name,
-        device_count=n_devices,
-        process_count=jax.process_count(), resumed=bool(args.resume))
-    if not _write_outputs(spec, scene, found, state, result, verification, console):
+        spec._asdict(), args.object, found, state, outcome.record, outcome.reason, cfg,
+        timings, wall_s=t_done - t_start, device=device_name, engine_detail=engine_name,
+        device_count=n_devices, process_count=jax.process_count(), resumed=bool(args.resume),
+        started_from=spec.started_from)
+    if not _write_outputs(spec, scene, found, state, outcome.record, result, console,
+                          no_video=args.no_video):
         return EXIT_FAILED
-    if signals.pending is not None:
+    if signals.pending is not None:  # it came while the results were written: they are whole
+        console.print("interrupted: the results above were written in full first",
+                      highlight=False)
         return 128 + int(signals.pending)
-    return 0
+    return 0 if result["reached_target"] else EXIT_BELOW_TARGET
 
 
-def _write_outputs(spec: RunSpec, scene, found, state, result: dict, verification: dict,
-                   console) -> bool:
-    """The run's files (all or nothing), the verification warning and the summary table;
-    False when the files could not be written (said in one line)."""
+def _write_outputs(spec: RunSpec, scene, found, state, record, result: dict, console,
+                   no_video: bool = False) -> bool:
+    """The run's files (all or nothing) and the summary table: the result is the best
+    checked pose (``record.best``). False when the files could not be written (one line)."""
     import numpy as np
     from rich.console import Console
 
@@ -616,10 +682,10 @@ def _write_outputs(spec: RunSpec, scene, found, state, result: dict, verificatio
     from nao_mjx import results as results_lib
 
     cfg = spec.config
-    best = np.asarray(state.best_genome)
+    best = np.asarray(record.best["genome"], np.float32)
     joints = results_lib.best_pose_result(best, (cfg.fitness.head_yaw_rad,
                                                  cfg.fitness.head_pitch_rad))
-    picture = verification.pop("picture_qpos")
+    picture = record.best["verification"]["picture_qpos"]
 
     def render(path):
         from nao_mjx import discover as discover_lib
@@ -632,25 +698,52 @@ def _write_outputs(spec: RunSpec, scene, found, state, result: dict, verificatio
         render_png(scene, qpos, path, camera=discover_lib.side_camera(), width=640,
                    height=480, ctrl=ctrl)
 
+    def film(mp4, gif):
+        from nao_mjx import video
+
+        console.print("filming the check of the result (best_pose.mp4, best_pose.gif)...",
+                      highlight=False)
+        key = mujoco_c.verification_key(spec.seed, record.best["verification"]["check"])
+        trace = video.record(scene, cfg, best, key, 0, seat_height_cm=found.height_cm)
+        video.write_video(scene, trace, mp4, gif=gif)
+
     rows = results_lib.history_rows(np.asarray(state.history))
     try:
         names = results_lib.write_results(spec.out, result, rows, config_lib.to_dict(cfg),
-                                          joints, render=render)
+                                          joints, render=render, checks=record.log,
+                                          film=None if no_video else film)
     except OSError as err:
         console.print(f"error: cannot write the results to {spec.out}: "
                       f"{err.strerror or err}; the checkpoints stay (--resume writes them "
                       "again)", style="bold red", highlight=False, soft_wrap=True)
         return False
-    if not verification["verified"]:
-        console.print(f"warning: the best pose (F = {float(state.best_fitness):.1f}) did not "
-                      "hold in the MuJoCo C verification: "
-                      f"{results_lib.verification_line(verification)}", style="bold yellow",
-                      highlight=False, soft_wrap=True)
+    if result["verification"]["verified_fitness"] < cfg.ga.target_fitness - 1e-6:
+        console.print(f"note: {results_lib.short_of_target_line(result, cfg)}",
+                      style="bold yellow", highlight=False, soft_wrap=True)
     Console().print(results_lib.summary_table(result, names, spec.out))
     return True
 
 
+def _leave_quietly(line: str, status: int):
+    """Say ``line`` and end the process now: orbax's threads, left over from a failed read,
+    would print tracebacks at a normal exit (and the run's lock goes with the process)."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os.write(2, (line + "\n").encode())
+    os.dup2(os.open(os.devnull, os.O_WRONLY), 2)
+    os._exit(status)
+
+
+# What MuJoCo accepts in MUJOCO_GL (its import fails on anything else).
+GL_BACKENDS = ("egl", "osmesa", "glfw", "glx", "disable")
+
+
 def main(argv=None) -> int:
+    gl = os.environ.get("MUJOCO_GL")
+    if gl is not None and gl.lower() not in GL_BACKENDS:
+        print(f"error: MUJOCO_GL={gl!r} is not one of {', '.join(GL_BACKENDS)} (unset it to "
+              "let nao_mjx pick EGL where it loads)", file=sys.stderr)
+        return EXIT_USAGE
     from nao_mjx import runtime
 
     runtime.default_gl_backend()

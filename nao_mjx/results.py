@@ -29,6 +29,51 @@ def pose_table(joints: np.ndarray) -> dict:
             for name, q in zip(nao.JOINT_NAMES, joints)}
 
 
+def genome_of_pose_table(table: dict) -> np.ndarray:
+    """``f32[22]`` genome of a ``pose_table`` (``result.json``'s ``best_pose``): every gene's
+    joint must be there with a finite angle in radians (ValueError otherwise)."""
+    genome = np.empty(genome_lib.NUM_GENES, np.float32)
+    for i, name in enumerate(genome_lib.GENE_NAMES):
+        entry = table.get(name) if isinstance(table, dict) else None
+        q = entry.get("rad") if isinstance(entry, dict) else None
+        if isinstance(q, bool) or not isinstance(q, (int, float)) or not math.isfinite(q):
+            raise ValueError(f"pose: {name} has no finite angle in radians")
+        genome[i] = q
+    return genome
+
+
+def read_pose_file(path) -> np.ndarray:
+    """The pose (``f32[22]`` genome) of a ``result.json`` (its ``best_pose``), checked: a small
+    regular JSON file, every gene's angle finite and inside its joint limits, HipYawPitch
+    coupled. ValueError (one line) otherwise."""
+    import stat
+
+    try:
+        if not stat.S_ISREG(os.stat(path).st_mode):
+            raise ValueError(f"{path} is not a regular file")
+        with open(path, "rb") as f:
+            raw = f.read((1 << 20) + 1)
+    except OSError as err:
+        raise ValueError(f"cannot read {path}: {err.strerror or err}") from None
+    if len(raw) > 1 << 20:
+        raise ValueError(f"{path} is larger than 1 MiB")
+    try:
+        data = json.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, ValueError, RecursionError):
+        raise ValueError(f"{path} is not a JSON result") from None
+    if not isinstance(data, dict) or "best_pose" not in data:
+        raise ValueError(f"{path} holds no best_pose (a run's result.json has one)")
+    genome = genome_of_pose_table(data["best_pose"])
+    slack = 1e-6
+    outside = [genome_lib.GENE_NAMES[i] for i in np.flatnonzero(
+        (genome < genome_lib.LOWER - slack) | (genome > genome_lib.UPPER + slack))]
+    if outside:
+        raise ValueError(f"{path}: {', '.join(outside[:3])} outside the joint limits")
+    if abs(genome[genome_lib.L_HIP_YAW_PITCH] - genome[genome_lib.R_HIP_YAW_PITCH]) > slack:
+        raise ValueError(f"{path}: RHipYawPitch differs from LHipYawPitch (one motor)")
+    return genome
+
+
 def naoqi_pose(joints: np.ndarray, seconds: float = 3.0) -> dict:
     """Arguments for ``ALMotion.angleInterpolation(names, angleLists, timeLists, True)``."""
     index = {n: i for i, n in enumerate(nao.JOINT_NAMES)}
@@ -71,7 +116,11 @@ def toml_text(config: dict) -> str:
     return "\n".join(lines)
 
 
-def plot_fitness(rows: list[dict], path: Path, title: str) -> None:
+def plot_fitness(rows: list[dict], path: Path, title: str, checks=(),
+                 num_levels: int = 6) -> None:
+    """``fitness.png``: the search's F per generation (best of G_t, mean, the best the search
+    holds) and every MuJoCo C check (what the pose claimed, what held everywhere), with the
+    best verified F so far as a step line. The legend sits outside the data."""
     import matplotlib
     import matplotlib.ticker
 
@@ -79,19 +128,30 @@ def plot_fitness(rows: list[dict], path: Path, title: str) -> None:
     import matplotlib.pyplot as plt
 
     gens = [r["generation"] for r in rows]
-    fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=100)
-    ax.plot(gens, [r["best_ever"] for r in rows], "-", label="best ever", color="tab:green",
-            linewidth=3, alpha=0.5)
-    ax.plot(gens, [r["best"] for r in rows], "o-", label="best of G_t", color="tab:blue")
-    ax.plot(gens, [r["mean"] for r in rows], "s-", label="mean of G_t", color="tab:orange")
-    ax.plot(gens, [r["min"] for r in rows], ":", label="min of G_t", color="tab:gray")
+    fig, ax = plt.subplots(figsize=(7.6, 3.8), dpi=100)
+    ax.plot(gens, [r["best"] for r in rows], "o-", label="best of G_t (search)",
+            color="tab:blue", markersize=4)
+    ax.plot(gens, [r["mean"] for r in rows], "s-", label="mean of G_t", color="tab:orange",
+            markersize=3)
+    ax.plot(gens, [r["best_ever"] for r in rows], "-", label="best kept by the search",
+            color="tab:blue", linewidth=3, alpha=0.3)
+    if len(checks):
+        g, claimed, held = (np.array(c, float) for c in zip(*checks))
+        ax.vlines(g, held, claimed, color="tab:red", alpha=0.5, linewidth=1)
+        ax.plot(g, claimed, "v", color="tab:red", markerfacecolor="none",
+                label="checked: claimed F")
+        ax.plot(g, held, "o", color="tab:green", label="checked: held everywhere")
+        best = np.maximum.accumulate(held)
+        last = max(gens[-1] if gens else g[-1], g[-1])
+        ax.step(np.append(g, last), np.append(best, best[-1]), where="post",
+                color="tab:green", linewidth=2, label="best verified F")
     ax.set_xlabel("generation")
     ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(integer=True))
-    ax.set_ylabel("fitness F (levels survived / 5)")
+    ax.set_ylabel(f"fitness F (levels survived / {num_levels - 1})")
     ax.set_ylim(-0.05, 1.05)
-    ax.set_yticks([0, 0.2, 0.4, 0.6, 0.8, 1.0])
+    ax.set_yticks(np.linspace(0.0, 1.0, num_levels))
     ax.grid(alpha=0.3)
-    ax.legend(loc="lower right")
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
     ax.set_title(title, fontsize=10)
     fig.tight_layout()
     fig.savefig(path)
@@ -99,7 +159,7 @@ def plot_fitness(rows: list[dict], path: Path, title: str) -> None:
 
 
 def write_results(out: Path, result: dict, rows: list[dict], config: dict, joints: np.ndarray,
-                  render=None) -> list[str]:
+                  render=None, checks=(), film=None) -> list[str]:
     """Write every output file of a run into ``out`` (all or nothing). Returns the names.
 
     Args:
@@ -109,6 +169,9 @@ def write_results(out: Path, result: dict, rows: list[dict], config: dict, joint
       joints: ``f64[24]`` best pose.
       render: ``render(path)`` draws ``best_pose.png``; skipped (and said so in result.json)
         when None or when it raises.
+      checks: the loop's ``Record.log`` (generation, claimed F, verified F) for the plot.
+      film: ``film(mp4, gif)`` writes ``best_pose.mp4`` and ``best_pose.gif`` (the check,
+        filmed); skipped (and said so in result.json) when None or when it raises.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -122,7 +185,8 @@ def write_results(out: Path, result: dict, rows: list[dict], config: dict, joint
         (tmp / "naoqi_pose.json").write_text(json.dumps(naoqi_pose(joints), indent=2) + "\n")
         plot_fitness(rows, tmp / "fitness.png",
                      f"{result['object']} {result['true_height_cm']:g} cm, "
-                     f"preset {result['preset']}, seed {result['seed']}")
+                     f"preset {result['preset']}, seed {result['seed']}", checks,
+                     int(config["fitness"]["num_levels"]))
         if render is not None:
             try:
                 import warnings
@@ -134,6 +198,21 @@ def write_results(out: Path, result: dict, rows: list[dict], config: dict, joint
                 raise  # a full or read-only disk is a fault of the run's folder, not of GL
             except Exception as err:  # noqa: BLE001 - a missing GL stack must not lose a run
                 result = {**result, "best_pose_png": f"not rendered: {err}"}
+        if film is not None:
+            try:
+                import warnings
+
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    film(tmp / "best_pose.mp4", tmp / "best_pose.gif")
+            except OSError as err:
+                if err.errno is not None:
+                    raise  # a full or read-only disk
+                result = {**result, "best_pose_mp4": f"not filmed: {err}"}
+            except Exception as err:  # noqa: BLE001 - no GL or no encoder: the run stays
+                for name in ("best_pose.mp4", "best_pose.gif"):
+                    (tmp / name).unlink(missing_ok=True)
+                result = {**result, "best_pose_mp4": f"not filmed: {str(err).splitlines()[0]}"}
         (tmp / "result.json").write_text(json.dumps(result, indent=2) + "\n")
         names = sorted(p.name for p in tmp.iterdir())
         for name in names:
@@ -148,27 +227,71 @@ def best_pose_result(genome: np.ndarray, head_rad) -> np.ndarray:
     return genome_lib.genome_to_joints(np.asarray(genome, np.float64), head_rad)
 
 
-def verification_line(v: dict) -> str:
-    """One line on the MuJoCo C verification of a result."""
-    nominal = v["nominal"]
-    if v["reported_fitness"] <= 0.0:
-        return "nothing to verify (F = 0)"
-    held = f"{v['held_out_survived']}/{v['held_out_worlds']} held-out worlds"
-    end = ("seated at rest after a %g s hold" % v["final_hold_s"]
-           if nominal["seated_at_rest_at_end"] else
-           f"first failure: {nominal['first_failure']} at {nominal['first_failure_time_s']} s")
-    return (f"{'verified' if v['verified'] else 'NOT verified'}: nominal F "
-            f"{nominal['fitness']:.1f}, {held} reach F {v['reported_fitness']:.1f}; {end}")
+def _drive_words(obj: str, level: int, fitness_cfg) -> str:
+    """The drive of ``level`` in words (the protocol's amplitudes)."""
+    from nao_mjx import protocol
+
+    peak = fitness_cfg.box_amplitude_max_m if obj == "box" else fitness_cfg.ball_force_max_n
+    amplitude = float(protocol.level_amplitudes(peak, fitness_cfg.num_levels)[level])
+    if level == 0:
+        return "no shake"
+    return (f"shakes up to {100 * amplitude:.2g} cm" if obj == "box"
+            else f"pushes up to {amplitude:.3g} N")
 
 
-def run_result(spec: dict, obj: str, found, state, config, verification: dict,
+def holds_line(v: dict, obj: str, fitness_cfg) -> str:
+    """What a checked pose holds, in words a robot owner reads: the levels that held in the
+    nominal world and every held-out world, the strongest drive among them, and what failed
+    the next level where."""
+    from collections import Counter
+
+    n, num_levels = v["verified_levels"], fitness_cfg.num_levels
+    worlds = 1 + v["held_out_worlds"]
+    levels = [v["nominal"]["levels_passed"]] + v["held_out_levels_passed"]
+    reasons = [v["nominal"]["first_failure"]] + v.get("held_out_first_failure",
+                                                        ["?"] * v["held_out_worlds"])
+    if n == 0:
+        text = "holds no level in every world"
+    else:
+        strongest = "" if n == 1 else f"–{n - 1}"
+        text = (f"holds level{'s' if n > 1 else ''} 0{strongest} "
+                f"({_drive_words(obj, n - 1, fitness_cfg)}) in the nominal world and "
+                f"{v['held_out_worlds']}/{v['held_out_worlds']} held-out worlds")
+    if n == num_levels:
+        return text + f", seated at rest after a {v['final_hold_s']:g} s final hold"
+    failing = Counter(r for lv, r in zip(levels, reasons) if lv == n)
+    count = sum(failing.values())
+    why = ", ".join(f"{r}" + (f" x{k}" if k > 1 else "") for r, k in failing.most_common())
+    return (text + f"; level {n} ({_drive_words(obj, n, fitness_cfg)}) fails in {count} of "
+            f"{worlds} worlds ({why})")
+
+
+def verified_short(best: dict | None) -> str:
+    """The best checked pose's verified F for a progress line ("-" before any check)."""
+    return "-" if best is None else f"{best['verification']['verified_fitness']:.1f}"
+
+
+def short_of_target_line(result: dict, config) -> str:
+    """Why a run ends below a verified target, in one line."""
+    target = config.ga.target_fitness
+    why = {"time": "the time budget ran out", "generations": "the generations ran out",
+           "target": "the search stopped at its target"}.get(result["stop_reason"],
+                                                            result["stop_reason"])
+    return (f"no pose found held F = {target:g} in every world ({why}; {result['checks']} "
+            f"pose{'s' * (result['checks'] != 1)} checked); the result is the best that held: "
+            f"F = {result['verification']['verified_fitness']:.1f} everywhere")
+
+
+def run_result(spec: dict, obj: str, found, state, record, reason: str, config,
                timings: dict, *, wall_s: float, device: str, engine_detail: str,
-               device_count: int, process_count: int, resumed: bool) -> dict:
-    """The ``result.json`` content of a finished run.
+               device_count: int, process_count: int, resumed: bool,
+               started_from: str | None = None) -> dict:
+    """The ``result.json`` content of a finished run: the best checked pose.
 
     Args:
       spec: ``evolve.RunSpec._asdict()``; found: the ``Discovery``; state: the final
-        ``GAState`` (host numpy); verification: ``mujoco_c.verify`` (without the picture).
+        ``GAState`` (host numpy); record: the ``loop.Record`` (``record.best`` is the result);
+        reason: why the loop stopped (``loop.STOP_REASONS``).
     """
     import sys
 
@@ -178,22 +301,33 @@ def run_result(spec: dict, obj: str, found, state, config, verification: dict,
 
     from nao_mjx import protocol
 
-    best = np.asarray(state.best_genome)
-    joints = best_pose_result(best, (config.fitness.head_yaw_rad, config.fitness.head_pitch_rad))
-    survived = np.asarray(state.best_survived).astype(bool).tolist()
+    best = record.best
+    genome = np.asarray(best["genome"], np.float32)
+    joints = best_pose_result(genome, (config.fitness.head_yaw_rad,
+                                       config.fitness.head_pitch_rad))
+    verification = {k: v for k, v in best["verification"].items() if k != "picture_qpos"}
     return {
         "object": obj, "true_height_cm": spec["height_cm"],
         "discovered_height_cm": round(found.height_cm, 4),
         "discovery_error_mm": round(10 * found.error_cm, 3),
-        "best_fitness": float(state.best_fitness),
-        "levels_survived": survived,
+        # The result: the best pose the MuJoCo C check saw hold (what holds everywhere is
+        # verification.verified_fitness); its F in the search's K worlds and levels there.
+        "best_fitness": best["fitness"],
+        "levels_survived": best["survived"],
         "verification": verification,
-        # Best poses that reached the target but failed their check (the search went on).
-        "rejected_by_verification": int(state.rejected),
+        "holds": holds_line(verification, obj, config.fitness),
+        "found_at_generation": best["generation"],
+        "stop_reason": reason,
+        "checks": record.checks,
+        # Checked poses that held less than they claimed (the search kept them at what held).
+        "rejected_by_verification": record.rejected,
         "best_pose": pose_table(joints),
+        "search_best_fitness": float(state.best_fitness),
         "generations": int(state.generation), "config_generations": config.ga.generations,
+        "time_budget_min": config.ga.time_budget_min,
         "evaluations": int(state.evaluations),
-        "reached_target": bool(float(state.best_fitness) >= config.ga.target_fitness),
+        "reached_target": bool(verification["verified_fitness"]
+                               >= config.ga.target_fitness - 1e-6),
         "seed": spec["seed"], "preset": spec["preset"], "strategy": config.ga.strategy,
         "engine": spec["engine"], "engine_detail": engine_detail,
         "placement_checks": int(state.placement_checks),
@@ -203,10 +337,13 @@ def run_result(spec: dict, obj: str, found, state, config, verification: dict,
         "device": device, "device_count": device_count, "process_count": process_count,
         "versions": {"jax": jax.__version__, "jaxlib": jaxlib.__version__,
                      "mujoco": mujoco.__version__, "python": sys.version.split()[0]},
-        "wall_time_s": round(wall_s, 2), "ga_time_s": round(timings["generations"], 2),
+        "wall_time_s": round(wall_s, 2), "search_time_s": round(timings["search"], 2),
         # Where the wall time went (compiles included in the phase that first runs them).
         "timings_s": {k: round(v, 2) for k, v in timings.items()},
         "resumed": resumed,
+        # Where the search started: the --start result.json, the atlas entry (--init atlas),
+        # or None (random sitting poses).
+        "started_from": started_from,
     }
 
 
@@ -216,21 +353,30 @@ def summary_table(result: dict, names: list[str], out: Path):
 
     table = Table(title=f"nao_mjx: {result['object']} {result['true_height_cm']:g} cm",
                   show_header=False)
+    v = result["verification"]
     levels = "".join("✓" if s else "✗" for s in result["levels_survived"])
     table.add_row("discovered height", f"{result['discovered_height_cm']:.2f} cm "
                                        f"(error {result['discovery_error_mm']:+.2f} mm)")
-    table.add_row("best fitness", f"{result['best_fitness']:.1f} (levels {levels}, "
-                                  f"{result['worlds_per_pose']} worlds a pose)")
+    table.add_row("result", f"verified F = {v['verified_fitness']:.1f}: {result['holds']}")
+    table.add_row("in the search", f"F = {result['best_fitness']:.1f} (levels {levels}, "
+                                   f"{result['worlds_per_pose']} worlds a pose), found in "
+                                   f"generation {result['found_at_generation']}")
     rejected = result["rejected_by_verification"]
-    table.add_row("MuJoCo C check", verification_line(result["verification"])
-                  + (f" ({rejected} earlier F = 1 pose{'s' * (rejected > 1)} rejected)"
-                     if rejected else ""))
+    table.add_row("MuJoCo C checks", f"{result['checks']} pose{'s' * (result['checks'] != 1)} "
+                  f"checked on fresh held-out worlds"
+                  + (f", {rejected} held less than claimed" if rejected else ""))
+    stop = {"verified": "a verified target", "time": "the time budget",
+            "generations": "the generation limit", "target": "the search's target"}
+    budget = (f", budget {result['time_budget_min']:g} min" if result["time_budget_min"]
+              else "")
     table.add_row("generations", f"{result['generations']} of {result['config_generations']}"
-                                 f"{' (F = 1 reached)' if result['reached_target'] else ''}")
+                                 f"{budget} (stopped at {stop.get(result['stop_reason'])})")
     table.add_row("evaluations", f"{result['evaluations']:,}")
+    table.add_row("search started from", result.get("started_from") or "random sitting poses")
     table.add_row("preset / strategy / seed",
                   f"{result['preset']} / {result['strategy']} / {result['seed']}")
     table.add_row("fitness engine", result["engine_detail"])
-    table.add_row("wall time", f"{result['wall_time_s']:.1f} s (GA {result['ga_time_s']:.1f} s)")
+    table.add_row("wall time", f"{result['wall_time_s']:.1f} s (search "
+                               f"{result['search_time_s']:.1f} s)")
     table.add_row("results", f"{out}/ ({', '.join(names)})")
     return table

@@ -50,7 +50,7 @@ def main():
         ck.close()
         template = jax.tree.map(np.zeros_like, states["one"])
         with jax.default_device(jax.devices()[0]):
-            restored = Checkpointer(tmp, {"run": "sharded"}).restore(template)
+            restored, _ = Checkpointer(tmp, {"run": "sharded"}).restore(template)
         restores = all(np.array_equal(np.asarray(a), np.asarray(b), equal_nan=True)
                        for a, b in zip(jax.tree.leaves(restored),
                                        jax.tree.leaves(states["four"])))

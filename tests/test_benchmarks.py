@@ -111,20 +111,37 @@ def test_profile_step_phases():
     assert "step" in phases and "solve" in phases and phases[-1] == "sum of parts"
 
 
-def test_bench_search_runs_and_summarises(tmp_path):
+def test_bench_search_runs_the_loop_and_summarises(tmp_path):
+    """Two variants x two seeds through the CLI's loop at tiny sizes: every run ends with a
+    checked pose, the summary counts the verified ones and tests the variant against the
+    baseline, the log and the plot are written."""
+    import json
+
     import bench_search
 
-    runs, rows = bench_search.run_benchmark("box", 15.0, strategies=("random", "cmaes"),
-                                            seeds=(0, 1), budget=8, population=4, children=4,
-                                            config=SHORT, log=str(tmp_path / "runs.jsonl"))
-    assert [r["strategy"] for r in runs] == ["random", "random", "cmaes", "cmaes"]
-    assert all(r["evaluations"] >= 8 or r["reached"] for r in runs)
-    assert {r["strategy"] for r in rows} == {"random", "cmaes"}
-    cma = next(r for r in rows if r["strategy"] == "cmaes")
-    assert cma["seeds"] == 2 and cma["p_vs_random"] is not None
-    bench_search.plot(runs, 8, str(tmp_path / "p.png"), "smoke")
+    tiny = {"fitness": {"settle_s": 0.2, "drive_s": 0.5, "hold_s": 0.2},
+            "variation": {"num_worlds": 2}, "verify": {"num_worlds": 2, "final_hold_s": 0.4},
+            "ga": {"population_size": 4, "sample_factor": 1, "generations": 2,
+                   "init_oversample": 2}}
+    variants = ("random:ga.strategy=random", "sym:ga.symmetric=true,ga.objective='margin'")
+    log = tmp_path / "runs.jsonl"
+    runs, rows, budget = bench_search.run_benchmark(
+        "box", 15.0, variants, seeds=(0, 1), extra=tiny, log=str(log))
+    assert budget == 8 and [(r["variant"], r["seed"]) for r in runs] == [
+        ("random", 0), ("random", 1), ("sym", 0), ("sym", 1)]
+    for r in runs:
+        assert r["checks"] >= 1 and 0.0 <= r["verified_F"] <= 1.0
+        assert r["reached"] == (r["verified_F"] >= 1.0) and r["generations"] <= 2
+    sym = next(r for r in rows if r["variant"] == "sym")
+    assert sym["seeds"] == 2 and sym["verified_F1"] == sum(
+        r["reached"] for r in runs if r["variant"] == "sym")
+    assert sym["p_final_F_vs_baseline"] is not None
+    bench_search.plot(runs, budget, str(tmp_path / "p.png"), "smoke")
     assert (tmp_path / "p.png").read_bytes()[:4] == b"\x89PNG"
-    assert len((tmp_path / "runs.jsonl").read_text().splitlines()) == 4
+    assert [json.loads(x)["variant"] for x in log.read_text().splitlines()] == [
+        "random", "random", "sym", "sym"]
+    assert bench_search.parse_variant("a:ga.symmetric=true,ga.population_size=3") == (
+        "a", {"ga": {"symmetric": True, "population_size": 3}})
 
 
 def test_engines_agree_c_only():
@@ -160,4 +177,69 @@ def test_independent_check_seats_the_demo_pose_and_drops_the_standing_one(tmp_pa
     assert independent_check.main([result(genome_lib.posture_genome("Stand"))]) == 1
     assert "NOT seated: fell at level 0" in capsys.readouterr().out
     assert independent_check.main([str(tmp_path / "missing.json")]) == 2
-    assert capsys.readouterr().err.startswith("error: cannot read a result")
+    assert capsys.readouterr().err.startswith("error: cannot check")
+
+
+def _pose_with(**changes):
+    from nao_mjx import genome as genome_lib
+    from nao_mjx import results
+
+    demo = genome_lib.genome_from_degrees(genome_lib.SEATED_DEMO_DEG)
+    pose = results.pose_table(np.asarray(genome_lib.genome_to_joints(demo, 0.0)))
+    for name, value in changes.items():
+        if value is None:
+            pose.pop(name)
+        else:
+            pose[name] = value
+    return pose
+
+
+@pytest.mark.parametrize("content,message", [
+    ("[1, 2]", "a result is a JSON object"),
+    ({"best_pose": []}, "best_pose must be an object"),
+    ({"best_pose": _pose_with(RKneePitch={"deg": 3})}, "RKneePitch.rad must be a finite"),
+    ({"best_pose": _pose_with(RKneePitch={"rad": "abc"})}, "must be a finite number"),
+    ({"best_pose": _pose_with(RKneePitch={"rad": float("nan")})}, "must be a finite number"),
+    ({"best_pose": _pose_with(RKneePitch={"rad": float("inf")})}, "must be a finite number"),
+    ({"best_pose": _pose_with(RKneePitch={"rad": None})}, "must be a finite number"),
+    ({"best_pose": _pose_with(RKneePitch={"rad": 1e6})}, "outside the joint's limits"),
+    ({"best_pose": {}}, "missing joints"),
+    ({"best_pose": _pose_with(RKneePitch=None, RKneePich={"rad": 0.1})}, "unknown joints"),
+    ({"true_height_cm": 99}, "true_height_cm must be a number in 12..20"),
+    ({"true_height_cm": "abc"}, "true_height_cm must be a number"),
+    ({"true_height_cm": float("nan")}, "true_height_cm must be a number"),
+    ({"object": "chair"}, "object must be box or ball"),
+    ("[" * 100000 + "]" * 100000, "not JSON"),
+    ("/dev/zero", "not a regular file"),
+])
+def test_independent_check_refuses_what_it_cannot_check(tmp_path, capsys, content, message):
+    """A result it cannot check is one line and exit 2, before any simulation: a check that
+    vouches for results never simulates a broken pose as another one."""
+    import json
+
+    import independent_check
+
+    if content == "/dev/zero":
+        path = "/dev/zero"
+    else:
+        path = tmp_path / "result.json"
+        if isinstance(content, dict):
+            base = {"object": "box", "true_height_cm": 15.0, "best_pose": _pose_with()}
+            content = json.dumps({**base, **content})
+        path.write_text(content)
+    assert independent_check.main([str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: cannot check") and message in err, err
+    assert err.strip().count("\n") == 0
+
+
+def test_independent_check_refuses_an_unwritable_json_at_once(tmp_path, capsys):
+    import json
+
+    import independent_check
+
+    path = tmp_path / "result.json"
+    path.write_text(json.dumps({"object": "box", "true_height_cm": 15.0,
+                                "best_pose": _pose_with()}))
+    assert independent_check.main([str(path), "--json", str(tmp_path / "no" / "x.json")]) == 2
+    assert capsys.readouterr().err.startswith("error: cannot write --json")

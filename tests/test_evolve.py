@@ -18,11 +18,21 @@ from conftest import CACHE_DIR
 TINY = Path(__file__).resolve().parent / "data" / "tiny.toml"
 OUTPUTS = {"result.json", "history.csv", "fitness.png", "best_pose.png", "config.toml",
            "naoqi_pose.json"}
+VIDEOS = {"best_pose.mp4", "best_pose.gif"}
+# The exit status of a finished run whose result holds less than the target: every tiny run
+# (its target, 1.1, is never reached).
+BELOW = 3
 
 
-def evolve(*args, cwd=None):
+def evolve(*args, cwd=None, video=False):
+    """The CLI in a subprocess; it films its result only with ``video`` (the end-to-end run
+    does: the rest of these tests check other things) and starts from random poses unless
+    ``--init`` is given (the shipped atlas's start is tested on its own)."""
     env = {**os.environ, "NAO_MJX_JAX_CACHE": str(CACHE_DIR), "MUJOCO_GL": "egl"}
-    return subprocess.run([sys.executable, "-m", "nao_mjx.evolve", *map(str, args)],
+    flags = () if video or "--help" in args else ("--no-video",)
+    if "--help" not in args and "--init" not in args:
+        flags += ("--init", "random")
+    return subprocess.run([sys.executable, "-m", "nao_mjx.evolve", *map(str, args), *flags],
                           capture_output=True, text=True, env=env, cwd=cwd, timeout=1800)
 
 
@@ -34,8 +44,9 @@ def _history(out):
 @pytest.fixture(scope="module")
 def full_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("full") / "run"
-    proc = evolve("--object", "box", "--height", "15", "--config", TINY, "--out", out)
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    proc = evolve("--object", "box", "--height", "15", "--config", TINY, "--out", out,
+                  video=True)
+    assert proc.returncode == BELOW, proc.stderr[-3000:]
     return out, proc
 
 
@@ -50,8 +61,7 @@ def test_end_to_end_writes_every_output_consistently(full_run):
     assert len(rows) == result["generations"] == cfg.ga.generations == 3
     assert [int(r["generation"]) for r in rows] == [1, 2, 3]
     assert int(rows[-1]["evaluations"]) == result["evaluations"] == 4 + 2 * 4  # cmaes: 4 a batch
-    assert max(float(r["best"]) for r in rows) <= result["best_fitness"]
-    assert float(rows[-1]["best_ever"]) == result["best_fitness"]
+    assert float(rows[-1]["best_ever"]) == result["search_best_fitness"]
     assert len(result["levels_survived"]) == 6
     passed = 0
     for ok in result["levels_survived"]:
@@ -69,8 +79,12 @@ def test_end_to_end_writes_every_output_consistently(full_run):
     assert len(v["held_out_fitness"]) == 2 and "picture_qpos" not in v
     assert v["verified"] == (v["nominal"]["fitness"] >= result["best_fitness"]
                              and v["held_out_survived"] == 2)
+    # The result is the best checked pose; what it holds is the lowest F of its worlds.
+    assert v["verified_fitness"] == min([v["nominal"]["fitness"]] + v["held_out_fitness"])
+    assert result["holds"].startswith("holds") and "verified F =" in proc.stdout
+    assert result["stop_reason"] == "generations" and result["checks"] >= 1
     assert set(result["timings_s"]) == {"start_and_discovery", "initial_set_and_checkpoint",
-                                        "generations", "verification"}
+                                        "search"}
     pose = result["best_pose"]
     assert list(pose) == list(nao.JOINT_NAMES)
     for name, q in pose.items():
@@ -84,7 +98,18 @@ def test_end_to_end_writes_every_output_consistently(full_run):
         assert angle == pytest.approx(pose[name]["rad"])
     for png in ("fitness.png", "best_pose.png"):
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert "discovered height" in proc.stderr and "best fitness" in proc.stdout
+    # The check of the result, filmed: a frame every 1/25 s of its ladder (tiny: 0.2 s
+    # landing, 6 levels of 0.5 s drive + 0.2 s hold, a 0.4 s final hold), 640 x 480.
+    import imageio.v2 as imageio
+
+    assert VIDEOS <= {p.name for p in out.iterdir()}, result.get("best_pose_mp4")
+    reader = imageio.get_reader(str(out / "best_pose.mp4"))
+    frames = sum(1 for _ in reader)
+    assert reader.get_meta_data()["size"] == (640, 480) and reader.get_meta_data()["fps"] == 25
+    seconds = 0.2 + 6 * (0.5 + 0.2) + (0.4 - 0.2)
+    assert abs(frames - (round(seconds * 25) + 1)) <= 2, frames
+    assert (out / "best_pose.gif").read_bytes()[:6] == b"GIF89a"
+    assert "discovered height" in proc.stderr and "verified F =" in proc.stdout
     assert "MuJoCo C check" in proc.stdout and "fitness: MuJoCo C, float64" in proc.stderr
 
 
@@ -99,7 +124,7 @@ def test_resume_after_interrupt_equals_uninterrupted_run(full_run, tmp_path):
     assert not (out / "result.json").exists()  # an interrupted run writes no results
     second = evolve("--object", "box", "--height", "15", "--config", TINY, "--out", out,
                     "--resume")
-    assert second.returncode == 0, second.stderr[-3000:]
+    assert second.returncode == BELOW, second.stderr[-3000:]
     assert "resumed at generation 2" in second.stderr
     assert _history(out) == _history(out_a)  # bit-identical: CSV holds float32 reprs
     a = json.loads((out_a / "result.json").read_text())
@@ -146,9 +171,17 @@ def test_checkpoint_of_another_run_or_damaged_is_refused(full_run, tmp_path):
     (["--object", "box", "--height", "15", "--seed", "1_5"], "must be an integer"),
     (["--object", "box", "--height", "1_5"], "height must be a number"),
     (["--object", "box", "--height", "\uff11\uff15"], "height must be a number"),
-    (["--object", "box", "--height", "15", "--population", "1000000000"], "GiB"),
+    (["--object", "box", "--height", "15", "--population", "65536"], "GiB"),
     (["--object", "box", "--height", "99", "--coordinator", "127.0.0.1:9",
       "--num-processes", "2", "--process-id", "0"], "outside the accepted range"),
+    (["--object", "box", "--height", "15", "--coordinator", "127.0.0.1:99999",
+      "--num-processes", "2", "--process-id", "0"], "a port in 1..65535"),
+    (["--object", "box", "--height", "15", "--time-budget", "-1"], "--time-budget must be"),
+    (["--object", "box", "--height", "15", "--time-budget", "soon"], "--time-budget must be"),
+    (["--object", "box", "--height", "15", "--generations", "2147483647"],
+     "ga.generations = 2147483647 is outside"),
+    (["--object", "box", "--height", "15", "--preset", ""], "unknown preset ''"),
+    (["--object", "box", "--height", "15", "--config", ""], "an empty path names no file"),
 ])
 def test_bad_input_exit_2_one_line_nothing_written(tmp_path, args, message):
     out = tmp_path / "out"
@@ -157,6 +190,21 @@ def test_bad_input_exit_2_one_line_nothing_written(tmp_path, args, message):
     assert message in proc.stderr
     assert proc.stderr.strip().count("\n") == 0 and proc.stderr.startswith("error: ")
     assert not out.exists()
+
+
+@pytest.mark.parametrize("env,message", [
+    ({"JAX_PLATFORMS": "bogus"}, "JAX could not start a backend"),
+    ({"JAX_PLATFORMS": "tpu"}, "JAX could not start a backend"),
+    ({"MUJOCO_GL": "bogus"}, "MUJOCO_GL='bogus' is not one of"),
+])
+def test_a_bad_environment_is_one_line_exit_2(tmp_path, env, message):
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "-m", "nao_mjx.evolve", "--object", "box",
+                           "--height", "15", "--out", str(out)], capture_output=True, text=True,
+                          env={**os.environ, "NAO_MJX_JAX_CACHE": str(CACHE_DIR), **env},
+                          timeout=300)
+    assert proc.returncode == 2 and message in proc.stderr, proc.stderr[-2000:]
+    assert proc.stderr.strip().count("\n") == 0 and not out.exists()
 
 
 def test_bad_config_files_exit_2(tmp_path):
@@ -177,7 +225,7 @@ def test_bad_config_files_exit_2(tmp_path):
     cases = ((malformed, "malformed TOML"), (unknown, "unknown config key ga.population"),
              (tmp_path / "missing.toml", "config file not found"),
              (infinite, "must be a finite number"), (huge, "out of range"),
-             (one_step, "at least 10 are needed"), (tmp_path, "not a regular file"),
+             (one_step, "timestep_s = 1.0 is outside"), (tmp_path, "not a regular file"),
              (latin, "not UTF-8"), ("/dev/zero", "not a regular file"))
     for path, message in cases:
         proc = evolve("--object", "ball", "--height", "15", "--config", path,
@@ -204,7 +252,8 @@ def test_help_lists_values_and_units():
     assert proc.returncode == 0
     for text in ("{box,ball}", "centimetres", "12 to 20", "{paper,cpu,gpu}", "--resume",
                  "--population", "--generations", "--seed", "--out", "--config",
-                 "{auto,mjx,c}"):
+                 "{auto,mjx,c}", "--time-budget", "--start", "--no-video",
+                 "Exit status: 0", "3 the run ended", "130/143", "~/.cache/nao_mjx/jax"):
         assert text in proc.stdout, text
 
 
@@ -258,7 +307,7 @@ def full_run_mjx(tmp_path_factory):
     out = tmp_path_factory.mktemp("full_mjx") / "run"
     proc = evolve("--object", "box", "--height", "15", "--config", TINY, "--out", out,
                   "--engine", "mjx")
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.returncode == BELOW, proc.stderr[-3000:]
     return out
 
 
@@ -275,10 +324,10 @@ def test_two_processes_on_loopback_equal_one_process(full_run_mjx, tmp_path):
     runs = _evolve_processes(2, "--object", "box", "--height", "15", "--config", TINY,
                              "--out", out, "--engine", "mjx")
     for rc, _, err in runs:
-        assert rc == 0, err[-3000:]
+        assert rc == BELOW, err[-3000:]
     assert "over 2 processes" in runs[0][2]
     # Process 1 stays quiet (gloo itself prints a "[Gloo] ... connected" line).
-    assert "best fitness" not in runs[1][1] and "generation" not in runs[1][2]
+    assert "verified F" not in runs[1][1] and "generation" not in runs[1][2]
     assert _history(out) == _history(out_a)
     b = json.loads((out / "result.json").read_text())
     assert b["best_pose"] == a["best_pose"] and b["best_fitness"] == a["best_fitness"]
@@ -290,7 +339,7 @@ def test_two_processes_on_loopback_equal_one_process(full_run_mjx, tmp_path):
     assert [rc for rc, _, _ in runs] == [130, 130], runs[0][2][-3000:]
     one = evolve("--object", "box", "--height", "15", "--config", TINY, "--out", out,
                  "--resume", "--engine", "mjx")
-    assert one.returncode == 0, one.stderr[-3000:]
+    assert one.returncode == BELOW, one.stderr[-3000:]
     assert _history(out) == _history(out_a)
 
 
@@ -335,7 +384,7 @@ def test_a_second_run_on_the_same_out_is_refused(tmp_path):
             second.stderr
     finally:
         _, err = first.communicate(timeout=900)
-    assert first.returncode == 0, err[-2000:]
+    assert first.returncode == BELOW, err[-2000:]
     assert (out / "result.json").exists()
 
 
@@ -356,7 +405,7 @@ def test_overwrite_clears_the_old_results_before_the_new_checkpoints(full_run, t
     assert {"checkpoints", "notes.txt", ".nao_mjx_run"} <= names
     resumed = evolve("--object", "box", "--height", "15", "--config", TINY, "--out", out,
                      "--resume", "--seed", "5")
-    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    assert resumed.returncode == BELOW, resumed.stderr[-2000:]
 
 
 def test_a_missing_coordinator_ends_with_one_line(tmp_path):
@@ -409,48 +458,47 @@ def test_a_full_disk_ends_with_one_line_and_stays_resumable(tmp_path):
     assert proc.stderr.strip().splitlines()[-1].startswith("error: cannot write checkpoint 1")
     assert not list((out / "checkpoints").glob("*tmp*"))  # no unfinished save left
     again = evolve("--object", "box", "--height", "15", "--config", TINY, "--out", out)
-    assert again.returncode == 0, again.stderr[-2000:]  # nothing finished: start afresh
+    assert again.returncode == BELOW, again.stderr[-2000:]  # nothing finished: start afresh
 
 
-def test_a_best_pose_at_the_target_stops_the_search_only_once_it_verifies(box_scene):
-    """The CLI's check of a best pose at F = 1 (``VerifyConfig.confirm_target``): a pose
-    that fails in MuJoCo C is kept at what held and the search goes on; one that holds, or
-    a best below the target, leaves the state as it is. Each pose checked gets fresh
-    held-out worlds."""
-    import dataclasses
+@pytest.mark.slow
+def test_the_library_loop_gives_the_clis_result(full_run, box_scene):
+    """``nao_mjx.loop.run`` with the CLI's settings, seed and discovered height: the same
+    best pose, F and verification as the CLI's run (the CLI only orchestrates)."""
+    from nao_mjx import loop, mujoco_c
 
-    import jax
-    import jax.numpy as jnp
-    from rich.console import Console
+    out, _ = full_run
+    result = json.loads((out / "result.json").read_text())
+    cfg = config_lib.load_toml(TINY, config_lib.load_preset("cpu"))
+    found, _ = mujoco_c.discover(box_scene, cfg.discovery)
+    outcome = loop.run(box_scene, cfg, seed=0, engine="c", seat_height_cm=found.height_cm)
+    best = outcome.record.best
+    from nao_mjx import results as results_lib
 
-    from nao_mjx import ga as ga_lib
-    from nao_mjx import genome as genome_lib
-    from nao_mjx.evolve import RunSpec, _Verifier
+    joints = results_lib.best_pose_result(np.asarray(best["genome"], np.float32), (0.0, 0.0))
+    assert results_lib.pose_table(joints) == result["best_pose"]
+    assert best["fitness"] == result["best_fitness"]
+    v = {k: x for k, x in best["verification"].items() if k != "picture_qpos"}
+    assert v == result["verification"] and outcome.reason == result["stop_reason"]
 
-    from conftest import genes
 
-    demo = genome_lib.genome_from_degrees(genome_lib.SEATED_DEMO_DEG)
-    hand_in_pelvis = genes(demo, RShoulderPitch=60, RShoulderRoll=-5, RElbowYaw=-45,
-                           RElbowRoll=88)
-    cfg = config_lib.Config()
-    cfg = dataclasses.replace(cfg, verify=dataclasses.replace(cfg.verify, num_worlds=2,
-                                                              final_hold_s=1.0),
-                              ga=dataclasses.replace(cfg.ga, population_size=2,
-                                                     generations=3))
-    spec = RunSpec(cfg, "cpu", 15.0, 0, Path("unused"), 1, "c")
-    verifier = _Verifier(spec, box_scene, 15.0, Console(quiet=True))
-    population = jnp.asarray(np.stack([hand_in_pelvis, demo]))
-    state = ga_lib.first_state(population, jnp.array([1.0, 0.2]), {}, jnp.array([1.0, 0.2]),
-                               jax.random.PRNGKey(0), 0, cfg.ga)
-    assert bool(state.done)  # F = 1 reached: the GA alone would stop here
-    checked = verifier.confirm(state)
-    assert int(checked.rejected) == 1 and not bool(checked.done)
-    # A hand in the pelvis is unplaceable in C (F = 0): the runner-up of G1 comes back.
-    assert float(checked.best_fitness) == pytest.approx(0.2)
-    np.testing.assert_array_equal(np.asarray(checked.best_genome), demo)
-    assert verifier.confirm(checked) is checked  # below the target: nothing to check
-    off = RunSpec(dataclasses.replace(cfg, verify=dataclasses.replace(
-        cfg.verify, confirm_target=False)), "cpu", 15.0, 0, Path("unused"), 1, "c")
-    assert _Verifier(off, box_scene, 15.0, Console(quiet=True)).confirm(state) is state
-    v = verifier.check(checked)  # the final report on the kept pose: at the F kept
-    assert v["reported_fitness"] == pytest.approx(0.2) and verifier.check(checked) is v
+@pytest.mark.slow
+def test_a_time_budget_stops_cleanly_and_resumes_bit_identically(full_run, tmp_path):
+    """``--time-budget`` too short for a second generation: the run stops after one more,
+    writes its results (stopped at the time budget) and a checkpoint; ``--resume`` runs on to
+    the history of the uninterrupted run."""
+    out_a, _ = full_run
+    out = tmp_path / "run"
+    first = evolve("--object", "box", "--height", "15", "--config", TINY, "--out", out,
+                   "--time-budget", "0.0001")
+    assert first.returncode == BELOW, first.stderr[-3000:]
+    result = json.loads((out / "result.json").read_text())
+    assert result["stop_reason"] == "time" and result["generations"] == 2
+    assert "the time budget ran out" in first.stderr
+    second = evolve("--object", "box", "--height", "15", "--config", TINY, "--out", out,
+                    "--resume")
+    assert second.returncode == BELOW, second.stderr[-3000:]
+    assert _history(out) == _history(out_a)
+    b = json.loads((out / "result.json").read_text())
+    a = json.loads((out_a / "result.json").read_text())
+    assert a["best_pose"] == b["best_pose"] and a["verification"] == b["verification"]
