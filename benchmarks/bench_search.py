@@ -1,7 +1,9 @@
 """Search variants against each other on the CLI's criterion: verified poses.
 
 Each variant (``--variants``: a name, optionally ``name:key=value,key=value`` with config keys
-such as ``ga.strategy=random`` or ``ga.symmetric=true``, applied over ``--preset``) runs the
+such as ``ga.strategy=random`` or ``ga.symmetric=true``, applied over ``--preset``;
+``start=RESULT.json`` continues from that result's pose, ``start=atlas`` from the shipped
+atlas's nearest entry, as ``evolve --init atlas`` does) runs the
 CLI's loop (``nao_mjx.loop.run_loop``: the search, the MuJoCo C check of every pose that claims
 more than the best checked pose holds, the stop at a verified target) for each seed, with the
 preset's budget (``--generations``; ``--time-budget`` minutes where given). Per variant: the
@@ -66,7 +68,12 @@ def run_one(job: dict) -> dict:
     scene = scene_lib.build_scene(job["object"], job["height"], physics=cfg.physics,
                                   config=cfg.scene)
     start = None
-    if job.get("start"):
+    if job.get("start") == "atlas":  # as evolve --init atlas: the shipped atlas's nearest pose
+        from nao_mjx import atlas
+
+        entry = atlas.start_for(job["object"], job["height"])
+        start = None if entry is None else atlas.start_pose(entry)
+    elif job.get("start"):
         with open(job["start"]) as f:
             start = results_lib.genome_of_pose_table(json.load(f)["best_pose"])
     t0 = time.perf_counter()
@@ -86,7 +93,7 @@ def run_one(job: dict) -> dict:
     budget = 60.0 * cfg.ga.time_budget_min if cfg.ga.time_budget_min > 0 else None
     out = loop.run_loop(setup.search, state, setup.check, cfg, time_budget_s=budget,
                         callbacks=loop.Callbacks(on_generation=on_generation,
-                                                 on_check=on_check))
+                                                 on_check=on_check), start=start)
     if setup.fitness.host is not None:
         setup.fitness.host.close()
     wall = time.perf_counter() - t0

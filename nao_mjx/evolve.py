@@ -100,8 +100,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="processes in the run (or JAX_NUM_PROCESSES)")
     p.add_argument("--process-id", default=None, metavar="I",
                    help="this process, 0..N-1 (or JAX_PROCESS_ID); process 0 writes --out")
-    p.add_argument("--no-video", action="store_true",
-                   help="skip best_pose.mp4 and best_pose.gif (the result's check, filmed)")
+    p.add_argument("--video", action="store_true",
+                   help="also film the result's check: best_pose.mp4 and best_pose.gif (about "
+                        "1.5 min more on a 2-core CPU; later: python -m nao_mjx.render "
+                        "--result RUN/result.json --video out.mp4)")
+    p.add_argument("--no-video", action="store_true", help=argparse.SUPPRESS)  # the default
     p.add_argument("--checkpoint-every", default="5", metavar="K",
                    help="generations between checkpoints (default 5)")
     p.add_argument("--interrupt-after", default=None, help=argparse.SUPPRESS)  # tests
@@ -188,6 +191,10 @@ def resolve(args, backend: str) -> RunSpec:
         raise UsageError(f"config: {err}") from None
     start, started_from = _start(args, cfg, height)
     out = Path(args.out or f"runs/{args.object}{height:g}cm-{preset}-seed{seed}")
+    try:  # orbax and the results' JSON name files in UTF-8: a byte it cannot name is refused
+        str(out).encode("utf-8")
+    except UnicodeEncodeError:
+        raise UsageError(f"--out {ascii(str(out))} is not UTF-8 text") from None
     return RunSpec(cfg, preset, height, seed, out, every, args.engine, start, started_from)
 
 
@@ -379,7 +386,9 @@ class _LoopCallbacks:
 
     def on_check_start(self, candidate):
         vcfg = self.spec.config.verify
-        self.console.print(f"checking the best pose (F = {candidate['fitness']:.1f}) in MuJoCo "
+        what = (f"the starting pose ({self.spec.started_from})" if candidate.get("start")
+                else f"the best pose (F = {candidate['fitness']:.1f})")
+        self.console.print(f"checking {what} in MuJoCo "
                            f"C: the nominal world and {vcfg.num_worlds} held-out worlds, "
                            f"{vcfg.final_hold_s:g} s final hold...", highlight=False,
                            soft_wrap=True)
@@ -392,7 +401,9 @@ class _LoopCallbacks:
             self.console.print(f"  it holds what it claimed: {line}", highlight=False,
                                soft_wrap=True)
         else:
-            self.console.print(f"  it holds less than its F = {candidate['fitness']:.1f}: "
+            claim = ("every level" if candidate.get("start")
+                     else f"its F = {candidate['fitness']:.1f}")
+            self.console.print(f"  it holds less than {claim}: "
                                f"{line}; searching on", style="yellow", highlight=False,
                                soft_wrap=True)
 
@@ -417,7 +428,8 @@ def _evolve(spec: RunSpec, setup, state, record, checkpointer, console, interrup
     try:
         return loop.run_loop(setup.search, state, setup.check, spec.config, record=record,
                              time_budget_s=budget, checkpoint_every=spec.checkpoint_every,
-                             callbacks=hooks.callbacks(), to_host=sharding.to_host)
+                             callbacks=hooks.callbacks(), to_host=sharding.to_host,
+                             start=spec.start)
     finally:
         progress.close()
         checkpointer.close()
@@ -637,7 +649,7 @@ def _pipeline(args, spec, scene, mesh, n_devices, primary, checkpointer, interru
         # (tracebacks, sent nowhere by ``save``) while its unfinished folder is removed: the
         # one line goes to the terminal's stderr (``error_fd``); then leave at once.
         sys.stdout.flush()
-        os.write(checkpointer.error_fd, f"error: {err}\n".encode())
+        os.write(checkpointer.error_fd, f"error: {err}\n".encode(errors="backslashreplace"))
         checkpointer.drop_unfinished()
         os._exit(EXIT_FAILED)
     finally:
@@ -661,7 +673,7 @@ def _pipeline(args, spec, scene, mesh, n_devices, primary, checkpointer, interru
         device_count=n_devices, process_count=jax.process_count(), resumed=bool(args.resume),
         started_from=spec.started_from)
     if not _write_outputs(spec, scene, found, state, outcome.record, result, console,
-                          no_video=args.no_video):
+                          no_video=not args.video):
         return EXIT_FAILED
     if signals.pending is not None:  # it came while the results were written: they are whole
         console.print("interrupted: the results above were written in full first",

@@ -9,6 +9,9 @@ over a ``Search`` and its state).
 
 The protocol of the loop, once:
 
+0. **A starting pose is checked first.** A run continued from a pose (an atlas entry, a
+   neighbouring height's result) checks that pose before anything else: where it holds every
+   level the run is done; else it is the best checked pose so far and the search goes on.
 1. **Check.** The search's best pose is checked (``mujoco_c.verify``: the nominal world and
    ``verify.num_worlds`` held-out worlds, float64, a long final hold) whenever it claims more
    levels than the best checked pose holds. The k-th check draws the k-th fresh set of
@@ -157,6 +160,31 @@ def _check(state: GAState, record: Record, check, cfg, callbacks: Callbacks):
     return state, record, True
 
 
+def _check_start(genome, state: GAState, record: Record, check, cfg, callbacks: Callbacks):
+    """Step 0 of a run continued from a pose (an atlas entry, ``--start``): that pose is
+    checked first, on the run's first fresh worlds, as a claim of every level. Where it holds
+    them the run is done; else it is the best checked pose so far, at what it holds, and the
+    search (which started around it) goes on. The search's state is not told: it never
+    claimed the pose."""
+    num_levels = int(np.asarray(state.best_survived).shape[0])
+    genome = np.asarray(genome, np.float64)
+    candidate = {"genome": [float(x) for x in genome], "fitness": 1.0, "score": 1.0,
+                 "survived": [True] * num_levels, "levels": num_levels,
+                 "generation": int(state.generation), "check": record.checks,
+                 "start": True}
+    if callbacks.on_check_start:
+        callbacks.on_check_start(candidate)
+    verification = dict(check(genome, 1.0, record.checks), check=record.checks)
+    held = verification["verified_levels"] >= num_levels
+    candidate = {**candidate, "verification": verification}
+    entry = (candidate["generation"], 1.0, verification["verified_fitness"])
+    record = Record(record.checks + 1, record.rejected + (not held), candidate,
+                    record.log + (entry,))
+    if callbacks.on_check:
+        callbacks.on_check(candidate, verification, held)
+    return record
+
+
 def _check_all(state, record, check, cfg, callbacks, to_host):
     """Check until the search's best claims no more than the best checked pose holds (a
     rejected best may hand over to the one before it, which may claim more too)."""
@@ -186,7 +214,7 @@ def _reject_fn():
 
 def run_loop(search: Search, state: GAState, check, cfg, *, record: Record | None = None,
              time_budget_s: float | None = None, checkpoint_every: int = 5,
-             callbacks: Callbacks | None = None, to_host=None) -> Outcome:
+             callbacks: Callbacks | None = None, to_host=None, start=None) -> Outcome:
     """Run ``search`` from ``state`` under the loop's protocol (module docstring).
 
     Args:
@@ -198,6 +226,8 @@ def run_loop(search: Search, state: GAState, check, cfg, *, record: Record | Non
       time_budget_s: wall seconds for the loop (None: no limit); no generation starts that
         would end past it (the median of the last generations' times).
       to_host: ``state -> host state`` (gathers a sharded state; default ``jax.device_get``).
+      start: the pose ``f32[22]`` the search continues from, checked first (``_check_start``)
+        in a run that has checked nothing yet; None: no such pose.
     Returns:
       ``Outcome(state, record, reason)``; ``record.best`` is the best checked pose.
     """
@@ -209,6 +239,8 @@ def run_loop(search: Search, state: GAState, check, cfg, *, record: Record | Non
     gating = cfg.verify.confirm_target
     began, times = time.perf_counter(), []
     reason = None
+    if start is not None and gating and record.checks == 0:
+        record = _check_start(start, to_host(state), record, check, cfg, callbacks)
     while reason is None:
         if callbacks.should_stop and callbacks.should_stop():
             reason = "stopped"
@@ -305,7 +337,7 @@ def run(scene, config=None, *, seed: int = 0, engine: str = "auto",
     state = setup.search.init(jax.random.PRNGKey(seed))
     try:
         return run_loop(setup.search, state, setup.check, config,
-                        time_budget_s=time_budget_s, callbacks=callbacks)
+                        time_budget_s=time_budget_s, callbacks=callbacks, start=start)
     finally:
         if setup.fitness.host is not None:
             setup.fitness.host.close()

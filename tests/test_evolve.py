@@ -25,11 +25,11 @@ BELOW = 3
 
 
 def evolve(*args, cwd=None, video=False):
-    """The CLI in a subprocess; it films its result only with ``video`` (the end-to-end run
-    does: the rest of these tests check other things) and starts from random poses unless
-    ``--init`` is given (the shipped atlas's start is tested on its own)."""
+    """The CLI in a subprocess; it films its result (``--video``) only with ``video`` (the
+    end-to-end run does: the rest of these tests check other things) and starts from random
+    poses unless ``--init`` is given (the shipped atlas's start is tested on its own)."""
     env = {**os.environ, "NAO_MJX_JAX_CACHE": str(CACHE_DIR), "MUJOCO_GL": "egl"}
-    flags = () if video or "--help" in args else ("--no-video",)
+    flags = ("--video",) if video else ()
     if "--help" not in args and "--init" not in args:
         flags += ("--init", "random")
     return subprocess.run([sys.executable, "-m", "nao_mjx.evolve", *map(str, args), *flags],
@@ -182,6 +182,7 @@ def test_checkpoint_of_another_run_or_damaged_is_refused(full_run, tmp_path):
      "ga.generations = 2147483647 is outside"),
     (["--object", "box", "--height", "15", "--preset", ""], "unknown preset ''"),
     (["--object", "box", "--height", "15", "--config", ""], "an empty path names no file"),
+    (["--object", "box", "--height", "15", "--init", "atlas2"], "--init must be atlas or random"),
 ])
 def test_bad_input_exit_2_one_line_nothing_written(tmp_path, args, message):
     out = tmp_path / "out"
@@ -239,6 +240,13 @@ def test_bad_config_files_exit_2(tmp_path):
     assert not (tmp_path / "o").exists()
 
 
+def test_an_out_that_is_not_utf8_is_one_line(tmp_path):
+    out = os.fsdecode(os.fsencode(str(tmp_path)) + b"/bad\xff")
+    proc = evolve("--object", "box", "--height", "15", "--out", out)
+    assert proc.returncode == 2 and "is not UTF-8 text" in proc.stderr, proc.stderr[-2000:]
+    assert proc.stderr.strip().count("\n") == 0 and not os.path.lexists(out)
+
+
 def test_unwritable_out_exit_2(tmp_path):
     blocker = tmp_path / "a_file"
     blocker.write_text("")
@@ -252,7 +260,7 @@ def test_help_lists_values_and_units():
     assert proc.returncode == 0
     for text in ("{box,ball}", "centimetres", "12 to 20", "{paper,cpu,gpu}", "--resume",
                  "--population", "--generations", "--seed", "--out", "--config",
-                 "{auto,mjx,c}", "--time-budget", "--start", "--no-video",
+                 "{auto,mjx,c}", "--time-budget", "--start", "--video",
                  "Exit status: 0", "3 the run ended", "130/143", "~/.cache/nao_mjx/jax"):
         assert text in proc.stdout, text
 
@@ -502,3 +510,20 @@ def test_a_time_budget_stops_cleanly_and_resumes_bit_identically(full_run, tmp_p
     b = json.loads((out / "result.json").read_text())
     a = json.loads((out_a / "result.json").read_text())
     assert a["best_pose"] == b["best_pose"] and a["verification"] == b["verification"]
+
+
+@pytest.mark.slow
+def test_the_search_starts_at_the_shipped_atlas_pose(tmp_path):
+    """``--init atlas`` (the default): a height between entries starts at the nearest entry's
+    pose, and result.json and the first line say so."""
+    from nao_mjx import atlas
+
+    entry = atlas.start_for("box", 15.4)
+    assert entry is not None and entry["height_cm"] == 15.0
+    out = tmp_path / "atlas"
+    proc = evolve("--object", "box", "--height", "15.4", "--config", TINY, "--out", out,
+                  "--init", "atlas")
+    assert proc.returncode in (0, BELOW), proc.stderr[-3000:]
+    assert "search from atlas: box 15 cm" in proc.stderr
+    result = json.loads((out / "result.json").read_text())
+    assert result["started_from"].startswith("atlas: box 15 cm (verified F ")

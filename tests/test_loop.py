@@ -104,6 +104,29 @@ def test_a_pose_that_holds_less_is_kept_at_what_held_and_the_search_goes_on():
     assert float(out.state.best_fitness) <= 0.4 + 1e-6
 
 
+def test_a_starting_pose_is_checked_first_and_ends_the_run_where_it_holds():
+    cfg = _cfg()
+    search = _search(cfg)
+    start = np.zeros(22, np.float32)
+    check = fake_check(lambda claimed, k: LEVELS if k == 0 else 1)  # only the start holds
+    state = search.init(jax.random.PRNGKey(5))
+    out = loop.run_loop(search, state, check, cfg, start=start)
+    assert out.reason == "verified" and out.record.checks == 1
+    assert check.asked == [(1.0, 0)]  # claimed every level, on the first fresh worlds
+    assert out.record.best["start"] and out.record.best["genome"] == [0.0] * 22
+    assert int(out.state.generation) == int(state.generation)  # no generation was needed
+    # Where it holds less it is the best so far and the search goes on; a loop that has
+    # checked already (a resumed one) does not check it again.
+    check = fake_check(lambda claimed, k: 2 if k == 0 else min(claimed, 3))
+    out = loop.run_loop(search, state, check, _cfg(generations=4), start=start)
+    assert check.asked[0] == (1.0, 0) and out.record.rejected >= 1
+    assert out.record.best["verification"]["verified_levels"] == 3
+    resumed = fake_check(lambda claimed, k: LEVELS)
+    loop.run_loop(search, state, resumed, _cfg(generations=int(state.generation)),
+                  record=loop.Record(checks=1), start=start)
+    assert all(k > 0 for _, k in resumed.asked)
+
+
 def test_the_time_budget_ends_the_loop_before_the_generation_limit():
     cfg = _cfg(generations=1000)
     search = _search(cfg)
