@@ -1,0 +1,102 @@
+"""Re-check every entry of an atlas: its own check again, fresh held-out worlds, and the
+independent check on each F = 1 entry.
+
+For each entry (``nao_mjx/data/atlas.json`` by default): (1) its two MuJoCo C checks re-run on
+the worlds it was verified on (its run's check and ``atlas.second_check``: the level it states
+must come out, or the model or protocol changed under it); (2) a third check on a fresh set of
+held-out worlds (``--fresh-check``, a stream no search drew from): the level it holds there;
+(3) for F = 1 entries, ``independent_check.py`` (none of the project's protocol code).
+``--annotate`` writes (2) and (3) into each entry (``third_check_fitness``,
+``independent_check``). One row per entry;
+exit 1 when an entry does not reproduce its level or an F = 1 entry fails the independent check.
+
+  python benchmarks/recheck_atlas.py [--atlas PATH] [--objects box ball] [--csv rows.csv]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from _cli import print_markdown, write_csv
+
+FRESH_CHECK = 1_000_000  # the check number of the fresh worlds: far from any run's checks
+
+
+def main(argv=None) -> int:
+    from nao_mjx import atlas, mujoco_c
+    from nao_mjx import config as config_lib
+    from nao_mjx import scene as scene_lib
+
+    import independent_check
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--atlas", default=str(atlas.SHIPPED))
+    ap.add_argument("--objects", nargs="+", default=["box", "ball"])
+    ap.add_argument("--fresh-check", type=int, default=FRESH_CHECK)
+    ap.add_argument("--csv", default=None)
+    ap.add_argument("--annotate", action="store_true",
+                    help="write each entry's independent check and third check into the atlas")
+    args = ap.parse_args(argv)
+    data = json.loads(Path(args.atlas).read_text())
+    cfg = config_lib.from_dict(config_lib.Config, data["config"])
+    rows, bad = [], 0
+    for e in sorted(data["entries"], key=lambda e: (e["object"], e["height_cm"])):
+        if e["object"] not in args.objects:
+            continue
+        t0 = time.perf_counter()
+        scene = scene_lib.build_scene(e["object"], e["height_cm"], physics=cfg.physics,
+                                      config=cfg.scene)
+        genome = atlas.start_pose(e)
+        seat = e["discovered_height_cm"]
+        run_check = mujoco_c.verify(scene, cfg, genome, e["search_fitness"],
+                                    mujoco_c.verification_key(e["seed"], e["check"]),
+                                    seat_height_cm=seat)
+        second = atlas.second_check(scene, cfg, genome, e["search_fitness"], e["seed"], seat)
+        own = min(run_check, second, key=lambda v: v["verified_levels"])
+        fresh = mujoco_c.verify(scene, cfg, genome, e["search_fitness"],
+                                mujoco_c.verification_key(e["seed"], args.fresh_check),
+                                seat_height_cm=seat)
+        independent = "-"
+        if e["verified_fitness"] >= 1.0 - 1e-6:
+            with tempfile.NamedTemporaryFile("w", suffix=".json", delete=False) as f:
+                json.dump({"object": e["object"], "true_height_cm": e["height_cm"],
+                           "best_pose": e["pose"]}, f)
+            checked = independent_check.check(independent_check.read_result(f.name))
+            Path(f.name).unlink()
+            last = checked[-1]
+            ok = (len(checked) == len(independent_check.BOX_CM) and last["seated"]
+                  and last["at_rest"])
+            independent = "seated at rest" if ok else f"fell at level {last['level']}"
+            bad += not ok
+        e["independent_check"] = independent if independent != "-" else None
+        e["third_check_fitness"] = fresh["verified_fitness"]
+        same = abs(own["verified_fitness"] - e["verified_fitness"]) < 1e-6
+        bad += not same
+        rows.append({"object": e["object"], "height_cm": e["height_cm"],
+                     "stated_F": e["verified_fitness"], "own_check_F": own["verified_fitness"],
+                     "fresh_worlds_F": fresh["verified_fitness"],
+                     "fresh_worlds": fresh["held_out_worlds"] + 1,
+                     "independent_check": independent,
+                     "servo_load_max": e["servo_load_max"],
+                     "seconds": round(time.perf_counter() - t0, 1)})
+        print(f"{e['object']} {e['height_cm']:g} cm: stated {e['verified_fitness']:.1f}, own "
+              f"check {own['verified_fitness']:.1f}, fresh worlds {fresh['verified_fitness']:.1f}"
+              f", independent: {independent}", file=sys.stderr, flush=True)
+    if args.annotate:
+        atlas.write_atlas(Path(args.atlas).parent, data["entries"],
+                          {k: v for k, v in data.items() if k != "entries"})
+    print_markdown(rows)
+    write_csv(rows, args.csv)
+    held = sum(r["fresh_worlds_F"] >= r["stated_F"] - 1e-6 for r in rows)
+    print(f"\n{len(rows)} entries; {len(rows) - bad} reproduce (own check, independent check of "
+          f"F = 1); the stated level holds on fresh worlds in {held}/{len(rows)}")
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

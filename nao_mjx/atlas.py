@@ -1,0 +1,437 @@
+"""A pose atlas: verified sitting poses for each object over a range of heights.
+
+``python -m nao_mjx.atlas --objects box ball --heights 12:20 [--step 1] --out DIR`` runs, for
+each object and height in order, what ``evolve`` runs after its height discovery
+(``loop.run``), continued from the verified pose of the height before it where there is one
+(continuation: a neighbouring height's pose is a short search away), and records each entry:
+the pose (NAOqi joint names), what it holds in its MuJoCo C check (``verified_fitness`` and
+levels over the nominal and held-out worlds), its margins, the sustained servo load at rest
+(each servo's torque holding the pose after the final hold, over its limit: what heats a real
+NAO's servos), the evaluations, seed, engine and versions. It writes ``atlas.json``,
+``atlas.csv``, ``atlas.png`` (the verified level against the height, per object) and
+``atlas_grid.png`` (a picture per entry) after every entry: a stopped atlas resumes where it
+stopped (``--resume``).
+
+``lookup(object, height_cm)`` answers from the atlas shipped in ``nao_mjx/data/atlas.json``:
+the entry at that height, or, between entries, a pose found by a short search started from the
+nearest entry and checked before it is returned: never an unchecked interpolation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ATLAS_FILE = "atlas.json"
+# The atlas that ships with the package (nao_mjx/data/atlas.json).
+SHIPPED = Path(__file__).resolve().parent / "data" / ATLAS_FILE
+# Heights closer than this are the same entry [cm].
+SAME_HEIGHT_CM = 0.05
+# The check number of an entry's second check (``second_check``): beyond any run's checks.
+SECOND_CHECK = 1 << 20
+# The farthest an entry's pose is taken as a search's start (``evolve --init atlas``) [cm]:
+# neighbouring heights' poses are a short search apart; farther ones are not known to help.
+REACH_CM = 2.0
+
+
+def servo_load(scene, genome, qpos) -> dict:
+    """Each servo's torque holding ``genome``'s pose at rest in state ``qpos`` (after the
+    check's final hold: velocities zero), over its torque limit (0..1), by NAOqi name."""
+    import mujoco
+
+    from nao_mjx import genome as genome_lib
+    from nao_mjx import nao
+
+    m = scene.c_model
+    d = mujoco.MjData(m)
+    d.qpos[:] = np.asarray(qpos, np.float64)
+    joints = genome_lib.genome_to_joints(np.asarray(genome, np.float64))
+    d.ctrl[:] = 0.0
+    d.ctrl[:len(nao.ACTUATED_JOINTS)] = joints[scene.ids.actuator_joint]
+    if scene.object == "box":
+        d.ctrl[scene.ids.object_actuator] = d.qpos[scene.ids.object_qpos]
+    mujoco.mj_forward(m, d)
+    limit = m.actuator_forcerange[:len(nao.ACTUATED_JOINTS), 1]
+    load = np.abs(d.actuator_force[:len(nao.ACTUATED_JOINTS)]) / limit
+    return {name: round(float(x), 4) for name, x in zip(nao.ACTUATED_JOINTS, load)}
+
+
+def second_check(scene, config, genome, fitness: float, seed: int,
+                 seat_height_cm: float) -> dict:
+    """The entry's second MuJoCo C check: the nominal world and ``verify.num_worlds`` more
+    held-out worlds (check number ``SECOND_CHECK`` of the run's verification stream, which no
+    search reaches). A shipped entry states what holds in both checks: a pose that passes its
+    run's check can still fail a world in the next 16 (a search stops at the first pose that
+    passes: the winner's curse once more), so each entry is held to 32 held-out worlds."""
+    from nao_mjx import mujoco_c
+
+    return mujoco_c.verify(scene, config, genome, fitness,
+                           mujoco_c.verification_key(seed, SECOND_CHECK),
+                           seat_height_cm=seat_height_cm)
+
+
+def combine_checks(entry: dict, first: dict, second: dict, obj: str, fitness_cfg) -> dict:
+    """``entry`` with what holds in both checks: ``verified_fitness``/``verified_levels`` the
+    lower of the two, ``holds`` the weaker check's words, each check's level kept."""
+    from nao_mjx import results as results_lib
+
+    weaker = second if second["verified_levels"] < first["verified_levels"] else first
+    return {**entry, "verified_fitness": weaker["verified_fitness"],
+            "verified_levels": weaker["verified_levels"],
+            "holds": results_lib.holds_line(weaker, obj, fitness_cfg)
+            + ("" if weaker is first else " (in its second check)"),
+            "checks_held": {"run": [first["verified_fitness"], first["verified_levels"]],
+                            "second": [second["verified_fitness"],
+                                       second["verified_levels"]]},
+            "held_out_worlds": first["held_out_worlds"] + second["held_out_worlds"]}
+
+
+def entry_of(scene, config, outcome, seed: int, engine: str, seconds: float,
+             seat_height_cm: float) -> dict:
+    """One atlas entry from a finished search (``loop.Outcome``) and its second check."""
+    import jax
+    import mujoco
+
+    from nao_mjx import genome as genome_lib
+    from nao_mjx import results as results_lib
+
+    best = outcome.record.best
+    v = best["verification"]
+    genome = np.asarray(best["genome"], np.float32)
+    second = second_check(scene, config, genome, best["fitness"], seed, seat_height_cm)
+    joints = results_lib.best_pose_result(genome, (config.fitness.head_yaw_rad,
+                                                   config.fitness.head_pitch_rad))
+    load = (servo_load(scene, genome, v["picture_qpos"]) if v["picture_qpos"] is not None
+            else None)
+    symmetric = bool(np.allclose(genome_lib.mirror(genome), genome, atol=1e-5))
+    entry = {
+        "object": scene.object, "height_cm": scene.height_cm,
+        "verified_fitness": v["verified_fitness"], "verified_levels": v["verified_levels"],
+        "holds": results_lib.holds_line(v, scene.object, config.fitness),
+        "search_fitness": best["fitness"],
+        "held_out_worlds": v["held_out_worlds"],
+        "margin_nominal": v["nominal"]["margin"],
+        "margin_held_out_min": min(v["held_out_margin"]) if v["held_out_margin"] else None,
+        "servo_load": load, "servo_load_max": None if load is None else max(load.values()),
+        "symmetric": symmetric,
+        "pose": results_lib.pose_table(joints),
+        "naoqi": results_lib.naoqi_pose(joints),
+        "evaluations": int(outcome.state.evaluations), "checks": outcome.record.checks,
+        "stop_reason": outcome.reason, "seconds": round(seconds, 1), "seed": seed,
+        "check": v["check"], "engine": engine,
+        "versions": {"jax": jax.__version__, "mujoco": mujoco.__version__},
+    }
+    return combine_checks(entry, v, second, scene.object, config.fitness)
+
+
+def better(a: dict | None, b: dict) -> bool:
+    """Is entry ``b`` better than ``a``: more levels held everywhere, then (the same level)
+    not seen to fall in the independent check, then the lower sustained servo load, then
+    symmetric."""
+    if a is None:
+        return True
+    if b["verified_levels"] != a["verified_levels"]:
+        return b["verified_levels"] > a["verified_levels"]
+    fell_a, fell_b = (str(e.get("independent_check") or "").startswith("fell") for e in (a, b))
+    if fell_a != fell_b:  # one seen to fall outside the project's protocol
+        return fell_a
+    la, lb = a["servo_load_max"] or math.inf, b["servo_load_max"] or math.inf
+    if abs(la - lb) > 1e-9:
+        return lb < la
+    return b["symmetric"] and not a["symmetric"]
+
+
+def nearest(entries: list[dict], obj: str, height_cm: float, max_cm: float = math.inf):
+    """The entry of ``obj`` nearest in height (verified at its best level first), or None."""
+    same = [e for e in entries if e["object"] == obj
+            and abs(e["height_cm"] - height_cm) <= max_cm + 1e-9]
+    if not same:
+        return None
+    return min(same, key=lambda e: (abs(e["height_cm"] - height_cm), -e["verified_levels"]))
+
+
+def load_atlas(path=SHIPPED) -> list[dict]:
+    """The entries of an ``atlas.json`` ([] when there is none)."""
+    path = Path(path)
+    if not path.is_file():
+        return []
+    data = json.loads(path.read_text())
+    return list(data.get("entries", []))
+
+
+def start_pose(entry: dict) -> np.ndarray:
+    """The genome ``f32[22]`` of an entry (to continue from)."""
+    from nao_mjx import results as results_lib
+
+    return results_lib.genome_of_pose_table(entry["pose"])
+
+
+def build_entry(obj: str, height_cm: float, config, *, seed: int, engine: str = "c",
+                start=None, callbacks=None) -> dict:
+    """Discover the height, search (from ``start`` = (genome, its height) where given) and
+    record the entry."""
+    from nao_mjx import loop, mujoco_c
+    from nao_mjx import scene as scene_lib
+
+    scene = scene_lib.build_scene(obj, height_cm, physics=config.physics, config=config.scene)
+    t0 = time.perf_counter()
+    found, _ = mujoco_c.discover(scene, config.discovery)
+    outcome = loop.run(scene, config, seed=seed, engine=engine,
+                       seat_height_cm=found.height_cm,
+                       start=None if start is None else start[0], callbacks=callbacks)
+    entry = entry_of(scene, config, outcome, seed, engine, time.perf_counter() - t0,
+                     found.height_cm)
+    entry["discovered_height_cm"] = round(found.height_cm, 4)
+    entry["started_from_cm"] = None if start is None else start[1]
+    return entry
+
+
+def start_for(obj: str, height_cm: float, path=SHIPPED, reach_cm: float = REACH_CM):
+    """The atlas entry to start a search for ``obj`` at ``height_cm`` from: the nearest one
+    within ``reach_cm`` that holds at least level 1 everywhere and was not seen to fall in
+    the independent check (``benchmarks/recheck_atlas.py``), or None."""
+    usable = [e for e in load_atlas(path) if e["verified_fitness"] > 0
+              and not str(e.get("independent_check") or "").startswith("fell")]
+    return nearest(usable, obj, height_cm, reach_cm)
+
+
+class AtlasError(LookupError):
+    """No entry of that object in the atlas to answer from."""
+
+
+def lookup(obj: str, height_cm: float, *, path=SHIPPED, config=None, seed: int = 0,
+           engine: str = "c") -> dict:
+    """The atlas entry of ``obj`` at ``height_cm``; between entries, a new entry found by a
+    search started from the nearest entry's pose (``config``: the cpu preset by default) and
+    checked in MuJoCo C like every entry: what it holds is its ``verified_fitness``, never an
+    interpolation of its neighbours'. Raises ``AtlasError`` when the atlas has no entry of
+    ``obj``."""
+    from nao_mjx import config as config_lib
+    from nao_mjx import scene as scene_lib
+
+    scene_lib.check_object(obj)
+    height_cm = scene_lib.check_height_cm(height_cm)
+    entries = load_atlas(path)
+    here = nearest(entries, obj, height_cm, SAME_HEIGHT_CM)
+    if here is not None:
+        return here
+    near = nearest(entries, obj, height_cm)
+    if near is None:
+        raise AtlasError(f"the atlas {path} has no {obj} entry")
+    config = config_lib.load_preset("cpu") if config is None else config
+    return build_entry(obj, height_cm, config, seed=seed, engine=engine,
+                       start=(start_pose(near), near["height_cm"]))
+
+
+def write_atlas(out: Path, entries: list[dict], meta: dict) -> None:
+    """atlas.json and atlas.csv (each written whole, then moved into place)."""
+    import csv
+
+    entries = sorted(entries, key=lambda e: (e["object"], e["height_cm"]))
+    tmp = out / (ATLAS_FILE + ".tmp")
+    tmp.write_text(json.dumps({**meta, "entries": entries}, indent=1) + "\n")
+    os.replace(tmp, out / ATLAS_FILE)
+    keys = ["object", "height_cm", "verified_fitness", "verified_levels", "search_fitness",
+            "servo_load_max", "symmetric", "margin_nominal", "margin_held_out_min",
+            "evaluations", "checks", "seconds", "started_from_cm", "holds"]
+    tmp = out / "atlas.csv.tmp"
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(entries)
+    os.replace(tmp, out / "atlas.csv")
+    (out / "naoqi").mkdir(exist_ok=True)  # one naoqi_pose.json a pose, as evolve writes it
+    for e in entries:
+        path = out / "naoqi" / f"{e['object']}{e['height_cm']:g}cm.json"
+        path.write_text(json.dumps(naoqi_of(e), indent=2) + "\n")
+
+
+def naoqi_of(entry: dict) -> dict:
+    """The entry's pose as ``ALMotion.angleInterpolation`` arguments (``naoqi_pose.json``)."""
+    from nao_mjx import nao
+    from nao_mjx import results as results_lib
+
+    joints = np.array([entry["pose"][name]["rad"] for name in nao.JOINT_NAMES])
+    return results_lib.naoqi_pose(joints)
+
+
+def plot_atlas(entries: list[dict], path: Path) -> None:
+    """The verified F against the height, one line per object."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.4), dpi=100)
+    for obj, style in (("box", "s-"), ("ball", "o-")):
+        rows = sorted((e for e in entries if e["object"] == obj), key=lambda e: e["height_cm"])
+        if rows:
+            ax.plot([e["height_cm"] for e in rows], [e["verified_fitness"] for e in rows],
+                    style, label=obj)
+    ax.set_xlabel("object height [cm]")
+    ax.set_ylabel("verified F (held in all 17 worlds)")
+    ax.set_ylim(-0.05, 1.05)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower left")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def picture_grid(entries: list[dict], path: Path, config, size=(240, 180)) -> None:
+    """One picture per entry (the pose at the end of its check's strongest level, nominal
+    world; re-simulated), objects in rows, heights in columns."""
+    from PIL import Image, ImageDraw
+
+    from nao_mjx import discover as discover_lib
+    from nao_mjx import mujoco_c
+    from nao_mjx import scene as scene_lib
+    from nao_mjx.render import render_png
+
+    objects = sorted({e["object"] for e in entries})
+    heights = sorted({e["height_cm"] for e in entries})
+    grid = Image.new("RGB", (size[0] * len(heights), size[1] * len(objects)), "white")
+    for e in entries:
+        scene = scene_lib.build_scene(e["object"], e["height_cm"], physics=config.physics,
+                                      config=config.scene)
+        genome = start_pose(e)
+        qpos, ctrl = mujoco_c.seated_state(scene, config, genome,
+                                           e.get("discovered_height_cm"))
+        tile = path.with_suffix(".tile.png")
+        render_png(scene, qpos, tile, camera=discover_lib.side_camera(), width=size[0],
+                   height=size[1], ctrl=ctrl)
+        image = Image.open(tile).convert("RGB")
+        ImageDraw.Draw(image).text((6, 4), f"{e['object']} {e['height_cm']:g} cm: "
+                                           f"F {e['verified_fitness']:.1f}", fill=(0, 0, 0))
+        grid.paste(image, (size[0] * heights.index(e["height_cm"]),
+                           size[1] * objects.index(e["object"])))
+        tile.unlink(missing_ok=True)
+    grid.save(path)
+
+
+def _heights(text: str, step: float) -> list[float]:
+    lo, _, hi = text.partition(":")
+    lo = float(lo)
+    hi = float(hi) if hi else lo
+    if step <= 0 or hi < lo:
+        raise ValueError(f"--heights {text}: LOW:HIGH with HIGH >= LOW, --step > 0")
+    n = int(round((hi - lo) / step))
+    return [round(lo + i * step, 4) for i in range(n + 1)]
+
+
+def main(argv=None) -> int:
+    from nao_mjx import runtime
+
+    runtime.default_gl_backend()
+    ap = argparse.ArgumentParser(prog="python -m nao_mjx.atlas", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--objects", nargs="+", default=["box", "ball"])
+    ap.add_argument("--heights", default="12:20", help="LOW:HIGH [cm] (inclusive)")
+    ap.add_argument("--step", type=float, default=1.0, help="cm between heights")
+    ap.add_argument("--preset", default=None, help="settings (default: cpu on a CPU)")
+    ap.add_argument("--config", default=None, help="TOML over the preset")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--tries", type=int, default=1,
+                    help="searches per entry until one verifies at F = 1 (seeds seed, "
+                         "seed+1, ...; from the height before, then from random poses and "
+                         "back in turn); the best is kept (more levels held, then the lower "
+                         "servo load, then symmetric)")
+    ap.add_argument("--improve-below", type=float, default=None, metavar="F",
+                    help="with --resume: search again for the entries that hold less than F, "
+                         "or that benchmarks/recheck_atlas.py --annotate saw fall in the "
+                         "independent check (keeping the better of the old and the new)")
+    ap.add_argument("--time-budget", type=float, default=None, help="minutes per search")
+    ap.add_argument("--engine", default="c", choices=("c", "mjx"))
+    ap.add_argument("--no-continuation", action="store_true",
+                    help="every entry from random poses (no start from the height before)")
+    ap.add_argument("--no-grid", action="store_true", help="skip atlas_grid.png")
+    ap.add_argument("--out", default="runs/atlas")
+    ap.add_argument("--resume", action="store_true", help="keep the entries already in --out")
+    args = ap.parse_args(argv)
+    runtime.prepare_xla_env()
+    from nao_mjx import config as config_lib
+    from nao_mjx import rundir
+    from nao_mjx import scene as scene_lib
+
+    try:
+        heights = _heights(args.heights, args.step)
+        for obj in args.objects:
+            scene_lib.check_object(obj)
+        for h in heights:
+            scene_lib.check_height_cm(h)
+        cfg = config_lib.load_preset(args.preset or "cpu")
+        if args.config:
+            cfg = config_lib.load_toml(args.config, cfg)
+        if args.time_budget is not None:
+            cfg = config_lib.merge(cfg, {"ga": {"time_budget_min": args.time_budget}})
+        if not 1 <= args.tries <= 64:
+            raise ValueError("--tries must be in 1..64")
+        if args.improve_below is not None and not args.resume:
+            raise ValueError("--improve-below needs --resume (an atlas to improve)")
+        out = Path(args.out)
+        if (out / ATLAS_FILE).exists() and not args.resume:
+            raise ValueError(f"{out} holds an atlas: pass --resume to continue it")
+        folder = rundir.claim(out, resume=False, overwrite=False)  # marker and lock
+    except (ValueError, config_lib.ConfigError, scene_lib.SceneError,
+            rundir.RunDirError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    runtime.enable_compilation_cache()
+    entries = load_atlas(out / ATLAS_FILE) if args.resume else []
+    meta = {"tool": "nao_mjx.atlas", "preset": args.preset or "cpu", "seed": args.seed,
+            "config": config_lib.to_dict(cfg)}
+    try:
+        for obj in args.objects:
+            previous = None
+            for h in heights:
+                done = nearest(entries, obj, h, SAME_HEIGHT_CM)
+                fell = str(done and done.get("independent_check") or "").startswith("fell")
+                if done is not None and (args.improve_below is None or (
+                        done["verified_fitness"] >= args.improve_below and not fell)):
+                    previous = done
+                    continue
+                continued = None
+                if previous is not None and not args.no_continuation:
+                    continued = (start_pose(previous), previous["height_cm"])
+                kept = done
+                for t in range(args.tries):
+                    # From the height before first, then random poses and back: a start that
+                    # holds little can trap the search where fresh poses would not.
+                    start = continued if t % 2 == 0 else None
+                    print(f"atlas: {obj} {h:g} cm, search {t + 1}/{args.tries}"
+                          + (f" from the {start[1]:g} cm pose" if start else "") + "...",
+                          file=sys.stderr, flush=True)
+                    e = build_entry(obj, h, cfg, seed=args.seed + t, engine=args.engine,
+                                    start=start)
+                    if better(kept, e):
+                        kept = e
+                    if kept["verified_fitness"] >= 1.0 - 1e-6:
+                        break
+                print(f"atlas: {obj} {h:g} cm: verified F {kept['verified_fitness']:.1f}, "
+                      f"servo load max {kept['servo_load_max']}, {kept['seconds']:.0f} s",
+                      file=sys.stderr, flush=True)
+                entries = [e for e in entries if e is not done] + [kept]
+                previous = kept
+                write_atlas(out, entries, meta)
+                plot_atlas(entries, out / "atlas.png")
+        if not args.no_grid:
+            picture_grid(entries, out / "atlas_grid.png", cfg)
+    except KeyboardInterrupt:
+        print("interrupted: the entries so far are in the atlas; --resume continues",
+              file=sys.stderr)
+        return 130
+    finally:
+        folder.release()
+    print(f"wrote {out / ATLAS_FILE} ({len(entries)} entries)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

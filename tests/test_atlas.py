@@ -1,0 +1,136 @@
+"""The pose atlas: entries ordered by what they hold, then servo load; the nearest entry;
+servo load at rest; a tiny atlas built end to end and resumed; the shipped atlas re-checked."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from nao_mjx import atlas
+from nao_mjx import config as config_lib
+from nao_mjx import genome as genome_lib
+
+TINY = Path(__file__).resolve().parent / "data" / "tiny.toml"
+
+
+def _entry(obj="box", h=15.0, levels=6, load=0.5, symmetric=True):
+    return {"object": obj, "height_cm": h, "verified_levels": levels,
+            "verified_fitness": max(0.0, (levels - 1) / 5), "servo_load_max": load,
+            "symmetric": symmetric}
+
+
+def test_more_levels_then_lower_servo_load_then_symmetry():
+    assert atlas.better(None, _entry())
+    assert atlas.better(_entry(levels=5, load=0.1), _entry(levels=6, load=0.9))
+    assert not atlas.better(_entry(levels=6, load=0.9), _entry(levels=5, load=0.1))
+    assert atlas.better(_entry(load=0.6), _entry(load=0.4))
+    assert atlas.better(_entry(symmetric=False), _entry(symmetric=True))
+    assert not atlas.better(_entry(), _entry())
+    fell = {**_entry(load=0.1), "independent_check": "fell at level 0"}
+    assert atlas.better(fell, _entry(load=0.9)) and not atlas.better(_entry(load=0.9), fell)
+
+
+def test_nearest_entry_of_the_object():
+    entries = [_entry("box", 12), _entry("box", 14), _entry("ball", 15)]
+    assert atlas.nearest(entries, "box", 13.2)["height_cm"] == 14
+    assert atlas.nearest(entries, "ball", 12)["height_cm"] == 15
+    assert atlas.nearest(entries, "box", 13.0, max_cm=0.5) is None
+    assert atlas.nearest([], "box", 15) is None
+
+
+def test_servo_load_of_the_demo_pose_seated_at_rest(box_scene):
+    from nao_mjx import mujoco_c
+
+    demo = genome_lib.genome_from_degrees(genome_lib.SEATED_DEMO_DEG)
+    qpos, _ = mujoco_c.seated_state(box_scene, config_lib.Config(), demo)
+    load = atlas.servo_load(box_scene, demo, qpos)
+    assert len(load) == 23 and all(0.0 <= x <= 1.0 for x in load.values())
+    # Seated, the legs carry little: the hips hold the trunk upright, the knees the shins.
+    assert load["LHipPitch"] > load["LWristYaw"]
+
+
+@pytest.mark.slow
+def test_a_tiny_atlas_is_built_resumed_and_drawn(tmp_path, capsys):
+    out = tmp_path / "atlas"
+    args = ["--objects", "box", "--heights", "14:15", "--config", str(TINY), "--out",
+            str(out), "--no-grid"]
+    assert atlas.main(args) == 0
+    data = json.loads((out / atlas.ATLAS_FILE).read_text())
+    entries = data["entries"]
+    assert [(e["object"], e["height_cm"]) for e in entries] == [("box", 14.0), ("box", 15.0)]
+    for e in entries:
+        assert 0.0 <= e["verified_fitness"] <= 1.0 and e["holds"].startswith("holds")
+        assert set(e["pose"]) >= set(genome_lib.GENE_NAMES) and e["symmetric"]
+    assert entries[0]["started_from_cm"] is None and entries[1]["started_from_cm"] == 14.0
+    assert (out / "atlas.csv").read_text().startswith("object,height_cm,verified_fitness")
+    assert (out / "atlas.png").read_bytes()[:4] == b"\x89PNG"
+    assert atlas.main(args) == 2  # an atlas is there: --resume or another --out
+    assert "pass --resume" in capsys.readouterr().err
+    assert atlas.main(args + ["--resume"]) == 0  # nothing left to do: the same entries
+    assert json.loads((out / atlas.ATLAS_FILE).read_text())["entries"] == entries
+
+
+def test_bad_atlas_arguments_are_one_line(tmp_path, capsys):
+    for args, message in ((["--heights", "20:12"], "HIGH >= LOW"),
+                          (["--heights", "9:12"], "outside the accepted range"),
+                          (["--objects", "chair"], "unknown object"),
+                          (["--tries", "0"], "--tries"),
+                          (["--improve-below", "1"], "needs --resume")):
+        assert atlas.main(args + ["--out", str(tmp_path / "a")]) == 2
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1
+    assert not (tmp_path / "a").exists()
+
+
+def _shipped(obj, height_cm):
+    entry = atlas.nearest(atlas.load_atlas(), obj, height_cm, atlas.SAME_HEIGHT_CM)
+    assert entry is not None, f"the shipped atlas has no {obj} {height_cm} cm entry"
+    return entry
+
+
+def test_the_shipped_atlas_covers_box_and_ball_over_12_to_20_cm():
+    data = json.loads(atlas.SHIPPED.read_text())
+    entries = data["entries"]
+    assert sorted((e["object"], e["height_cm"]) for e in entries) == sorted(
+        (obj, float(h)) for obj in ("box", "ball") for h in range(12, 21))
+    for e in entries:
+        assert e["holds"].startswith("holds") and 0.0 <= e["verified_fitness"] <= 1.0
+        assert abs(e["verified_fitness"] - max(0.0, (e["verified_levels"] - 1) / 5)) < 1e-6
+        assert set(e["servo_load"]) >= {"LHipPitch", "RKneePitch"}
+        genome = atlas.start_pose(e)
+        assert genome.shape == (22,) and np.all(np.isfinite(genome))
+        assert e["naoqi"] == atlas.naoqi_of(e) and len(e["naoqi"]["names"]) == 23
+
+
+@pytest.mark.parametrize("obj,height_cm", [("box", 15.0), ("ball", 15.0)])
+def test_a_shipped_entry_holds_what_it_states_in_mujoco_c(obj, height_cm):
+    """The entry's two checks, re-run in MuJoCo C with the atlas's settings (its run's check:
+    the worlds of its seed and check number; its second check): the level it states."""
+    from nao_mjx import mujoco_c
+    from nao_mjx import scene as scene_lib
+
+    data = json.loads(atlas.SHIPPED.read_text())
+    cfg = config_lib.from_dict(config_lib.Config, data["config"])
+    e = _shipped(obj, height_cm)
+    scene = scene_lib.build_scene(obj, height_cm, physics=cfg.physics, config=cfg.scene)
+    v = mujoco_c.verify(scene, cfg, atlas.start_pose(e), e["search_fitness"],
+                        mujoco_c.verification_key(e["seed"], e["check"]),
+                        seat_height_cm=e["discovered_height_cm"])
+    second = atlas.second_check(scene, cfg, atlas.start_pose(e), e["search_fitness"],
+                                e["seed"], e["discovered_height_cm"])
+    held = min(v["verified_levels"], second["verified_levels"])
+    assert held == e["verified_levels"]
+    assert abs(min(v["verified_fitness"], second["verified_fitness"])
+               - e["verified_fitness"]) < 1e-6
+
+
+def test_start_for_takes_the_nearest_entry_within_reach():
+    e = atlas.start_for("ball", 15.4)
+    assert e is not None and e["height_cm"] == 15.0
+    assert atlas.start_for("ball", 20.0 + atlas.REACH_CM + 0.5) is None
+    for e in atlas.load_atlas():  # never one seen to fall outside the project's protocol
+        if str(e.get("independent_check") or "").startswith("fell"):
+            start = atlas.start_for(e["object"], e["height_cm"])
+            assert start is None or start["height_cm"] != e["height_cm"]
+    assert atlas.lookup("box", 15.0) == _shipped("box", 15.0)  # an entry: no search
