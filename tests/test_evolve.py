@@ -273,7 +273,8 @@ def test_sigterm_saves_a_checkpoint_and_exits_143(full_run, tmp_path):
     out = tmp_path / "run"
     env = {**os.environ, "NAO_MJX_JAX_CACHE": str(CACHE_DIR), "MUJOCO_GL": "egl"}
     proc = subprocess.Popen([sys.executable, "-m", "nao_mjx.evolve", "--object", "box",
-                             "--height", "15", "--config", str(TINY), "--out", str(out)],
+                             "--height", "15", "--config", str(TINY), "--out", str(out),
+                             "--init", "random"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     lines = []
     for line in proc.stderr:  # wait for G1's line: the loop then starts generation 2
@@ -302,7 +303,8 @@ def _evolve_processes(n, *args):
     port = _free_port()
     procs = [subprocess.Popen(
         [sys.executable, "-m", "nao_mjx.evolve", *map(str, args), "--coordinator",
-         f"127.0.0.1:{port}", "--num-processes", str(n), "--process-id", str(i)],
+         f"127.0.0.1:{port}", "--num-processes", str(n), "--process-id", str(i),
+         "--init", "random"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
         for i in range(n)]
     outs = [p.communicate(timeout=1800) for p in procs]
@@ -376,7 +378,8 @@ def test_a_second_run_on_the_same_out_is_refused(tmp_path):
     out = tmp_path / "run"
     env = {**os.environ, "NAO_MJX_JAX_CACHE": str(CACHE_DIR), "MUJOCO_GL": "egl"}
     first = subprocess.Popen([sys.executable, "-m", "nao_mjx.evolve", "--object", "box",
-                              "--height", "15", "--config", str(TINY), "--out", str(out)],
+                              "--height", "15", "--config", str(TINY), "--out", str(out),
+                              "--init", "random"],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                              env=env)
     try:
@@ -434,7 +437,8 @@ def test_ctrl_c_before_the_first_checkpoint_one_line_and_no_leftovers(tmp_path):
     out = tmp_path / "run"
     env = {**os.environ, "NAO_MJX_JAX_CACHE": str(CACHE_DIR), "MUJOCO_GL": "egl"}
     proc = subprocess.Popen([sys.executable, "-m", "nao_mjx.evolve", "--object", "box",
-                             "--height", "15", "--config", str(TINY), "--out", str(out)],
+                             "--height", "15", "--config", str(TINY), "--out", str(out),
+                             "--init", "random"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     for line in proc.stderr:  # interrupt during the height discovery
         if line.startswith("discovering"):
@@ -458,7 +462,8 @@ def test_a_full_disk_ends_with_one_line_and_stays_resumable(tmp_path):
     out = tmp_path / "run"
     env = {**os.environ, "NAO_MJX_JAX_CACHE": str(CACHE_DIR), "MUJOCO_GL": "egl"}
     proc = subprocess.run([sys.executable, "-m", "nao_mjx.evolve", "--object", "box",
-                           "--height", "15", "--config", str(TINY), "--out", str(out)],
+                           "--height", "15", "--config", str(TINY), "--out", str(out),
+                           "--init", "random"],
                           capture_output=True, text=True, env=env, preexec_fn=small_files,
                           timeout=900)
     assert proc.returncode == 1, proc.stderr[-2000:]
