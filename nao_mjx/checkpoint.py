@@ -3,10 +3,10 @@
 Each checkpoint holds the state (population, fitness, best, generation, key, history) as host
 numpy arrays, so one written on a GPU restores on a CPU, a JSON ``meta`` item (object,
 heights, seed, resolved config), the search loop's record (``loop``) and a SHA-256 ``digest``
-of every state array. ``check_meta`` (before any long work) and ``restore`` refuse a
-checkpoint whose meta differs from the run asking for it or whose arrays no longer match their
-digest (one flipped byte), and turn unreadable ones into a ``CheckpointError``: never a silent
-fresh start, never a resumed run on damaged numbers.
+of every state array and of the record. ``check_meta`` (before any long work) and ``restore``
+refuse a checkpoint whose meta differs from the run asking for it or whose arrays or record
+no longer match their digest (one flipped byte), and turn unreadable ones into a
+``CheckpointError``: never a silent fresh start, never a resumed run on damaged numbers.
 """
 
 from __future__ import annotations
@@ -65,6 +65,12 @@ def digest(tree) -> str:
     return h.hexdigest()
 
 
+def record_digest(record_json) -> str:
+    """SHA-256 of the loop record's JSON (normalised: keys sorted, as it reads back)."""
+    text = json.dumps(json.loads(json.dumps(record_json)), sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
 def _manager(directory: Path, max_to_keep: int = 2):
     import orbax.checkpoint as ocp
 
@@ -118,6 +124,7 @@ class Checkpointer:
         with _held_stderr():
             step = self._latest_meta()
             self._check_digest(step, self._read(step, "state", ocp.args.StandardRestore()))
+            self._read_loop(step)
 
     def _read(self, step: int, item: str, args):
         """One item of checkpoint ``step``; a ``CheckpointError`` (damaged) when unreadable."""
@@ -130,12 +137,36 @@ class Checkpointer:
                                   f"({item} unreadable: {type(err).__name__})") from None
 
     def _check_digest(self, step: int, state) -> None:
+        if digest(state) != self._digests(step).get("sha256"):
+            raise CheckpointError(f"checkpoint {step} in {self.directory} is damaged (its "
+                                  "state does not match its checksum)")
+
+    def _digests(self, step: int) -> dict:
         import orbax.checkpoint as ocp
 
         saved = self._read(step, "digest", ocp.args.JsonRestore())
-        if not isinstance(saved, dict) or digest(state) != saved.get("sha256"):
+        if not isinstance(saved, dict):
             raise CheckpointError(f"checkpoint {step} in {self.directory} is damaged (its "
-                                  "state does not match its checksum)")
+                                  "checksums are unreadable)")
+        return saved
+
+    def _read_loop(self, step: int):
+        """The loop record of checkpoint ``step`` (None if it holds none), checked against its
+        checksum: a flipped digit in it would otherwise resume with another verified pose."""
+        import orbax.checkpoint as ocp
+
+        if not (self.directory / str(step) / "loop").exists():
+            return None
+        loop = self._read(step, "loop", ocp.args.JsonRestore())
+        want = self._digests(step).get("loop_sha256")
+        if want is None:
+            raise CheckpointError(f"checkpoint {step} in {self.directory} has no checksum of "
+                                  "its loop record (written by an older nao_mjx): start anew "
+                                  "with --overwrite")
+        if record_digest(loop) != want:
+            raise CheckpointError(f"checkpoint {step} in {self.directory} is damaged (its "
+                                  "loop record does not match its checksum)")
+        return loop
 
     def _latest_meta(self) -> int:
         import orbax.checkpoint as ocp
@@ -176,11 +207,13 @@ class Checkpointer:
         try:
             if self.mgr.latest_step() == step:  # already on disk (a finished run's last save)
                 return step
+            digests = {"sha256": digest(host._asdict())}
             items = {"state": ocp.args.StandardSave(host._asdict()),
-                     "meta": ocp.args.JsonSave(self.meta),
-                     "digest": ocp.args.JsonSave({"sha256": digest(host._asdict())})}
+                     "meta": ocp.args.JsonSave(self.meta)}
             if record is not None:
                 items["loop"] = ocp.args.JsonSave(record.to_json())
+                digests["loop_sha256"] = record_digest(record.to_json())
+            items["digest"] = ocp.args.JsonSave(digests)
             self.mgr.save(step, args=ocp.args.Composite(**items), force=True)
             self.mgr.wait_until_finished()
         except Exception as err:  # noqa: BLE001 - a full disk shows as many orbax errors
@@ -258,10 +291,7 @@ class Checkpointer:
                     not np.all(np.isfinite(a)):
                 raise CheckpointError(f"checkpoint {step} in {self.directory} is damaged "
                                       f"({name} is not finite)")
-        loop = None
-        if (self.directory / str(step) / "loop").exists():
-            loop = self._read(step, "loop", ocp.args.JsonRestore())
-        return jax.tree.map(jax.numpy.asarray, state), loop
+        return jax.tree.map(jax.numpy.asarray, state), self._read_loop(step)
 
     def close(self):
         if self._mgr is not None:

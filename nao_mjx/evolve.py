@@ -436,26 +436,17 @@ def _evolve(spec: RunSpec, setup, state, record, checkpointer, console, interrup
 
 
 def _memory_check(spec: RunSpec, scene, jax) -> None:
-    """Refuse a population that cannot fit: the MuJoCo C engine keeps one model copy per
-    world of an evaluation; MJX about 100 KB of device memory per world (NOTES.md, "CLI")."""
-    import os as _os
+    """Refuse, with one line, a run whose worlds (``cost.estimate``) cannot fit this
+    machine's host (MuJoCo C) or device (MJX) memory."""
+    from nao_mjx import cost as cost_lib
 
-    cfg = spec.config
-    worlds = max(cfg.ga.num_children, cfg.ga.population_size) * cfg.variation.num_worlds
-    if spec.engine == "c":
-        need = worlds * (scene.c_model.nbuffer + 64 * 1024)
-        have = _os.sysconf("SC_PHYS_PAGES") * _os.sysconf("SC_PAGE_SIZE")
-        where = "host memory"
-    else:
-        need = worlds * 100 * 1024
-        stats = jax.local_devices()[0].memory_stats() or {}
-        have = stats.get("bytes_limit") or (_os.sysconf("SC_PHYS_PAGES")
-                                            * _os.sysconf("SC_PAGE_SIZE"))
-        where = "device memory"
-    if need > 0.8 * have:
-        raise UsageError(f"--population {cfg.ga.population_size}: {worlds:,} worlds an "
-                         f"evaluation need about {need / 2**30:.1f} GiB, more than this "
-                         f"machine's {have / 2**30:.1f} GiB of {where} allows")
+    cost = cost_lib.estimate(spec.config, spec.engine, scene.c_model.nbuffer)
+    have = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    if spec.engine != "c":
+        have = (jax.local_devices()[0].memory_stats() or {}).get("bytes_limit") or have
+    why = cost_lib.check_fits(cost, have)
+    if why is not None:
+        raise UsageError(f"--population {spec.config.ga.population_size}: {why}")
 
 
 def _check_flags(args, settings) -> tuple[int | None, int]:
@@ -587,6 +578,7 @@ def _pipeline(args, spec, scene, mesh, n_devices, primary, checkpointer, interru
     from rich.console import Console
 
     from nao_mjx import checkpoint as ckpt_lib
+    from nao_mjx import cost as cost_lib
     from nao_mjx import loop, mujoco_c, runtime, sharding
     from nao_mjx import results as results_lib
 
@@ -611,6 +603,8 @@ def _pipeline(args, spec, scene, mesh, n_devices, primary, checkpointer, interru
                   f"{spec.started_from or 'random sitting poses'}"
                   + (f" over {jax.process_count()} processes" if jax.process_count() > 1
                      else ""), highlight=False, soft_wrap=True)
+    console.print(cost_lib.estimate(cfg, spec.engine, scene.c_model.nbuffer).summary(),
+                  highlight=False, soft_wrap=True)
     found = _discover(spec, scene, console, args.engine)
     if found is None:
         return EXIT_FAILED

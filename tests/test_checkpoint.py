@@ -118,3 +118,32 @@ def test_a_flipped_byte_in_the_state_is_damage_before_any_work(states, tmp_path)
         Checkpointer(tmp_path / "checkpoints", META).check_meta()
     with pytest.raises(CheckpointError, match="damaged"):
         Checkpointer(tmp_path / "checkpoints", META).restore(_template(search))
+
+
+def test_a_changed_digit_in_the_loop_record_is_damage_before_any_work(states, tmp_path):
+    """The loop record (the best checked pose, its verified F) is in the digest too: one digit
+    changed in its JSON on disk is damage (``check_meta`` and ``restore``), not a resumed run
+    with another verified pose; the intact record reads back equal."""
+    from nao_mjx.loop import Record
+
+    search, first, _ = states
+    record = Record(checks=2, rejected=1,
+                    best={"genome": [0.25] * 22, "fitness": 0.8,
+                          "verification": {"verified_fitness": 0.6}})
+    ckpt = Checkpointer(tmp_path / "checkpoints", META)
+    ckpt.save(first, record)
+    ckpt.close()
+    again = Checkpointer(tmp_path / "checkpoints", META)
+    again.check_meta()
+    _, saved = again.restore(_template(search))
+    assert Record.from_json(saved).best["verification"]["verified_fitness"] == 0.6
+    again.close()
+    files = [f for f in (tmp_path / "checkpoints").rglob("metadata") if "loop" in f.parts]
+    assert len(files) == 1
+    text = files[0].read_text()
+    assert '0.6' in text
+    files[0].write_text(text.replace("0.6", "1.0"))  # still valid JSON: F 0.6 -> 1.0
+    with pytest.raises(CheckpointError, match="loop record does not match its checksum"):
+        Checkpointer(tmp_path / "checkpoints", META).check_meta()
+    with pytest.raises(CheckpointError, match="loop record does not match"):
+        Checkpointer(tmp_path / "checkpoints", META).restore(_template(search))
