@@ -5,9 +5,11 @@ each object and height in order, what ``evolve`` runs after its height discovery
 (``loop.run``), continued from the verified pose of the height before it where there is one
 (continuation: a neighbouring height's pose is a short search away), and records each entry:
 the pose (NAOqi joint names), what it holds in its MuJoCo C check (``verified_fitness`` and
-levels over the nominal and held-out worlds), its margins, the sustained servo load at rest
-(each servo's torque holding the pose after the final hold, over its limit: what heats a real
-NAO's servos), the evaluations, seed, engine and versions. It writes ``atlas.json``,
+levels over the nominal and held-out worlds), for an F = 1 entry the verdict of the
+independent check (``nao_mjx.independent``: a harsher test written apart from the protocol;
+``--tries`` go on until an F = 1 entry is also seated there), its margins, the sustained servo
+load at rest (each servo's torque holding the pose after the final hold, over its limit: what
+heats a real NAO's servos), the evaluations, seed, engine and versions. It writes ``atlas.json``,
 ``atlas.csv``, ``atlas.png`` (the verified level against the height, per object) and
 ``atlas_grid.png`` (a picture per entry) after every entry: a stopped atlas resumes where it
 stopped (``--resume``).
@@ -190,7 +192,25 @@ def build_entry(obj: str, height_cm: float, config, *, seed: int, engine: str = 
                      found.height_cm)
     entry["discovered_height_cm"] = round(found.height_cm, 4)
     entry["started_from_cm"] = None if start is None else start[1]
+    entry["independent_check"] = independent_verdict(entry)
     return entry
+
+
+def independent_verdict(entry: dict) -> str | None:
+    """``nao_mjx.independent``'s verdict on an F = 1 entry ("seated at rest" or "fell at
+    level N"; about 2 s of MuJoCo C), None below F = 1 (nothing to vouch for)."""
+    from nao_mjx import independent
+
+    if entry["verified_fitness"] < 1.0 - 1e-6:
+        return None
+    joints = {name: row["rad"] for name, row in entry["pose"].items()}
+    return independent.check_pose(entry["object"], entry["height_cm"], joints)
+
+
+def settled(entry: dict) -> bool:
+    """An entry no further try can better: F = 1 and seated in the independent check."""
+    return (entry["verified_fitness"] >= 1.0 - 1e-6
+            and not str(entry.get("independent_check") or "").startswith("fell"))
 
 
 def start_for(obj: str, height_cm: float, path=SHIPPED, reach_cm: float = REACH_CM):
@@ -339,10 +359,11 @@ def main(argv=None) -> int:
     ap.add_argument("--config", default=None, help="TOML over the preset")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--tries", type=int, default=1,
-                    help="searches per entry until one verifies at F = 1 (seeds seed, "
-                         "seed+1, ...; from the height before, then from random poses and "
-                         "back in turn); the best is kept (more levels held, then the lower "
-                         "servo load, then symmetric)")
+                    help="searches per entry until one verifies at F = 1 and is seated in "
+                         "the independent check (seeds seed, seed+1, ...; from the height "
+                         "before, then from random poses and back in turn); the best is kept "
+                         "(more levels held, then seated in the independent check, then the "
+                         "lower servo load, then symmetric)")
     ap.add_argument("--improve-below", type=float, default=None, metavar="F",
                     help="with --resume: search again for the entries that hold less than F, "
                          "or that benchmarks/recheck_atlas.py --annotate saw fall in the "
@@ -412,10 +433,12 @@ def main(argv=None) -> int:
                                     start=start)
                     if better(kept, e):
                         kept = e
-                    if kept["verified_fitness"] >= 1.0 - 1e-6:
+                    if settled(kept):
                         break
-                print(f"atlas: {obj} {h:g} cm: verified F {kept['verified_fitness']:.1f}, "
-                      f"servo load max {kept['servo_load_max']}, {kept['seconds']:.0f} s",
+                print(f"atlas: {obj} {h:g} cm: verified F {kept['verified_fitness']:.1f}"
+                      + (f", independent check: {kept['independent_check']}"
+                         if kept.get("independent_check") else "")
+                      + f", servo load max {kept['servo_load_max']}, {kept['seconds']:.0f} s",
                       file=sys.stderr, flush=True)
                 entries = [e for e in entries if e is not done] + [kept]
                 previous = kept

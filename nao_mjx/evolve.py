@@ -666,6 +666,7 @@ def _pipeline(args, spec, scene, mesh, n_devices, primary, checkpointer, interru
         timings, wall_s=t_done - t_start, device=device_name, engine_detail=engine_name,
         device_count=n_devices, process_count=jax.process_count(), resumed=bool(args.resume),
         started_from=spec.started_from)
+    result["independent_check"] = _independent_check(result)
     if not _write_outputs(spec, scene, found, state, outcome.record, result, console,
                           no_video=not args.video):
         return EXIT_FAILED
@@ -674,6 +675,17 @@ def _pipeline(args, spec, scene, mesh, n_devices, primary, checkpointer, interru
                       highlight=False)
         return 128 + int(signals.pending)
     return 0 if result["reached_target"] else EXIT_BELOW_TARGET
+
+
+def _independent_check(result: dict) -> str | None:
+    """A verified F = 1 result re-tested by ``nao_mjx.independent`` (a harsher test written
+    apart from the protocol, ~2 s): "seated at rest" or "fell at level N"; None below F = 1."""
+    from nao_mjx import independent
+
+    if result["verification"]["verified_fitness"] < 1.0 - 1e-6:
+        return None
+    joints = {name: row["rad"] for name, row in result["best_pose"].items()}
+    return independent.check_pose(result["object"], result["true_height_cm"], joints)
 
 
 def _write_outputs(spec: RunSpec, scene, found, state, record, result: dict, console,

@@ -358,6 +358,11 @@ def summary_table(result: dict, names: list[str], out: Path):
     table.add_row("discovered height", f"{result['discovered_height_cm']:.2f} cm "
                                        f"(error {result['discovery_error_mm']:+.2f} mm)")
     table.add_row("result", f"verified F = {v['verified_fitness']:.1f}: {result['holds']}")
+    if result.get("independent_check"):
+        from nao_mjx import independent
+
+        table.add_row("independent check", f"{result['independent_check']} "
+                                           f"({independent.describe(result['object'])})")
     table.add_row("in the search", f"F = {result['best_fitness']:.1f} (levels {levels}, "
                                    f"{result['worlds_per_pose']} worlds a pose), found in "
                                    f"generation {result['found_at_generation']}")
