@@ -205,7 +205,7 @@ def run_benchmark(obj="box", height_cm=15.0, variants=("cmaes",), seeds=(0,), pr
 
     parsed = [parse_variant(v) for v in variants]
     cores = os.cpu_count() or 1
-    work = []
+    resolved = []
     for name, overrides in parsed:
         overrides = dict(overrides)
         start = overrides.pop("start", None)
@@ -213,11 +213,13 @@ def run_benchmark(obj="box", height_cm=15.0, variants=("cmaes",), seeds=(0,), pr
                                                      extra or {}))
         merged = config_lib.to_dict(config_lib.merge(config_lib.from_dict(
             config_lib.Config, merged), overrides))
-        for seed in seeds:
-            work.append({"variant": name, "seed": seed, "object": obj, "height": height_cm,
-                         "preset": preset, "overrides": merged, "engine": engine,
-                         "start": start,
-                         "nthread": max(1, cores // jobs) if jobs > 1 else None})
+        resolved.append((name, merged, start))
+    # Seed-major order: a benchmark stopped part way (a time limit) still holds every variant
+    # for the seeds it reached, so its log compares like with like.
+    work = [{"variant": name, "seed": seed, "object": obj, "height": height_cm,
+             "preset": preset, "overrides": merged, "engine": engine, "start": start,
+             "nthread": max(1, cores // jobs) if jobs > 1 else None}
+            for seed in seeds for name, merged, start in resolved]
     cfg = config_lib.merge(config_lib.load_preset(preset), extra or {})
     budget_evals = cfg.ga.generations * cfg.ga.num_children
     runs = []
@@ -235,8 +237,8 @@ def run_benchmark(obj="box", height_cm=15.0, variants=("cmaes",), seeds=(0,), pr
         with mp.get_context("spawn").Pool(jobs, initializer=_worker_init) as pool:
             for r in pool.imap_unordered(run_one, work):
                 keep(r)
-        order = {(w["variant"], w["seed"]): i for i, w in enumerate(work)}
-        runs.sort(key=lambda r: order[(r["variant"], r["seed"])])
+        names = [name for name, _, _ in resolved]
+        runs.sort(key=lambda r: (names.index(r["variant"]), r["seed"]))
     else:
         for w in work:
             keep(run_one(w))

@@ -18,7 +18,7 @@
 #            one summary row per run in cases.txt (wall, verified F, generations, stop)
 #   search   bench_search.py with SEARCH_ARGS on the host's cores (MuJoCo C, --jobs seeds at
 #            a time, JAX on the CPU as on a laptop: the GPU stays free): the many-seed search
-#            benchmark; its JSON-lines log comes back
+#            benchmark; its JSON-lines log comes back (search$SEARCH_TAG.jsonl)
 # Logs (every row), gpu.txt and the run's result/history/pose come back under $OUT.
 # Usage (repo root, wheels in .whl/ from shared/tools/gpu-wheels.sh, plus evosax, which the
 # lent image lacks too and the cmaes presets need:
@@ -90,7 +90,8 @@ for stage in ${STAGES:-cfit fitness}; do
                python3 -m nao_mjx.evolve --object ${c%%:*} --height ${c##*:} ${EVOLVE_EXTRA:-} \
                  --out "$o" 2>&1 | grep -v -i 'import warp' >> "$OUT/cases.log"
                t1=$(date +%s.%N)
-               python3 - "$o/result.json" "$c" "$i" "$t0" "$t1" <<'PY' | tee -a "$OUT/cases.txt"
+               python3 - "$o/result.json" "$c${EVOLVE_EXTRA:+ $EVOLVE_EXTRA}" "$i" "$t0" "$t1" <<'PY' \
+                 | tee -a "$OUT/cases.txt"
 import json, sys
 path, case, i, t0, t1 = sys.argv[1:]
 wall = float(t1) - float(t0)
@@ -106,8 +107,9 @@ print(f"{case} run {i}: {float(wall):.1f} s process wall, run {r['wall_time_s']}
 PY
              done
            done ;;
-    search) logged search.log env JAX_PLATFORMS=cpu python3 benchmarks/bench_search.py \
-              ${SEARCH_ARGS:---seeds 8} --log "$OUT/search.jsonl" ;;
+    search) logged search${SEARCH_TAG:-}.log env JAX_PLATFORMS=cpu python3 \
+              benchmarks/bench_search.py ${SEARCH_ARGS:---seeds 8} \
+              --log "$OUT/search${SEARCH_TAG:-}.jsonl" ;;
     memory) logged memory.log python3 benchmarks/bench_fitness.py --object box --height 15 \
               --engines mjx --short --pops ${MEM_POPS:-16384 32768} --repeats 1 ;;
   esac
