@@ -134,3 +134,17 @@ def test_start_for_takes_the_nearest_entry_within_reach():
             start = atlas.start_for(e["object"], e["height_cm"])
             assert start is None or start["height_cm"] != e["height_cm"]
     assert atlas.lookup("box", 15.0) == _shipped("box", 15.0)  # an entry: no search
+
+
+def test_every_f1_entry_is_seated_in_the_independent_check():
+    """The shipped F = 1 entries state "seated at rest" in the protocol-free check, and two of
+    them (the box entry that fell at landing before the atlas required it, and the highest
+    ball F = 1) are re-checked now rather than read."""
+    f1 = [e for e in atlas.load_atlas() if e["verified_fitness"] >= 1.0 - 1e-6]
+    assert len(f1) >= 14
+    assert all(e["independent_check"] == "seated at rest" for e in f1)
+    assert all(atlas.settled(e) for e in f1)
+    for obj, height_cm in (("box", 18.0), ("ball", 16.0)):
+        assert atlas.independent_verdict(_shipped(obj, height_cm)) == "seated at rest"
+    below = {**_shipped("ball", 18.0)}
+    assert below["verified_fitness"] < 1.0 and atlas.independent_verdict(below) is None
