@@ -237,11 +237,11 @@ def run_benchmark(obj="box", height_cm=15.0, variants=("cmaes",), seeds=(0,), pr
         with mp.get_context("spawn").Pool(jobs, initializer=_worker_init) as pool:
             for r in pool.imap_unordered(run_one, work):
                 keep(r)
-        names = [name for name, _, _ in resolved]
-        runs.sort(key=lambda r: (names.index(r["variant"]), r["seed"]))
     else:
         for w in work:
             keep(run_one(w))
+    names = [name for name, _, _ in resolved]
+    runs.sort(key=lambda r: (names.index(r["variant"]), r["seed"]))  # variant by variant
     return runs, summarise(runs, budget_evals, baseline or parsed[0][0]), budget_evals
 
 

@@ -31,27 +31,36 @@ class CheckpointError(RuntimeError):
 
 
 @contextlib.contextmanager
-def _held_stderr():
-    """orbax's threads print tracebacks of a failed read ("Event loop is closed") to stderr:
-    held in a file while it reads, replayed only when the read worked."""
+def _held_stderr(owner):
+    """orbax's threads print tracebacks of a failed read ("Event loop is closed") to stderr,
+    during the read and after it: stderr is held in a file while it reads and replayed when
+    the read worked. After a failed one, where ``owner.leaving_on_error`` (the CLI, which
+    ends the process), it stays sent nowhere and the terminal's stderr is ``owner.error_fd``
+    for the one line the caller says; else it is given back."""
     sys.stderr.flush()
     terminal = os.dup(2)
     held = tempfile.TemporaryFile()
     os.dup2(held.fileno(), 2)
-    worked = False
     try:
         yield
-        worked = True
-    finally:
+    except BaseException:
         sys.stderr.flush()
-        os.dup2(terminal, 2)
-        os.close(terminal)
-        if worked:
-            held.seek(0)
-            said = held.read()
-            if said:
-                os.write(2, said)
+        if owner.leaving_on_error:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), 2)
+            owner.error_fd = terminal
+        else:  # a library caller goes on: its stderr back (a late traceback may show)
+            os.dup2(terminal, 2)
+            os.close(terminal)
         held.close()
+        raise
+    sys.stderr.flush()
+    os.dup2(terminal, 2)
+    os.close(terminal)
+    held.seek(0)
+    said = held.read()
+    if said:
+        os.write(2, said)
+    held.close()
 
 
 def digest(tree) -> str:
@@ -103,11 +112,16 @@ def _diff(saved: dict, wanted: dict, prefix: str = "") -> list[str]:
 class Checkpointer:
     """Save / find / restore the GA state of one run folder (``DIR/checkpoints``)."""
 
-    def __init__(self, directory: str | Path, meta: dict):
+    def __init__(self, directory: str | Path, meta: dict, leaving_on_error: bool = False):
+        """``leaving_on_error``: the caller ends the process after a failed read (the CLI):
+        stderr then stays sent nowhere and its one line goes to ``error_fd``."""
         self.directory = Path(directory).resolve()
+        self.leaving_on_error = leaving_on_error
         self.meta = json.loads(json.dumps(meta))  # JSON-normalised, as it will read back
         self._mgr = None
-        self.error_fd = 2  # where a failed save's one line goes (``save`` may redirect 2)
+        # Where the one line of a failed save or read goes (after one, fd 2 is sent nowhere:
+        # orbax's threads go on printing tracebacks there).
+        self.error_fd = 2
 
     @property
     def mgr(self):
@@ -121,7 +135,7 @@ class Checkpointer:
         --resume would waste)."""
         import orbax.checkpoint as ocp
 
-        with _held_stderr():
+        with _held_stderr(self):
             step = self._latest_meta()
             self._check_digest(step, self._read(step, "state", ocp.args.StandardRestore()))
             self._read_loop(step)
@@ -263,7 +277,7 @@ class Checkpointer:
     def restore(self, template: GAState):
         """(state, loop record JSON or None) of the latest checkpoint, checked against this
         run's meta, shapes and digest."""
-        with _held_stderr():
+        with _held_stderr(self):
             return self._restore(template)
 
     def _restore(self, template: GAState):

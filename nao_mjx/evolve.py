@@ -543,12 +543,13 @@ def run(args, signals: _Signals) -> int:
     meta = {"object": args.object, "true_height_cm": spec.height_cm, "seed": spec.seed,
             "engine": spec.engine, "config": identity,
             "start_pose": None if spec.start is None else [float(x) for x in spec.start]}
-    checkpointer = ckpt_lib.Checkpointer(spec.out / rundir.CHECKPOINTS, meta)
+    checkpointer = ckpt_lib.Checkpointer(spec.out / rundir.CHECKPOINTS, meta,
+                                         leaving_on_error=True)
     if args.resume:
         try:
             checkpointer.check_meta()  # another run's or damaged: say so before discovery
         except ckpt_lib.CheckpointError as err:
-            _leave_quietly(f"error: {err}", EXIT_USAGE)
+            _leave_quietly(f"error: {err}", EXIT_USAGE, checkpointer.error_fd)
     folder = None
     signals.resume = bool(args.resume)
     if primary:  # the only process that writes
@@ -620,7 +621,7 @@ def _pipeline(args, spec, scene, mesh, n_devices, primary, checkpointer, interru
         try:
             state, saved = checkpointer.restore(template)
         except ckpt_lib.CheckpointError as err:
-            _leave_quietly(f"error: {err}", EXIT_USAGE)
+            _leave_quietly(f"error: {err}", EXIT_USAGE, checkpointer.error_fd)
         record = loop.Record.from_json(saved) if saved is not None else record
         console.print(f"resumed at generation {int(np.asarray(state.generation))}",
                       highlight=False)
@@ -738,16 +739,23 @@ def _write_outputs(spec: RunSpec, scene, found, state, record, result: dict, con
     if result["verification"]["verified_fitness"] < cfg.ga.target_fitness - 1e-6:
         console.print(f"note: {results_lib.short_of_target_line(result, cfg)}",
                       style="bold yellow", highlight=False, soft_wrap=True)
+    if str(result.get("independent_check") or "").startswith("fell"):
+        console.print(f"note: the pose holds the protocol's levels, but the independent check "
+                      f"(a harsher test written apart from it) says: it "
+                      f"{result['independent_check']}; another --seed or a longer "
+                      "--time-budget may find a sturdier pose",
+                      style="bold yellow", highlight=False, soft_wrap=True)
     Console().print(results_lib.summary_table(result, names, spec.out))
     return True
 
 
-def _leave_quietly(line: str, status: int):
-    """Say ``line`` and end the process now: orbax's threads, left over from a failed read,
-    would print tracebacks at a normal exit (and the run's lock goes with the process)."""
+def _leave_quietly(line: str, status: int, fd: int = 2):
+    """Say ``line`` on ``fd`` (the terminal's stderr: ``Checkpointer.error_fd``) and end the
+    process now: orbax's threads, left over from a failed read, would print tracebacks at a
+    normal exit (and the run's lock goes with the process)."""
     sys.stdout.flush()
     sys.stderr.flush()
-    os.write(2, (line + "\n").encode())
+    os.write(fd, (line + "\n").encode(errors="backslashreplace"))
     os.dup2(os.open(os.devnull, os.O_WRONLY), 2)
     os._exit(status)
 

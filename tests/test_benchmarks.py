@@ -70,6 +70,7 @@ def test_calibrate_ladder_rows(tmp_path):
     assert all(sum(r[f"F={v:.1f}"] for v in np.linspace(0, 1, 6)) == 8 for r in rows)
 
 
+@pytest.mark.slow
 def test_discovery_table_runs():
     import discovery_table
 
@@ -94,6 +95,7 @@ def test_physics_sweep_c_side_fixed_poses_and_rows():
     np.testing.assert_array_equal(again, scores["poses"])
 
 
+@pytest.mark.slow
 def test_bench_ga_c_engine():
     import bench_ga
 
@@ -111,6 +113,7 @@ def test_profile_step_phases():
     assert "step" in phases and "solve" in phases and phases[-1] == "sum of parts"
 
 
+@pytest.mark.slow
 def test_bench_search_runs_the_loop_and_summarises(tmp_path):
     """Two variants x two seeds through the CLI's loop at tiny sizes: every run ends with a
     checked pose, the summary counts the verified ones and tests the variant against the
@@ -138,8 +141,10 @@ def test_bench_search_runs_the_loop_and_summarises(tmp_path):
     assert sym["p_final_F_vs_baseline"] is not None
     bench_search.plot(runs, budget, str(tmp_path / "p.png"), "smoke")
     assert (tmp_path / "p.png").read_bytes()[:4] == b"\x89PNG"
-    assert [json.loads(x)["variant"] for x in log.read_text().splitlines()] == [
-        "random", "random", "sym", "sym"]
+    # The log is written seed by seed (a benchmark cut short holds every variant per seed).
+    assert [(json.loads(x)["variant"], json.loads(x)["seed"])
+            for x in log.read_text().splitlines()] == [
+        ("random", 0), ("sym", 0), ("random", 1), ("sym", 1)]
     assert bench_search.parse_variant("a:ga.symmetric=true,ga.population_size=3") == (
         "a", {"ga": {"symmetric": True, "population_size": 3}})
 

@@ -83,6 +83,7 @@ def test_presets_load_and_differ_in_sizes():
         config_lib.load_preset("huge")
 
 
+@pytest.mark.slow
 def test_wheel_ships_the_presets(tmp_path):
     """A non-editable install (the built wheel in a fresh virtual environment, outside the
     source tree) loads every preset."""

@@ -208,6 +208,7 @@ def test_a_bad_environment_is_one_line_exit_2(tmp_path, env, message):
     assert proc.stderr.strip().count("\n") == 0 and not out.exists()
 
 
+@pytest.mark.slow
 def test_bad_config_files_exit_2(tmp_path):
     malformed = tmp_path / "bad.toml"
     malformed.write_text("[ga\npopulation_size = 3\n")

@@ -112,6 +112,7 @@ def test_initial_set_prefers_valid_poses():
     assert not np.all(np.asarray(plain(jax.random.PRNGKey(0)).population)[:, 0] > -0.2)
 
 
+@pytest.mark.slow
 def test_ga_runs_the_c_engine_inside_its_jitted_step(box_scene):
     """The MuJoCo C fitness (a host callback inside the jitted GA step): scan equals the Python
     loop, the same key gives the same run, the best's per-level survival matches its F."""
