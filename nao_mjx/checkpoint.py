@@ -31,12 +31,13 @@ class CheckpointError(RuntimeError):
 
 
 @contextlib.contextmanager
-def _held_stderr(owner):
+def _held_stderr(owner, leaving: bool | None = None):
     """orbax's threads print tracebacks of a failed read ("Event loop is closed") to stderr,
     during the read and after it: stderr is held in a file while it reads and replayed when
     the read worked. After a failed one, where ``owner.leaving_on_error`` (the CLI, which
     ends the process), it stays sent nowhere and the terminal's stderr is ``owner.error_fd``
-    for the one line the caller says; else it is given back."""
+    for the one line the caller says; else it is given back. ``leaving``: overrides
+    ``owner.leaving_on_error`` (a failed save always ends the run)."""
     sys.stderr.flush()
     terminal = os.dup(2)
     held = tempfile.TemporaryFile()
@@ -45,7 +46,7 @@ def _held_stderr(owner):
         yield
     except BaseException:
         sys.stderr.flush()
-        if owner.leaving_on_error:
+        if owner.leaving_on_error if leaving is None else leaving:
             os.dup2(os.open(os.devnull, os.O_WRONLY), 2)
             owner.error_fd = terminal
         else:  # a library caller goes on: its stderr back (a late traceback may show)
@@ -211,45 +212,28 @@ class Checkpointer:
         if not sharding.is_primary():
             return step
         # orbax's writer threads print tracebacks of a failed save ("Event loop is closed")
-        # from inside it and after it: stderr is held in a file while saving, replayed after
-        # a save that worked, and after a failed one sent nowhere for good (the caller says
-        # the one line through ``error_fd`` and ends the process).
-        sys.stderr.flush()
-        terminal = os.dup(2)
-        held = tempfile.TemporaryFile()
-        os.dup2(held.fileno(), 2)
-        try:
-            if self.mgr.latest_step() == step:  # already on disk (a finished run's last save)
-                return step
-            digests = {"sha256": digest(host._asdict())}
-            items = {"state": ocp.args.StandardSave(host._asdict()),
-                     "meta": ocp.args.JsonSave(self.meta)}
-            if record is not None:
-                items["loop"] = ocp.args.JsonSave(record.to_json())
-                digests["loop_sha256"] = record_digest(record.to_json())
-            items["digest"] = ocp.args.JsonSave(digests)
-            self.mgr.save(step, args=ocp.args.Composite(**items), force=True)
-            self.mgr.wait_until_finished()
-        except Exception as err:  # noqa: BLE001 - a full disk shows as many orbax errors
-            sys.stderr.flush()
-            os.dup2(os.open(os.devnull, os.O_WRONLY), 2)
-            self.error_fd, terminal = terminal, None
-            self._mgr = None  # a manager that failed mid-save is not reused
-            self.drop_unfinished(quiet_s=0.0)  # at once: the caller waits for quiet
-            cause = _os_cause(err)
-            raise CheckpointError(f"cannot write checkpoint {step} in {self.directory}: "
-                                  f"{cause}; --out stays resumable from its last finished "
-                                  "checkpoint, if any") from None
-        finally:
-            if terminal is not None:  # the save worked (or returned early): stderr back
-                sys.stderr.flush()
-                os.dup2(terminal, 2)
-                os.close(terminal)
-                held.seek(0)
-                said = held.read()
-                if said:
-                    os.write(2, said)
-            held.close()
+        # from inside it and after it: held while saving, replayed after a save that worked,
+        # and after a failed one sent nowhere for good (the caller says the one line through
+        # ``error_fd`` and ends the process).
+        digests = {"sha256": digest(host._asdict())}
+        items = {"state": ocp.args.StandardSave(host._asdict()),
+                 "meta": ocp.args.JsonSave(self.meta)}
+        if record is not None:
+            items["loop"] = ocp.args.JsonSave(record.to_json())
+            digests["loop_sha256"] = record_digest(record.to_json())
+        items["digest"] = ocp.args.JsonSave(digests)
+        with _held_stderr(self, leaving=True):
+            try:
+                if self.mgr.latest_step() == step:  # on disk (a finished run's last save)
+                    return step
+                self.mgr.save(step, args=ocp.args.Composite(**items), force=True)
+                self.mgr.wait_until_finished()
+            except Exception as err:  # noqa: BLE001 - a full disk shows as many orbax errors
+                self._mgr = None  # a manager that failed mid-save is not reused
+                self.drop_unfinished(quiet_s=0.0)  # at once: the caller waits for quiet
+                raise CheckpointError(f"cannot write checkpoint {step} in {self.directory}: "
+                                      f"{_os_cause(err)}; --out stays resumable from its last "
+                                      "finished checkpoint, if any") from None
         return step
 
     def drop_unfinished(self, quiet_s: float = 0.5, limit_s: float = 5.0):
