@@ -28,7 +28,7 @@ FRESH_CHECK = 1_000_000  # the check number of the fresh worlds: far from any ru
 
 
 def main(argv=None) -> int:
-    from nao_mjx import atlas, mujoco_c
+    from nao_mjx import atlas, verification
     from nao_mjx import config as config_lib
     from nao_mjx import scene as scene_lib
 
@@ -53,14 +53,14 @@ def main(argv=None) -> int:
                                       config=cfg.scene)
         genome = atlas.start_pose(e)
         seat = e["discovered_height_cm"]
-        run_check = mujoco_c.verify(scene, cfg, genome, e["search_fitness"],
-                                    mujoco_c.verification_key(e["seed"], e["check"]),
-                                    seat_height_cm=seat)
+        run_check = verification.verify(scene, cfg, genome, e["search_fitness"],
+                                        verification.verification_key(e["seed"], e["check"]),
+                                        seat_height_cm=seat)
         second = atlas.second_check(scene, cfg, genome, e["search_fitness"], e["seed"], seat)
         own = min(run_check, second, key=lambda v: v["verified_levels"])
-        fresh = mujoco_c.verify(scene, cfg, genome, e["search_fitness"],
-                                mujoco_c.verification_key(e["seed"], args.fresh_check),
-                                seat_height_cm=seat)
+        fresh = verification.verify(scene, cfg, genome, e["search_fitness"],
+                                    verification.verification_key(e["seed"], args.fresh_check),
+                                    seat_height_cm=seat)
         independent = "-"
         if e["verified_fitness"] >= 1.0 - 1e-6:
             with tempfile.NamedTemporaryFile("w", suffix=".json", delete=False) as f:

@@ -72,11 +72,11 @@ def second_check(scene, config, genome, fitness: float, seed: int,
     search reaches). A shipped entry states what holds in both checks: a pose that passes its
     run's check can still fail a world in the next 16 (a search stops at the first pose that
     passes: the winner's curse once more), so each entry is held to 32 held-out worlds."""
-    from nao_mjx import mujoco_c
+    from nao_mjx import verification
 
-    return mujoco_c.verify(scene, config, genome, fitness,
-                           mujoco_c.verification_key(seed, SECOND_CHECK),
-                           seat_height_cm=seat_height_cm)
+    return verification.verify(scene, config, genome, fitness,
+                               verification.verification_key(seed, SECOND_CHECK),
+                               seat_height_cm=seat_height_cm)
 
 
 def combine_checks(entry: dict, first: dict, second: dict, obj: str, fitness_cfg) -> dict:
@@ -311,7 +311,7 @@ def picture_grid(entries: list[dict], path: Path, config, size=(240, 180)) -> No
     from PIL import Image, ImageDraw
 
     from nao_mjx import discover as discover_lib
-    from nao_mjx import mujoco_c
+    from nao_mjx import verification
     from nao_mjx import scene as scene_lib
     from nao_mjx.render import render_png
 
@@ -322,8 +322,8 @@ def picture_grid(entries: list[dict], path: Path, config, size=(240, 180)) -> No
         scene = scene_lib.build_scene(e["object"], e["height_cm"], physics=config.physics,
                                       config=config.scene)
         genome = start_pose(e)
-        qpos, ctrl = mujoco_c.seated_state(scene, config, genome,
-                                           e.get("discovered_height_cm"))
+        qpos, ctrl = verification.seated_state(scene, config, genome,
+                                               e.get("discovered_height_cm"))
         tile = path.with_suffix(".tile.png")
         render_png(scene, qpos, tile, camera=discover_lib.side_camera(), width=size[0],
                    height=size[1], ctrl=ctrl)

@@ -263,7 +263,7 @@ class VerifyConfig:
     final_hold_s: float = 5.0  # still after the strongest level (longer than the GA's hold)
     # A best pose at the target stops the search only once it verifies; one that fails is
     # kept at what held in every world of its check, and the search goes on (fresh held-out
-    # worlds for each pose checked: mujoco_c.verification_key).
+    # worlds for each pose checked: verification.verification_key).
     confirm_target: bool = True
 
     def __post_init__(self):

@@ -697,7 +697,7 @@ def _write_outputs(spec: RunSpec, scene, found, state, record, result: dict, con
     from rich.console import Console
 
     from nao_mjx import config as config_lib
-    from nao_mjx import mujoco_c
+    from nao_mjx import verification
     from nao_mjx import results as results_lib
 
     cfg = spec.config
@@ -711,7 +711,7 @@ def _write_outputs(spec: RunSpec, scene, found, state, record, result: dict, con
         from nao_mjx.render import render_png
 
         if picture is None:
-            qpos, ctrl = mujoco_c.seated_state(scene, cfg, best, found.height_cm, settle=False)
+            qpos, ctrl = verification.seated_state(scene, cfg, best, found.height_cm, settle=False)
         else:
             qpos, ctrl = np.asarray(picture), None
         render_png(scene, qpos, path, camera=discover_lib.side_camera(), width=640,
@@ -722,7 +722,7 @@ def _write_outputs(spec: RunSpec, scene, found, state, record, result: dict, con
 
         console.print("filming the check of the result (best_pose.mp4, best_pose.gif)...",
                       highlight=False)
-        key = mujoco_c.verification_key(spec.seed, record.best["verification"]["check"])
+        key = verification.verification_key(spec.seed, record.best["verification"]["check"])
         trace = video.record(scene, cfg, best, key, 0, seat_height_cm=found.height_cm)
         video.write_video(scene, trace, mp4, gif=gif)
 

@@ -12,10 +12,10 @@ The protocol of the loop, once:
 0. **A starting pose is checked first.** A run continued from a pose (an atlas entry, a
    neighbouring height's result) checks that pose before anything else: where it holds every
    level the run is done; else it is the best checked pose so far and the search goes on.
-1. **Check.** The search's best pose is checked (``mujoco_c.verify``: the nominal world and
+1. **Check.** The search's best pose is checked (``verification.verify``: the nominal world and
    ``verify.num_worlds`` held-out worlds, float64, a long final hold) whenever it claims more
    levels than the best checked pose holds. The k-th check draws the k-th fresh set of
-   held-out worlds (``mujoco_c.verification_key``), so no pose is judged on worlds that
+   held-out worlds (``verification.verification_key``), so no pose is judged on worlds that
    decided about another. What a pose *holds* is its ``verified_fitness``: the lowest F over
    those worlds.
 2. **Keep the best checked pose** (``Record.best``): most levels held, then the highest score
@@ -277,14 +277,14 @@ def run_loop(search: Search, state: GAState, check, cfg, *, record: Record | Non
 
 def make_check(scene, config, seed: int, seat_height_cm: float | None = None,
                nthread: int | None = None):
-    """``check(genome, claimed F, k)``: ``mujoco_c.verify`` of one pose on the k-th fresh set
+    """``check(genome, claimed F, k)``: ``verification.verify`` of one pose on the k-th fresh set
     of held-out worlds of a run with ``seed``."""
-    from nao_mjx import mujoco_c
+    from nao_mjx import verification
 
     def check(genome, fitness: float, k: int) -> dict:
-        return mujoco_c.verify(scene, config, genome, fitness,
-                               mujoco_c.verification_key(seed, k),
-                               seat_height_cm=seat_height_cm, nthread=nthread)
+        return verification.verify(scene, config, genome, fitness,
+                                   verification.verification_key(seed, k),
+                                   seat_height_cm=seat_height_cm, nthread=nthread)
 
     return check
 

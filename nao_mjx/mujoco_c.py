@@ -1,8 +1,8 @@
 """The MuJoCo C engine: the fitness protocol in plain MuJoCo (float64) on every host core.
 
-Everything the project does in plain MuJoCo lives here: seated placement, the sequential shake
-ladder with early exit, the verification of a result on held-out worlds, and the height
-discovery motion. The protocol itself is ``nao_mjx.protocol``; this module reads MuJoCo's state
+``CEngine`` (seated placement, the sequential shake ladder with early exit) and the height
+discovery motion; the check of a result on held-out worlds is ``nao_mjx.verification``, built
+on ``CEngine``. The protocol itself is ``nao_mjx.protocol``; this module reads MuJoCo's state
 for it, exactly as ``nao_mjx.rollout`` reads MJX's.
 
 Worlds (pose x variation world) roll out in chunks of at most ``chunk_steps`` steps with
@@ -394,128 +394,6 @@ class CEngine:
 
 def _as_f64(params: ProtocolParams) -> ProtocolParams:
     return ProtocolParams(*(np.asarray(v, np.float64) for v in params))
-
-
-# ---------------------------------------------------------------------------------------------
-# Verification of a result: held-out worlds, a long final hold, float64.
-# ---------------------------------------------------------------------------------------------
-
-# Folded into the run's root key for the verification worlds: a stream the GA never draws
-# from (it only splits the root key), so the worlds are held out.
-VERIFY_STREAM = 0x5EED_C0DE
-
-
-def verification_key(seed: int, attempt: int = 0):
-    """The key of the held-out verification worlds of a run with ``seed``: a fresh set for
-    each ``attempt`` (the k-th best pose checked at the target), so no pose is judged on
-    worlds that already decided about another."""
-    import jax
-
-    key = jax.random.fold_in(jax.random.PRNGKey(seed), VERIFY_STREAM)
-    return key if attempt == 0 else jax.random.fold_in(key, attempt)
-
-
-def verification_worlds(scene: Scene, config, key) -> Variation:
-    """The worlds of a check: the nominal world and ``config.verify.num_worlds`` held-out
-    worlds drawn from ``key``, as a ``Variation`` with leading axes ``[1 + n, 1]`` (each world
-    its own "pose" row, so each fails on its own)."""
-    import jax
-
-    layout = scene.ids.variation
-    drawn = protocol.draw_variation(key, config.verify.num_worlds + 1,
-                                    len(layout.robot_bodies), len(layout.servos),
-                                    config.variation)
-    return Variation(*(np.asarray(jax.device_get(v))[:, None] for v in drawn))
-
-
-def verify(scene: Scene, config, genome, reported_fitness: float, key,
-           seat_height_cm: float | None = None, nthread: int | None = None) -> dict:
-    """Re-run one pose in plain MuJoCo on the nominal world and on held-out variation worlds,
-    with a hold of ``config.verify.final_hold_s`` after the strongest level.
-
-    Args:
-      config: a ``Config`` (fitness, variation ranges, verify).
-      genome: ``[22]`` the pose; reported_fitness: the F the search reported for it.
-      key: the held-out worlds' key (``verification_key``).
-    Returns:
-      A JSON-ready dict: ``verified`` (the nominal world and every held-out world reach the
-      reported F), the nominal world's F, levels, first failure and whether it sits at rest
-      at the end, the held-out worlds survived, and ``picture_qpos`` (the nominal world's state
-      at the end of its last survived level's hold; None if level 0 fails).
-    """
-    cfg = config.fitness
-    engine = CEngine(scene, cfg, nthread=nthread)
-    try:
-        schedule = protocol.make_schedule(engine.model.opt.timestep, cfg,
-                                          final_hold_s=config.verify.final_hold_s)
-        seat = scene.height_cm if seat_height_cm is None else float(seat_height_cm)
-        params = protocol.params_from_config(scene.object, cfg, seat / 100.0)
-        n = config.verify.num_worlds
-        drawn = verification_worlds(scene, config, key)
-        genomes = np.repeat(np.asarray(genome, np.float64)[None], n + 1, axis=0)
-        fitness, metrics = engine.evaluate(genomes, drawn, params, schedule, required=1,
-                                           record_level_qpos=True)
-    finally:
-        engine.close()
-    nominal_f, held = float(fitness[0]), fitness[1:]
-    progress = np.asarray(metrics["progress"], np.float64)
-    margin = np.asarray(metrics["margin"], np.float64)
-    level_margin = np.nan_to_num(np.asarray(metrics["level_margin"], np.float64), nan=-1.0)
-    levels = np.asarray(metrics["levels_passed"], np.int64)
-    passed = int(levels[0])
-    tolerance = 1e-6
-    survived = int(np.sum(held >= reported_fitness - tolerance))
-    # What holds everywhere: the lowest F (and levels) over the nominal and held-out worlds.
-    verified_fitness = float(np.min(fitness))
-    verified = bool(verified_fitness >= reported_fitness - tolerance)
-    picture = (metrics["level_qpos"][0, 0, passed - 1] if passed > 0 else None)
-    code = int(metrics["fail_code"][0])
-    time_s = float(metrics["fail_time_s"][0])
-    return {
-        "engine": "mujoco-c float64",
-        "verified": verified,
-        "reported_fitness": float(reported_fitness),
-        "verified_fitness": verified_fitness,
-        "verified_levels": int(np.min(levels)),
-        "final_hold_s": float(config.verify.final_hold_s),
-        "nominal": {"fitness": nominal_f, "levels_passed": passed,
-                    "progress": float(progress[0]), "margin": float(margin[0]),
-                    "level_margin": [round(float(x), 5) for x in level_margin[0]],
-                    "first_failure": protocol.FAIL_NAMES[code],
-                    "first_failure_time_s": None if np.isnan(time_s) else round(time_s, 3),
-                    "seated_at_rest_at_end": bool(passed == cfg.num_levels)},
-        "held_out_worlds": n,
-        "held_out_survived": survived,
-        "held_out_fitness": [float(f) for f in held],
-        "held_out_progress": [float(f) for f in progress[1:]],
-        "held_out_margin": [float(f) for f in margin[1:]],
-        # Each world's weakest margin in each level (-1: the level was not survived).
-        "held_out_level_margin": [[round(float(x), 5) for x in row] for row in level_margin[1:]],
-        "held_out_levels_passed": [int(n) for n in levels[1:]],
-        "held_out_first_failure": [protocol.FAIL_NAMES[int(c)]
-                                   for c in metrics["fail_code"][1:]],
-        "picture_qpos": None if picture is None else picture.tolist(),
-    }
-
-
-def seated_state(scene: Scene, config, genome, seat_height_cm: float | None = None,
-                 settle: bool = True) -> tuple[np.ndarray, np.ndarray]:
-    """(qpos, ctrl) of a pose placed seated in the nominal world, after the settle when
-    ``settle`` (pictures)."""
-    cfg = config.fitness
-    engine = CEngine(scene, cfg, nthread=1)
-    try:
-        seat = scene.height_cm if seat_height_cm is None else float(seat_height_cm)
-        params = protocol.params_from_config(scene.object, cfg, seat / 100.0)
-        placement = engine.place(genome, np.zeros(2), params)
-        m, d = engine.model, mujoco.MjData(engine.model)
-        mujoco.mj_setState(m, d, placement.state, FULLPHYSICS)
-        d.ctrl[:] = placement.ctrl
-        if settle:
-            mujoco.mj_step(m, d, nstep=engine.schedule.n_settle)
-        return d.qpos.copy(), placement.ctrl
-    finally:
-        engine.close()
 
 
 # ---------------------------------------------------------------------------------------------

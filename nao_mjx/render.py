@@ -54,14 +54,14 @@ def _pose_state(scene, pose: str):
     """(qpos, ctrl or None): NAOqi Stand in front of the object, or the hand-made demo pose
     placed seated (and landed) by the MuJoCo C engine."""
     from nao_mjx import genome as genome_lib
-    from nao_mjx import mujoco_c
+    from nao_mjx import verification
     from nao_mjx import scene as scene_lib
     from nao_mjx.config import Config
 
     if pose == "stand":
         return scene_lib.standing_qpos(scene, "Stand", xy=(-0.25, 0.0)), None
     demo = genome_lib.genome_from_degrees(genome_lib.SEATED_DEMO_DEG)
-    return mujoco_c.seated_state(scene, Config(), demo)
+    return verification.seated_state(scene, Config(), demo)
 
 
 def video_of_result(result_path, video, gif=None, world: int = 0, width: int = 640,
@@ -71,7 +71,7 @@ def video_of_result(result_path, video, gif=None, world: int = 0, width: int = 6
     from pathlib import Path
 
     from nao_mjx import config as config_lib
-    from nao_mjx import mujoco_c
+    from nao_mjx import verification
     from nao_mjx import results as results_lib
     from nao_mjx import scene as scene_lib
     from nao_mjx import video as video_lib
@@ -84,7 +84,7 @@ def video_of_result(result_path, video, gif=None, world: int = 0, width: int = 6
     scene = scene_lib.build_scene(result["object"], result["true_height_cm"],
                                   physics=config.physics, config=config.scene)
     check = int(result.get("verification", {}).get("check", 0))
-    key = mujoco_c.verification_key(int(result["seed"]), check)
+    key = verification.verification_key(int(result["seed"]), check)
     trace = video_lib.record(scene, config, genome, key, world,
                              seat_height_cm=result.get("discovered_height_cm"))
     return video_lib.write_video(scene, trace, video, gif=gif, width=width, height=height)

@@ -34,8 +34,8 @@ class Trace(NamedTuple):
 def record(scene, config, genome, key, world: int = 0, seat_height_cm: float | None = None,
            fps: float = 25.0) -> Trace:
     """The check of ``genome`` in world ``world`` of the verification worlds of ``key``
-    (``mujoco_c.verification_key``), recorded at ``fps`` frames per simulated second."""
-    from nao_mjx import mujoco_c
+    (``verification.verification_key``), recorded at ``fps`` frames per simulated second."""
+    from nao_mjx import mujoco_c, verification
 
     cfg = config.fitness
     if not 0 <= world <= config.verify.num_worlds:
@@ -47,7 +47,7 @@ def record(scene, config, genome, key, world: int = 0, seat_height_cm: float | N
                                           final_hold_s=config.verify.final_hold_s)
         seat = scene.height_cm if seat_height_cm is None else float(seat_height_cm)
         params = protocol.params_from_config(scene.object, cfg, seat / 100.0)
-        worlds = mujoco_c.verification_worlds(scene, config, key)
+        worlds = verification.verification_worlds(scene, config, key)
         one = protocol.Variation(*(v[world:world + 1] for v in worlds))
         every = max(1, int(round(1.0 / (fps * schedule.dt))))
         _, metrics = engine.evaluate(np.asarray(genome, np.float64)[None], one, params,

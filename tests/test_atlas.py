@@ -40,10 +40,10 @@ def test_nearest_entry_of_the_object():
 
 
 def test_servo_load_of_the_demo_pose_seated_at_rest(box_scene):
-    from nao_mjx import mujoco_c
+    from nao_mjx import verification
 
     demo = genome_lib.genome_from_degrees(genome_lib.SEATED_DEMO_DEG)
-    qpos, _ = mujoco_c.seated_state(box_scene, config_lib.Config(), demo)
+    qpos, _ = verification.seated_state(box_scene, config_lib.Config(), demo)
     load = atlas.servo_load(box_scene, demo, qpos)
     assert len(load) == 23 and all(0.0 <= x <= 1.0 for x in load.values())
     # Seated, the legs carry little: the hips hold the trunk upright, the knees the shins.
@@ -107,16 +107,16 @@ def test_the_shipped_atlas_covers_box_and_ball_over_12_to_20_cm():
 def test_a_shipped_entry_holds_what_it_states_in_mujoco_c(obj, height_cm):
     """The entry's two checks, re-run in MuJoCo C with the atlas's settings (its run's check:
     the worlds of its seed and check number; its second check): the level it states."""
-    from nao_mjx import mujoco_c
+    from nao_mjx import verification
     from nao_mjx import scene as scene_lib
 
     data = json.loads(atlas.SHIPPED.read_text())
     cfg = config_lib.from_dict(config_lib.Config, data["config"])
     e = _shipped(obj, height_cm)
     scene = scene_lib.build_scene(obj, height_cm, physics=cfg.physics, config=cfg.scene)
-    v = mujoco_c.verify(scene, cfg, atlas.start_pose(e), e["search_fitness"],
-                        mujoco_c.verification_key(e["seed"], e["check"]),
-                        seat_height_cm=e["discovered_height_cm"])
+    v = verification.verify(scene, cfg, atlas.start_pose(e), e["search_fitness"],
+                            verification.verification_key(e["seed"], e["check"]),
+                            seat_height_cm=e["discovered_height_cm"])
     second = atlas.second_check(scene, cfg, atlas.start_pose(e), e["search_fitness"],
                                 e["seed"], e["discovered_height_cm"])
     held = min(v["verified_levels"], second["verified_levels"])

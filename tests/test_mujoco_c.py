@@ -1,7 +1,6 @@
 """The MuJoCo C engine: what the seated-survival test accepts and rejects, early exit, keyed
-variation worlds, and the verification of a result."""
+variation worlds (the check of a result: test_verification.py)."""
 
-import dataclasses
 
 import jax
 import jax.numpy as jnp
@@ -141,22 +140,6 @@ def test_invalid_genomes_score_zero_flagged(box_c):
     f, m = _score(box_c, [out_of_limit, uncoupled, poisoned, DEMO])
     assert f[:3].tolist() == [0, 0, 0] and m["invalid"].tolist() == [True, True, True, False]
     assert (m["fail_code"][:3] == protocol.FAIL_INVALID_GENOME).all() and f[3] > 0
-
-
-def test_verification_on_held_out_worlds(box_scene):
-    cfg = dataclasses.replace(Config(), verify=dataclasses.replace(
-        Config().verify, num_worlds=3, final_hold_s=3.0))
-    key = mujoco_c.verification_key(0)
-    assert not np.array_equal(np.asarray(key), np.asarray(mujoco_c.verification_key(1)))
-    v = mujoco_c.verify(box_scene, cfg, DEMO, 0.2, key)
-    assert v["held_out_worlds"] == 3 and len(v["held_out_fitness"]) == 3
-    assert v["nominal"]["levels_passed"] >= 2 and v["verified"]
-    assert v["held_out_survived"] == 3 and v["picture_qpos"] is not None
-    assert len(v["picture_qpos"]) == box_scene.mj_model.nq
-    again = mujoco_c.verify(box_scene, cfg, DEMO, 0.2, key)
-    assert again["held_out_fitness"] == v["held_out_fitness"]  # same key, same worlds
-    claim = mujoco_c.verify(box_scene, cfg, HAND_IN_PELVIS, 1.0, key)
-    assert not claim["verified"] and claim["nominal"]["first_failure"] == "self-penetration"
 
 
 def test_a_diverging_world_shows_as_a_time_jump(box_scene):
