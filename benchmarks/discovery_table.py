@@ -20,7 +20,6 @@ def run_table(objects=("box", "ball"), heights=(12.0, 14.0, 16.0, 18.0, 20.0)) -
     import jax
 
     from nao_mjx import discover as discover_lib
-    from nao_mjx import mujoco_c
     from nao_mjx import scene as scene_lib
 
     rows = []
@@ -35,7 +34,7 @@ def run_table(objects=("box", "ball"), heights=(12.0, 14.0, 16.0, 18.0, 20.0)) -
         print(f"# {obj}: {len(scenes)} scenes in one MJX call on {jax.devices()[0].device_kind}: "
               f"first call {first:.1f} s (compile), then {steady:.2f} s", flush=True)
         for scene, r in zip(scenes, mjx_results):
-            c, _ = mujoco_c.discover(scene, check=False)
+            c, _ = discover_lib.discover_c(scene, check=False)
             rows.append({"object": obj, "true_cm": scene.height_cm,
                          "mjx_cm": r.height_cm, "mjx_err_mm": 10 * r.error_cm,
                          "c_cm": c.height_cm, "c_err_mm": 10 * c.error_cm,

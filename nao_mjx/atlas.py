@@ -179,12 +179,13 @@ def build_entry(obj: str, height_cm: float, config, *, seed: int, engine: str = 
                 start=None, callbacks=None) -> dict:
     """Discover the height, search (from ``start`` = (genome, its height) where given) and
     record the entry."""
-    from nao_mjx import loop, mujoco_c
+    from nao_mjx import discover as discover_lib
+    from nao_mjx import loop
     from nao_mjx import scene as scene_lib
 
     scene = scene_lib.build_scene(obj, height_cm, physics=config.physics, config=config.scene)
     t0 = time.perf_counter()
-    found, _ = mujoco_c.discover(scene, config.discovery)
+    found, _ = discover_lib.discover_c(scene, config.discovery)
     outcome = loop.run(scene, config, seed=seed, engine=engine,
                        seat_height_cm=found.height_cm,
                        start=None if start is None else start[0], callbacks=callbacks)

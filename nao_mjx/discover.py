@@ -1,6 +1,6 @@
 """Height discovery (paper §IV) in MJX: the lowering motion of ``nao_mjx.motion`` as one jitted
 rollout per scene, batched over scenes of one object (``discover_batch``), and its command
-line. ``nao_mjx.mujoco_c.discover`` runs the same motion in plain MuJoCo C. Both raise
+line. ``discover_c`` runs the same motion in plain MuJoCo C. Both raise
 ``DiscoveryError`` when nothing is touched or the robot falls: never a silent fallback to the
 true height.
 """
@@ -150,6 +150,57 @@ def discover(scene, cfg: DiscoveryConfig | None = None, *, batching: str = "auto
 # Command line: python -m nao_mjx.discover --object box --height 15 [--frames DIR]
 # ---------------------------------------------------------------------------------------------
 
+def discover_c(scene, cfg=None, *, check: bool = True, frame_times_s=()):
+    """The lowering motion (``nao_mjx.motion``) in plain MuJoCo, ``mj_step`` (float64): the
+    twin of ``discover``. Returns (``Discovery``, qpos at the ``frame_times_s``); raises
+    ``DiscoveryError`` as ``discover`` does."""
+    from nao_mjx import motion
+
+    cfg = DiscoveryConfig() if cfg is None else cfg
+    static = motion.Static(scene, cfg)
+    path = motion.motion_path(cfg)
+    m, ids = scene.mj_model, scene.ids
+    d = mujoco.MjData(m)
+    d.qpos[:] = motion.start_qpos(scene, cfg)
+    d.ctrl[:static.nu_robot] = path[0][ids.actuator_joint]
+    mujoco.mj_forward(m, d)
+    seat, non_sole = set(ids.seat_geoms.tolist()), set(static.non_sole.tolist())
+    touched, fallen, phase = False, False, 0.0
+    z = nz = t_c = float("nan")
+    frames, wanted = [], sorted(frame_times_s)
+    for k in range(static.n_steps):
+        t = k * static.dt
+        while wanted and t >= wanted[0] - 1e-9:
+            frames.append(d.qpos.copy())
+            wanted.pop(0)
+        if not touched:
+            phase = float(motion.ease(t, cfg.duration_s))
+        d.ctrl[:static.nu_robot] = motion.path_at(path, phase)[ids.actuator_joint]
+        mujoco.mj_step(m, d)
+        best = None
+        for c in d.contact[:d.ncon]:
+            pair = {c.geom1, c.geom2}
+            if c.dist < 0 and ids.object_geom in pair and pair & seat:
+                if best is None or c.dist < best.dist:
+                    best = c
+            if c.dist < 0 and ids.floor_geom in pair and pair & non_sole:
+                fallen = True
+        if best is not None and not touched:
+            touched, z, nz, t_c = True, float(best.pos[2]), float(best.frame[2]), t
+        head = d.site_xpos[ids.sites["head"], 2]
+        fallen = fallen or head < cfg.head_min_m or not np.all(np.isfinite(d.qpos))
+    frames += [d.qpos.copy() for _ in wanted]
+    result = motion.Discovery(
+        object=scene.object, true_height_cm=scene.height_cm,
+        height_cm=float(motion.height_from_contact(scene.object, z, nz)) * 100.0
+        if touched else float("nan"),
+        touched=touched, fallen=fallen, contact_time_s=t_c, phase=phase,
+        joints=motion.path_at(path, phase), qpos=d.qpos.copy(), engine="mujoco")
+    if check:
+        result.check()
+    return result, frames
+
+
 def main(argv=None) -> int:
     import argparse
     import os
@@ -174,9 +225,7 @@ def main(argv=None) -> int:
     try:
         r = discover(scene, cfg)
         times = frame_times(cfg, r.contact_time_s)
-        from nao_mjx import mujoco_c
-
-        c, frames = mujoco_c.discover(scene, cfg, frame_times_s=times)
+        c, frames = discover_c(scene, cfg, frame_times_s=times)
     except DiscoveryError as err:
         print(f"error: {err}", file=sys.stderr)
         return 1

@@ -295,13 +295,13 @@ def _discover(spec: RunSpec, scene, console, engine: str):
     ``mjx``; its MuJoCo C twin otherwise, on any host: one rollout of one robot, 0.7 s on 2
     cores against an MJX compile of 21-29 s there; the same height within 0.01 mm (NOTES.md)."""
     from nao_mjx import discover as discover_lib
-    from nao_mjx import motion, mujoco_c
+    from nao_mjx import motion
 
     name = "MJX" if engine == "mjx" else "MuJoCo C"
     console.print(f"discovering the height (lowering motion, {name})...", highlight=False)
     try:
         if engine != "mjx":
-            found, _ = mujoco_c.discover(scene, spec.config.discovery)
+            found, _ = discover_lib.discover_c(scene, spec.config.discovery)
         else:
             found = discover_lib.discover(scene, spec.config.discovery)
     except motion.DiscoveryError as err:

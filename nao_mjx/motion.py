@@ -12,7 +12,7 @@ The motion stops at the first contact of the hips (pelvis shell or the backs of 
 ``nao.SEAT_GEOMS``) with the object; the servos then hold that crouch, the paper's "initial
 sitting pose" (Fig. 2(e)). The discovered height is read from that contact as a touch sensor
 would (``height_from_contact``). The engines: ``nao_mjx.discover`` (MJX, batched over scenes)
-and ``nao_mjx.mujoco_c.discover`` (plain MuJoCo).
+and ``nao_mjx.discover.discover_c`` (plain MuJoCo).
 """
 
 from __future__ import annotations

@@ -1,9 +1,10 @@
 """The MuJoCo C engine: the fitness protocol in plain MuJoCo (float64) on every host core.
 
-``CEngine`` (seated placement, the sequential shake ladder with early exit) and the height
-discovery motion; the check of a result on held-out worlds is ``nao_mjx.verification``, built
-on ``CEngine``. The protocol itself is ``nao_mjx.protocol``; this module reads MuJoCo's state
-for it, exactly as ``nao_mjx.rollout`` reads MJX's.
+``CEngine``: seated placement and the sequential shake ladder with early exit. The check of a
+result on held-out worlds is ``nao_mjx.verification``, built on ``CEngine``; discovery's
+plain-MuJoCo twin is ``nao_mjx.discover.discover_c``. The protocol itself is
+``nao_mjx.protocol``; this module reads MuJoCo's state for it, exactly as ``nao_mjx.rollout``
+reads MJX's.
 
 Worlds (pose x variation world) roll out in chunks of at most ``chunk_steps`` steps with
 ``mujoco.rollout`` (one ``MjData`` per thread, the GIL released), each world with its own
@@ -394,59 +395,3 @@ class CEngine:
 
 def _as_f64(params: ProtocolParams) -> ProtocolParams:
     return ProtocolParams(*(np.asarray(v, np.float64) for v in params))
-
-
-# ---------------------------------------------------------------------------------------------
-# Height discovery in plain MuJoCo (the twin of ``nao_mjx.discover.discover``).
-# ---------------------------------------------------------------------------------------------
-
-def discover(scene: Scene, cfg=None, *, check: bool = True, frame_times_s=()):
-    """The lowering motion (``nao_mjx.motion``) with ``mj_step`` (float64). Returns
-    (``Discovery``, qpos at the ``frame_times_s``); raises ``DiscoveryError`` as
-    ``nao_mjx.discover.discover`` does."""
-    from nao_mjx import motion
-    from nao_mjx.config import DiscoveryConfig
-
-    cfg = DiscoveryConfig() if cfg is None else cfg
-    static = motion.Static(scene, cfg)
-    path = motion.motion_path(cfg)
-    m, ids = scene.mj_model, scene.ids
-    d = mujoco.MjData(m)
-    d.qpos[:] = motion.start_qpos(scene, cfg)
-    d.ctrl[:static.nu_robot] = path[0][ids.actuator_joint]
-    mujoco.mj_forward(m, d)
-    seat, non_sole = set(ids.seat_geoms.tolist()), set(static.non_sole.tolist())
-    touched, fallen, phase = False, False, 0.0
-    z = nz = t_c = float("nan")
-    frames, wanted = [], sorted(frame_times_s)
-    for k in range(static.n_steps):
-        t = k * static.dt
-        while wanted and t >= wanted[0] - 1e-9:
-            frames.append(d.qpos.copy())
-            wanted.pop(0)
-        if not touched:
-            phase = float(motion.ease(t, cfg.duration_s))
-        d.ctrl[:static.nu_robot] = motion.path_at(path, phase)[ids.actuator_joint]
-        mujoco.mj_step(m, d)
-        best = None
-        for c in d.contact[:d.ncon]:
-            pair = {c.geom1, c.geom2}
-            if c.dist < 0 and ids.object_geom in pair and pair & seat:
-                if best is None or c.dist < best.dist:
-                    best = c
-            if c.dist < 0 and ids.floor_geom in pair and pair & non_sole:
-                fallen = True
-        if best is not None and not touched:
-            touched, z, nz, t_c = True, float(best.pos[2]), float(best.frame[2]), t
-        head = d.site_xpos[ids.sites["head"], 2]
-        fallen = fallen or head < cfg.head_min_m or not np.all(np.isfinite(d.qpos))
-    frames += [d.qpos.copy() for _ in wanted]
-    result = motion.Discovery(
-        object=scene.object, true_height_cm=scene.height_cm,
-        height_cm=float(motion.height_from_contact(scene.object, z, nz)) * 100.0
-        if touched else float("nan"),
-        touched=touched, fallen=fallen, contact_time_s=t_c, phase=phase,
-        joints=motion.path_at(path, phase), qpos=d.qpos.copy(), engine="mujoco")
-    if check:
-        result.check()
-    return result, frames

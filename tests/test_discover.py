@@ -5,7 +5,6 @@ import pytest
 
 from nao_mjx import discover as discover_lib
 from nao_mjx import motion
-from nao_mjx import mujoco_c
 from nao_mjx import nao
 from nao_mjx import scene as scene_lib
 from nao_mjx.config import DiscoveryConfig
@@ -20,7 +19,7 @@ def discovered(request):
     """(scenes, MJX results of one batched call, MuJoCo C results) for one object."""
     scenes = [scene_lib.build_scene(request.param, h) for h in HEIGHTS]
     mjx_results = discover_lib.discover_batch(scenes, check=False)
-    c_results = [mujoco_c.discover(s, check=False)[0] for s in scenes]
+    c_results = [discover_lib.discover_c(s, check=False)[0] for s in scenes]
     return scenes, mjx_results, c_results
 
 
@@ -62,12 +61,12 @@ def test_initial_sitting_pose_is_the_held_crouch(discovered):
 
 
 def test_absent_object_is_a_clear_error(floor_scene):
-    result = mujoco_c.discover(floor_scene, check=False)[0]
+    result = discover_lib.discover_c(floor_scene, check=False)[0]
     assert not result.touched and np.isnan(result.height_cm)
     with pytest.raises(motion.DiscoveryError, match="touched nothing"):
         result.check()
     with pytest.raises(motion.DiscoveryError, match="without an object"):
-        mujoco_c.discover(floor_scene)
+        discover_lib.discover_c(floor_scene)
 
 
 def test_fall_is_a_clear_error():

@@ -479,12 +479,13 @@ def test_a_full_disk_ends_with_one_line_and_stays_resumable(tmp_path):
 def test_the_library_loop_gives_the_clis_result(full_run, box_scene):
     """``nao_mjx.loop.run`` with the CLI's settings, seed and discovered height: the same
     best pose, F and verification as the CLI's run (the CLI only orchestrates)."""
-    from nao_mjx import loop, mujoco_c
+    from nao_mjx import discover as discover_lib
+    from nao_mjx import loop
 
     out, _ = full_run
     result = json.loads((out / "result.json").read_text())
     cfg = config_lib.load_toml(TINY, config_lib.load_preset("cpu"))
-    found, _ = mujoco_c.discover(box_scene, cfg.discovery)
+    found, _ = discover_lib.discover_c(box_scene, cfg.discovery)
     outcome = loop.run(box_scene, cfg, seed=0, engine="c", seat_height_cm=found.height_cm)
     best = outcome.record.best
     from nao_mjx import results as results_lib
