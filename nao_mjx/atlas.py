@@ -199,13 +199,11 @@ def build_entry(obj: str, height_cm: float, config, *, seed: int, engine: str = 
 
 def independent_verdict(entry: dict) -> str | None:
     """``nao_mjx.independent``'s verdict on an F = 1 entry ("seated at rest" or "fell at
-    level N"; about 2 s of MuJoCo C), None below F = 1 (nothing to vouch for)."""
+    level N"), None below F = 1."""
     from nao_mjx import independent
 
-    if entry["verified_fitness"] < 1.0 - 1e-6:
-        return None
-    joints = {name: row["rad"] for name, row in entry["pose"].items()}
-    return independent.check_pose(entry["object"], entry["height_cm"], joints)
+    return independent.vouch(entry["object"], entry["height_cm"], entry["pose"],
+                             entry["verified_fitness"])
 
 
 def settled(entry: dict) -> bool:

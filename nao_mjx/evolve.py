@@ -580,7 +580,7 @@ def _pipeline(args, spec, scene, mesh, n_devices, primary, checkpointer, interru
 
     from nao_mjx import checkpoint as ckpt_lib
     from nao_mjx import cost as cost_lib
-    from nao_mjx import loop, mujoco_c, runtime, sharding
+    from nao_mjx import independent, loop, mujoco_c, runtime, sharding
     from nao_mjx import results as results_lib
 
     cfg = spec.config
@@ -667,7 +667,10 @@ def _pipeline(args, spec, scene, mesh, n_devices, primary, checkpointer, interru
         timings, wall_s=t_done - t_start, device=device_name, engine_detail=engine_name,
         device_count=n_devices, process_count=jax.process_count(), resumed=bool(args.resume),
         started_from=spec.started_from)
-    result["independent_check"] = _independent_check(result)
+    # A verified F = 1 re-tested apart from the protocol (a harsher test, ~2 s); None below.
+    result["independent_check"] = independent.vouch(
+        args.object, spec.height_cm, result["best_pose"],
+        result["verification"]["verified_fitness"])
     if not _write_outputs(spec, scene, found, state, outcome.record, result, console,
                           no_video=not args.video):
         return EXIT_FAILED
@@ -676,17 +679,6 @@ def _pipeline(args, spec, scene, mesh, n_devices, primary, checkpointer, interru
                       highlight=False)
         return 128 + int(signals.pending)
     return 0 if result["reached_target"] else EXIT_BELOW_TARGET
-
-
-def _independent_check(result: dict) -> str | None:
-    """A verified F = 1 result re-tested by ``nao_mjx.independent`` (a harsher test written
-    apart from the protocol, ~2 s): "seated at rest" or "fell at level N"; None below F = 1."""
-    from nao_mjx import independent
-
-    if result["verification"]["verified_fitness"] < 1.0 - 1e-6:
-        return None
-    joints = {name: row["rad"] for name, row in result["best_pose"].items()}
-    return independent.check_pose(result["object"], result["true_height_cm"], joints)
 
 
 def _write_outputs(spec: RunSpec, scene, found, state, record, result: dict, console,

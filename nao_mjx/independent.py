@@ -256,3 +256,12 @@ def check_pose(obj: str, height_cm: float, joints: dict) -> str:
     """``verdict`` of a pose (24 joint angles by name, rad) on ``obj`` at ``height_cm``."""
     return verdict(check({"object": obj, "true_height_cm": float(height_cm),
                           "joints": dict(joints)}))
+
+
+def vouch(obj: str, height_cm: float, pose_table: dict, verified_fitness: float) -> str | None:
+    """What the atlas and the CLI record of a checked pose (``pose_table``: joint name ->
+    {"rad": ...}, as result.json's ``best_pose``): the verdict of an F = 1 pose (~2 s of
+    MuJoCo C), None below F = 1 (nothing to vouch for)."""
+    if verified_fitness < 1.0 - 1e-6:
+        return None
+    return check_pose(obj, height_cm, {name: row["rad"] for name, row in pose_table.items()})

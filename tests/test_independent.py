@@ -27,12 +27,11 @@ def test_the_verdict_needs_every_level_and_rest_after_the_last():
     assert "5 cm" in independent.describe("box") and "25 N" in independent.describe("ball")
 
 
-def test_the_cli_checks_an_f1_result_and_nothing_below():
-    from nao_mjx.evolve import _independent_check
-
+def test_an_f1_result_is_vouched_for_and_nothing_below():
+    """What the CLI writes into result.json (``independent_check``) and the atlas into an
+    entry: the verdict of an F = 1 pose, None below."""
     box15 = next(e for e in atlas.load_atlas() if e["object"] == "box"
                  and e["height_cm"] == 15.0)
-    result = {"object": "box", "true_height_cm": 15.0, "best_pose": box15["pose"],
-              "verification": {"verified_fitness": 1.0}}
-    assert _independent_check(result) == "seated at rest"
-    assert _independent_check({**result, "verification": {"verified_fitness": 0.8}}) is None
+    assert independent.vouch("box", 15.0, box15["pose"], 1.0) == "seated at rest"
+    assert independent.vouch("box", 15.0, box15["pose"], 0.8) is None
+    assert atlas.independent_verdict(box15) == "seated at rest"
