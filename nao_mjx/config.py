@@ -17,14 +17,7 @@ class ConfigError(ValueError):
     """A config file or override that does not fit the schema."""
 
 
-def _check_positive(obj, names):
-    for name in names:
-        if not getattr(obj, name) > 0:
-            raise ConfigError(f"{type(obj).__name__}.{name} must be > 0, got "
-                              f"{getattr(obj, name)!r}")
-
-
-def _check_finite(obj):
+def _check_numbers(obj):
     """Every float field finite (inf or NaN would only fail later, after minutes of work),
     and every number inside the range its class states (``RANGES``: what means something
     physically or fits a machine; a timestep of 1e-300 s would never end a rollout)."""
@@ -68,8 +61,7 @@ class PhysicsConfig:
     impl: str = "auto"
 
     def __post_init__(self):
-        _check_finite(self)
-        _check_positive(self, ("timestep_s", "iterations", "ls_iterations"))
+        _check_numbers(self)
         _check_choice(self, "integrator", ("Euler", "implicitfast", "RK4"))  # what MJX runs
         _check_choice(self, "solver", ("Newton", "CG"))
         _check_choice(self, "cone", ("pyramidal", "elliptic"))
@@ -100,11 +92,7 @@ class SceneConfig:
     object_friction: float = 0.8
 
     def __post_init__(self):
-        _check_finite(self)
-        _check_positive(self, ("box_depth_m", "box_width_m", "box_mass_kg", "box_drive_kp",
-                               "ball_mass_kg", "floor_friction", "object_friction"))
-        if self.ball_damping < 0:
-            raise ConfigError("scene.ball_damping must be >= 0")
+        _check_numbers(self)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -181,23 +169,7 @@ class FitnessConfig:
     head_pitch_rad: float = 0.0
 
     def __post_init__(self):
-        _check_finite(self)
-        if self.num_levels < 2:
-            raise ConfigError("fitness.num_levels must be >= 2")
-        _check_positive(self, ("settle_s", "drive_s", "hold_s", "box_frequency_hz",
-                               "ball_push_s", "head_min_m", "tilt_max_deg",
-                               "ball_axis_max_m", "rest_speed_max_m_s",
-                               "rest_angular_speed_max_rad_s", "rest_joint_speed_max_rad_s",
-                               "sitting_delta_deg"))
-        for name in ("box_amplitude_max_m", "ball_force_max_n", "box_ramp_s", "clearance_m",
-                     "max_shift_m", "max_penetration_m", "self_penetration_max_m",
-                     "hip_floor_min_m", "seat_margin_m", "weight_share_min"):
-            if getattr(self, name) < 0:
-                raise ConfigError(f"fitness.{name} must be >= 0")
-        if self.tilt_max_deg >= 90.0:
-            raise ConfigError("fitness.tilt_max_deg must be < 90")
-        if self.weight_share_min > 1.0:
-            raise ConfigError("fitness.weight_share_min must be <= 1")
+        _check_numbers(self)
         if self.ball_push_s > self.drive_s:
             raise ConfigError("fitness.ball_push_s must fit in fitness.drive_s")
         if 2 * self.box_ramp_s > self.drive_s:
@@ -237,13 +209,7 @@ class VariationConfig:
     object_mass_max: float = 2.0
 
     def __post_init__(self):
-        _check_finite(self)
-        _check_positive(self, ("num_worlds", "required_fraction", "friction_min",
-                               "link_mass_min", "servo_kp_min", "object_mass_min"))
-        if self.required_fraction > 1.0:
-            raise ConfigError("variation.required_fraction must be in (0, 1]")
-        if self.hips_offset_max_m < 0:
-            raise ConfigError("variation.hips_offset_max_m must be >= 0")
+        _check_numbers(self)
         for lo, hi in (("friction_min", "friction_max"), ("link_mass_min", "link_mass_max"),
                        ("servo_kp_min", "servo_kp_max"),
                        ("object_mass_min", "object_mass_max")):
@@ -267,8 +233,7 @@ class VerifyConfig:
     confirm_target: bool = True
 
     def __post_init__(self):
-        _check_finite(self)
-        _check_positive(self, ("num_worlds", "final_hold_s"))
+        _check_numbers(self)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -295,15 +260,7 @@ class DiscoveryConfig:
     head_min_m: float = 0.25  # fallen if the head top comes lower than this
 
     def __post_init__(self):
-        _check_finite(self)
-        _check_positive(self, ("duration_s", "hold_s", "knee_max_deg", "path_points",
-                               "head_min_m"))
-        if not 0.0 <= self.ankle_share <= 1.0:
-            raise ConfigError("discovery.ankle_share must be in [0, 1]")
-        if self.heel_gap_m < 0:
-            raise ConfigError("discovery.heel_gap_m must be >= 0")
-        if self.path_points < 2:
-            raise ConfigError("discovery.path_points must be >= 2")
+        _check_numbers(self)
 
 
 STRATEGIES = ("paper", "graded", "random", "cmaes")
@@ -332,9 +289,10 @@ class GAConfig:
         "cmaes_std_init": (0.001, 1.0, "of each gene's range"),
         "cmaes_restart_after": (0, 100000, "generations"),
         "cmaes_start_std": (0.001, 1.0, "of each gene's range"),
+        "cmaes_mix": (0, 65535, "fresh random poses in each batch"),
         "race_top": (0, 65536, "poses a generation scored again"),
         "race_repeats": (1, 64, "more sets of K worlds for each"),
-        "robust_margin": (0.01, 1.0, "of protocol.level_margin's 0..1")}
+        "robust_margin": (0.01, 1.0, "of scoring.level_margin's 0..1")}
 
     # paper: Algorithm 1 on F; graded: its operators ranking by the fitness's progress;
     # random: fresh placeable random poses each generation; cmaes: CMA-ES (evosax) on progress.
@@ -358,6 +316,12 @@ class GAConfig:
     cmaes_restart_after: int = 0
     # CMA-ES step size around a start pose (continuation from a neighbouring height's pose).
     cmaes_start_std: float = 0.05
+    # cmaes: this many of each generation's poses are fresh random placeable ones (as the
+    # random strategy draws them), the rest CMA-ES's (0: all CMA-ES's). With
+    # ``cmaes_mix_jump`` a fresh pose that beats every pose so far restarts the distribution
+    # there (``cmaes_start_std``): random sampling's luck with CMA-ES's climbing.
+    cmaes_mix: int = 0
+    cmaes_mix_jump: bool = False
     # Racing over worlds (cmaes): the race_top best of each batch are scored again on
     # race_repeats more sets of K fresh worlds and keep the worst (0: off).
     race_top: int = 0
@@ -369,18 +333,12 @@ class GAConfig:
     symmetric: bool = False
 
     def __post_init__(self):
-        _check_finite(self)
+        _check_numbers(self)
         _check_choice(self, "strategy", STRATEGIES)
         _check_choice(self, "objective", OBJECTIVES)
-        _check_positive(self, ("population_size", "sample_factor", "generations",
-                               "mutation_max_deg", "init_oversample", "cmaes_std_init"))
-        if self.cmaes_restart_after < 0:
-            raise ConfigError("ga.cmaes_restart_after must be >= 0 (0: never)")
-        if self.time_budget_min < 0:
-            raise ConfigError("ga.time_budget_min must be >= 0 (0: no time budget)")
-        for name in ("elite_fraction", "cross_rate", "mut_rate"):
-            if not 0.0 <= getattr(self, name) <= 1.0:
-                raise ConfigError(f"ga.{name} must be in [0, 1]")
+        if not 0 <= self.cmaes_mix < max(2, self.num_children) - 1:
+            raise ConfigError(f"ga.cmaes_mix must be in 0..{self.num_children - 2} (CMA-ES "
+                              f"keeps at least 2 of the {self.num_children} poses a generation)")
         if self.num_elites >= self.population_size:
             raise ConfigError("ga.elite_fraction leaves no room for resampled children")
 

@@ -132,7 +132,8 @@ def _cmaes(fitness_fn, cfg: GAConfig, delta: float, valid_fn, start=None) -> Sea
     rank = score_fn("cmaes", cfg.objective, cfg.robust_margin)
     box = box_bounds(delta, cfg.symmetric)
     dim = len(box.genes)
-    es = CMA_ES(population_size=m, solution=jnp.zeros(dim, jnp.float32))
+    mix = cfg.cmaes_mix  # of the m poses a generation, fresh random ones; CMA-ES's: m - mix
+    es = CMA_ES(population_size=m - mix, solution=jnp.zeros(dim, jnp.float32))
     params = es.default_params.replace(std_init=jnp.float32(cfg.cmaes_std_init))
     if start is not None:  # continuation: G1 and the distribution around the start pose
         start_u = jnp.clip(from_genome(jnp.asarray(start, jnp.float32), box), 0.0, 1.0)
@@ -205,13 +206,23 @@ def _cmaes(fitness_fn, cfg: GAConfig, delta: float, valid_fn, start=None) -> Sea
             noise = jax.random.normal(key_draw, (rounds * m, dim)) * cfg.cmaes_start_std
             around = to_genome(start_u + noise.at[0].set(0.0), box)
             fresh_draw = jnp.where(first, around, fresh_draw)
-        candidates = pick_fresh(fresh_draw, to_genome(u_asked, box))
+        later_draw = to_genome(u_asked, box)
+        if mix:  # CMA-ES's rounds * (m - mix) samples, then rounds * mix fresh random poses
+            later_draw = jnp.concatenate([later_draw, ops.random_sitting_poses(
+                jax.random.fold_in(key_ask, 1), rounds * mix, delta, cfg.symmetric)])
+        candidates = pick_fresh(fresh_draw, later_draw)
         checks = 0
-        order = jnp.arange(m)
+        order = jnp.arange(m - mix)
         if rounds > 1:
             ok = valid_fn(candidates, pick(key_valid0, key_valid))
-            order = jnp.argsort(~ok, stable=True)[:m]  # placeable first, in draw order
             checks = rounds * m
+            # placeable first, in draw order: m - mix of CMA-ES's, mix of the fresh ones
+            order = jnp.argsort(~ok[:rounds * (m - mix)], stable=True)[:m - mix]
+            if mix:
+                order = jnp.concatenate([order, rounds * (m - mix) + jnp.argsort(
+                    ~ok[rounds * (m - mix):], stable=True)[:mix]])
+        elif mix:
+            order = jnp.concatenate([order, jnp.arange(mix) + m - mix])
         genomes = candidates[order]
         key_eval = pick(key_eval0, key_eval)
         fitness, metrics = fitness_fn(genomes, key_eval)
@@ -225,9 +236,16 @@ def _cmaes(fitness_fn, cfg: GAConfig, delta: float, valid_fn, start=None) -> Sea
         if start is not None:
             started = jax.tree.map(lambda a, b: jnp.where(first, a, b),
                                    es.init(key_es, start_u, start_params), started)
-        u = u_asked[order]
+        u = u_asked[order[:m - mix]]  # CMA-ES is told its own samples only
         outside = jnp.sum((u - jnp.clip(u, 0.0, 1.0)) ** 2, axis=-1)
-        told, _ = es.tell(key_tell, u, -score + BOX_PENALTY * outside, es_state, params)
+        told, _ = es.tell(key_tell, u, -score[:m - mix] + BOX_PENALTY * outside, es_state,
+                          params)
+        if mix and cfg.cmaes_mix_jump:  # a fresh pose better than any so far: restart there
+            lucky = m - mix + jnp.argmax(score[m - mix:])
+            jump = score[lucky] > jnp.maximum(state.best_score, jnp.max(score[:m - mix]))
+            there = es.init(key_es, jnp.clip(from_genome(genomes[lucky], box), 0.0, 1.0),
+                            params.replace(std_init=jnp.float32(cfg.cmaes_start_std)))
+            told = jax.tree.map(lambda a, b: jnp.where(jump, a, b), there, told)
         g1 = first_state(genomes, fitness, metrics, score, key_next0, checks, cfg,
                          pack(started))
         g1 = finish(g1._replace(evaluations=g1.evaluations + raced), cfg)

@@ -226,3 +226,50 @@ def test_cmaes_continues_from_a_start_pose():
     assert np.max(np.abs(u_random - u0)) > 0.4
     with pytest.raises(ValueError, match="cmaes"):
         make_search(analytic_fitness, _cfg("paper"), DELTA, start=start)
+
+
+def test_cmaes_mix_fresh_random_poses_and_the_jump():
+    """``cmaes_mix``: the last ``mix`` poses of every later generation are fresh random ones
+    (CMA-ES's distribution is told only its own ``m - mix``); with ``cmaes_mix_jump`` a fresh
+    pose that scores above the best so far and above CMA-ES's own batch restarts the
+    distribution at it. Valid sitting poses only, the same key the same run."""
+    from nao_mjx import genome as genome_lib
+
+    def bumpy(genomes, key):  # a landscape where fresh poses often beat a converging CMA-ES
+        del key
+        f = jnp.mod(jnp.sum(genomes, axis=-1) * 37.0, 1.0)
+        return f, {"progress": f, "survived": f[:, None] > jnp.array([0.2, 0.5, 0.8])}
+
+    mix = 16
+    cfg = _cfg("cmaes", symmetric=True, cmaes_mix=mix, cmaes_mix_jump=True)
+    m = cfg.num_children
+    box = box_bounds(DELTA, True)
+    search = make_search(bumpy, cfg, DELTA)
+    state = search.init(jax.random.PRNGKey(3))  # a key whose run has jumps (gens 4, 5)
+    jumps = stays = 0
+    for _ in range(5):
+        before = state
+        state, _ = search.step(state)
+        key_ask = jax.random.split(before.key, 5)[1]
+        fresh = ops.random_sitting_poses(jax.random.fold_in(key_ask, 1), mix, DELTA, True)
+        np.testing.assert_array_equal(np.asarray(state.population[m - mix:]),
+                                      np.asarray(fresh))
+        score = np.asarray(state.score)
+        lucky = m - mix + int(np.argmax(score[m - mix:]))
+        jump = score[lucky] > max(float(before.best_score), score[:m - mix].max())
+        u = np.asarray(from_genome(state.population[lucky], box))
+        at_lucky = any(np.shape(v) == u.shape and np.allclose(np.asarray(v), u, atol=1e-6)
+                       for v in state.extra.values())
+        assert at_lucky == jump
+        jumps, stays = jumps + jump, stays + (not jump)
+    assert jumps and stays
+    pop = np.asarray(state.population)
+    assert np.all(pop >= genome_lib.LOWER - 1e-6) and np.all(pop <= genome_lib.UPPER + 1e-6)
+    again = make_search(bumpy, cfg, DELTA).init(jax.random.PRNGKey(3))
+    for _ in range(5):
+        again, _ = search.step(again)
+    _equal(state, again)
+    from nao_mjx.config import ConfigError
+
+    with pytest.raises(ConfigError, match="cmaes_mix"):
+        GAConfig(strategy="cmaes", cmaes_mix=47)
