@@ -8,8 +8,9 @@ steps when nothing stops early). Reported: compile time apart from steady state,
 protocol steps/s (P x K x steps_per_world per second: what a full rollout would have
 simulated), and for MuJoCo C the steps it really simulated (early exit), also with
 ``--no-early-exit`` (``c-full``) for comparison. MJX stops failed worlds too, a stage (1 s)
-at a time (``rollout.MJXLadder.ladder``); its simulated steps are not counted. For MJX, ``--bare`` adds bare batched
-``mjx.step`` over the same placed worlds as the baseline of the fitness's own overhead.
+at a time (``rollout.MJXLadder.ladder``); its simulated steps are not counted. For MJX,
+``--bare`` adds bare batched ``mjx.step`` over the same placed worlds as the baseline of the
+fitness's own overhead.
 
   python benchmarks/bench_fitness.py --object box --height 15 --engines c mjx --pops 32 \
       --sets random late --csv fitness.csv

@@ -28,7 +28,7 @@ FRESH_CHECK = 1_000_000  # the check number of the fresh worlds: far from any ru
 
 
 def main(argv=None) -> int:
-    from nao_mjx import atlas, verification
+    from nao_mjx import atlas, atlas_files, verification
     from nao_mjx import config as config_lib
     from nao_mjx import scene as scene_lib
 
@@ -88,7 +88,7 @@ def main(argv=None) -> int:
               f"check {own['verified_fitness']:.1f}, fresh worlds {fresh['verified_fitness']:.1f}"
               f", independent: {independent}", file=sys.stderr, flush=True)
     if args.annotate:
-        atlas.write_atlas(Path(args.atlas).parent, data["entries"],
+        atlas_files.write_atlas(Path(args.atlas).parent, data["entries"],
                           {k: v for k, v in data.items() if k != "entries"})
     print_markdown(rows)
     write_csv(rows, args.csv)

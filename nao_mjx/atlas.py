@@ -24,14 +24,14 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-ATLAS_FILE = "atlas.json"
+from nao_mjx.atlas_files import ATLAS_FILE, picture_grid, plot_atlas, write_atlas
+
 # The atlas that ships with the package (nao_mjx/data/atlas.json).
 SHIPPED = Path(__file__).resolve().parent / "data" / ATLAS_FILE
 # Heights closer than this are the same entry [cm].
@@ -249,92 +249,6 @@ def lookup(obj: str, height_cm: float, *, path=SHIPPED, config=None, seed: int =
                        start=(start_pose(near), near["height_cm"]))
 
 
-def write_atlas(out: Path, entries: list[dict], meta: dict) -> None:
-    """atlas.json and atlas.csv (each written whole, then moved into place)."""
-    import csv
-
-    entries = sorted(entries, key=lambda e: (e["object"], e["height_cm"]))
-    tmp = out / (ATLAS_FILE + ".tmp")
-    tmp.write_text(json.dumps({**meta, "entries": entries}, indent=1) + "\n")
-    os.replace(tmp, out / ATLAS_FILE)
-    keys = ["object", "height_cm", "verified_fitness", "verified_levels", "search_fitness",
-            "servo_load_max", "symmetric", "margin_nominal", "margin_held_out_min",
-            "evaluations", "checks", "seconds", "started_from_cm", "holds"]
-    tmp = out / "atlas.csv.tmp"
-    with open(tmp, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
-        w.writeheader()
-        w.writerows(entries)
-    os.replace(tmp, out / "atlas.csv")
-    (out / "naoqi").mkdir(exist_ok=True)  # one naoqi_pose.json a pose, as evolve writes it
-    for e in entries:
-        path = out / "naoqi" / f"{e['object']}{e['height_cm']:g}cm.json"
-        path.write_text(json.dumps(naoqi_of(e), indent=2) + "\n")
-
-
-def naoqi_of(entry: dict) -> dict:
-    """The entry's pose as ``ALMotion.angleInterpolation`` arguments (``naoqi_pose.json``)."""
-    from nao_mjx import nao
-    from nao_mjx import results as results_lib
-
-    joints = np.array([entry["pose"][name]["rad"] for name in nao.JOINT_NAMES])
-    return results_lib.naoqi_pose(joints)
-
-
-def plot_atlas(entries: list[dict], path: Path) -> None:
-    """The verified F against the height, one line per object."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6.4, 3.4), dpi=100)
-    for obj, style in (("box", "s-"), ("ball", "o-")):
-        rows = sorted((e for e in entries if e["object"] == obj), key=lambda e: e["height_cm"])
-        if rows:
-            ax.plot([e["height_cm"] for e in rows], [e["verified_fitness"] for e in rows],
-                    style, label=obj)
-    ax.set_xlabel("object height [cm]")
-    ax.set_ylabel("verified F (held in all 17 worlds)")
-    ax.set_ylim(-0.05, 1.05)
-    ax.grid(alpha=0.3)
-    ax.legend(loc="lower left")
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-
-
-def picture_grid(entries: list[dict], path: Path, config, size=(240, 180)) -> None:
-    """One picture per entry (the pose at the end of its check's strongest level, nominal
-    world; re-simulated), objects in rows, heights in columns."""
-    from PIL import Image, ImageDraw
-
-    from nao_mjx import discover as discover_lib
-    from nao_mjx import verification
-    from nao_mjx import scene as scene_lib
-    from nao_mjx.render import render_png
-
-    objects = sorted({e["object"] for e in entries})
-    heights = sorted({e["height_cm"] for e in entries})
-    grid = Image.new("RGB", (size[0] * len(heights), size[1] * len(objects)), "white")
-    for e in entries:
-        scene = scene_lib.build_scene(e["object"], e["height_cm"], physics=config.physics,
-                                      config=config.scene)
-        genome = start_pose(e)
-        qpos, ctrl = verification.seated_state(scene, config, genome,
-                                               e.get("discovered_height_cm"))
-        tile = path.with_suffix(".tile.png")
-        render_png(scene, qpos, tile, camera=discover_lib.side_camera(), width=size[0],
-                   height=size[1], ctrl=ctrl)
-        image = Image.open(tile).convert("RGB")
-        ImageDraw.Draw(image).text((6, 4), f"{e['object']} {e['height_cm']:g} cm: "
-                                           f"F {e['verified_fitness']:.1f}", fill=(0, 0, 0))
-        grid.paste(image, (size[0] * heights.index(e["height_cm"]),
-                           size[1] * objects.index(e["object"])))
-        tile.unlink(missing_ok=True)
-    grid.save(path)
-
-
 def _heights(text: str, step: float) -> list[float]:
     lo, _, hi = text.partition(":")
     lo = float(lo)
@@ -345,10 +259,7 @@ def _heights(text: str, step: float) -> list[float]:
     return [round(lo + i * step, 4) for i in range(n + 1)]
 
 
-def main(argv=None) -> int:
-    from nao_mjx import runtime
-
-    runtime.default_gl_backend()
+def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m nao_mjx.atlas", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--objects", nargs="+", default=["box", "ball"])
@@ -374,30 +285,92 @@ def main(argv=None) -> int:
     ap.add_argument("--no-grid", action="store_true", help="skip atlas_grid.png")
     ap.add_argument("--out", default="runs/atlas")
     ap.add_argument("--resume", action="store_true", help="keep the entries already in --out")
-    args = ap.parse_args(argv)
+    return ap
+
+
+def _settings(args):
+    """(heights, config, output folder) of the flags, checked; ValueError (and the config's,
+    the scene's and the run folder's errors) for a user mistake."""
+    from nao_mjx import config as config_lib
+    from nao_mjx import scene as scene_lib
+
+    heights = _heights(args.heights, args.step)
+    for obj in args.objects:
+        scene_lib.check_object(obj)
+    for h in heights:
+        scene_lib.check_height_cm(h)
+    cfg = config_lib.load_preset(args.preset or "cpu")
+    if args.config:
+        cfg = config_lib.load_toml(args.config, cfg)
+    if args.time_budget is not None:
+        cfg = config_lib.merge(cfg, {"ga": {"time_budget_min": args.time_budget}})
+    if not 1 <= args.tries <= 64:
+        raise ValueError("--tries must be in 1..64")
+    if args.improve_below is not None and not args.resume:
+        raise ValueError("--improve-below needs --resume (an atlas to improve)")
+    out = Path(args.out)
+    if (out / ATLAS_FILE).exists() and not args.resume:
+        raise ValueError(f"{out} holds an atlas: pass --resume to continue it")
+    return heights, cfg, out
+
+
+def _search_entry(args, cfg, obj: str, h: float, previous: dict | None, kept: dict | None):
+    """Up to ``--tries`` searches for one entry (from the height before first, then random
+    poses and back: a start that holds little can trap the search where fresh poses would
+    not); the best of them and ``kept`` (the entry there before, or None)."""
+    continued = None
+    if previous is not None and not args.no_continuation:
+        continued = (start_pose(previous), previous["height_cm"])
+    for t in range(args.tries):
+        start = continued if t % 2 == 0 else None
+        print(f"atlas: {obj} {h:g} cm, search {t + 1}/{args.tries}"
+              + (f" from the {start[1]:g} cm pose" if start else "") + "...",
+              file=sys.stderr, flush=True)
+        e = build_entry(obj, h, cfg, seed=args.seed + t, engine=args.engine, start=start)
+        if better(kept, e):
+            kept = e
+        if settled(kept):
+            break
+    print(f"atlas: {obj} {h:g} cm: verified F {kept['verified_fitness']:.1f}"
+          + (f", independent check: {kept['independent_check']}"
+             if kept.get("independent_check") else "")
+          + f", servo load max {kept['servo_load_max']}, {kept['seconds']:.0f} s",
+          file=sys.stderr, flush=True)
+    return kept
+
+
+def _build(args, heights, cfg, out: Path, entries: list[dict], meta: dict) -> list[dict]:
+    """Every object and height in order, the atlas's files written after each entry; an
+    entry already there is kept unless ``--improve-below`` asks for a better one."""
+    for obj in args.objects:
+        previous = None
+        for h in heights:
+            done = nearest(entries, obj, h, SAME_HEIGHT_CM)
+            fell = str(done and done.get("independent_check") or "").startswith("fell")
+            if done is not None and (args.improve_below is None or (
+                    done["verified_fitness"] >= args.improve_below and not fell)):
+                previous = done
+                continue
+            kept = _search_entry(args, cfg, obj, h, previous, done)
+            entries = [e for e in entries if e is not done] + [kept]
+            previous = kept
+            write_atlas(out, entries, meta)
+            plot_atlas(entries, out / "atlas.png")
+    return entries
+
+
+def main(argv=None) -> int:
+    from nao_mjx import runtime
+
+    runtime.default_gl_backend()
+    args = _parser().parse_args(argv)
     runtime.prepare_xla_env()
     from nao_mjx import config as config_lib
     from nao_mjx import rundir
     from nao_mjx import scene as scene_lib
 
     try:
-        heights = _heights(args.heights, args.step)
-        for obj in args.objects:
-            scene_lib.check_object(obj)
-        for h in heights:
-            scene_lib.check_height_cm(h)
-        cfg = config_lib.load_preset(args.preset or "cpu")
-        if args.config:
-            cfg = config_lib.load_toml(args.config, cfg)
-        if args.time_budget is not None:
-            cfg = config_lib.merge(cfg, {"ga": {"time_budget_min": args.time_budget}})
-        if not 1 <= args.tries <= 64:
-            raise ValueError("--tries must be in 1..64")
-        if args.improve_below is not None and not args.resume:
-            raise ValueError("--improve-below needs --resume (an atlas to improve)")
-        out = Path(args.out)
-        if (out / ATLAS_FILE).exists() and not args.resume:
-            raise ValueError(f"{out} holds an atlas: pass --resume to continue it")
+        heights, cfg, out = _settings(args)
         folder = rundir.claim(out, resume=False, overwrite=False)  # marker and lock
     except (ValueError, config_lib.ConfigError, scene_lib.SceneError,
             rundir.RunDirError) as err:
@@ -408,41 +381,7 @@ def main(argv=None) -> int:
     meta = {"tool": "nao_mjx.atlas", "preset": args.preset or "cpu", "seed": args.seed,
             "config": config_lib.to_dict(cfg)}
     try:
-        for obj in args.objects:
-            previous = None
-            for h in heights:
-                done = nearest(entries, obj, h, SAME_HEIGHT_CM)
-                fell = str(done and done.get("independent_check") or "").startswith("fell")
-                if done is not None and (args.improve_below is None or (
-                        done["verified_fitness"] >= args.improve_below and not fell)):
-                    previous = done
-                    continue
-                continued = None
-                if previous is not None and not args.no_continuation:
-                    continued = (start_pose(previous), previous["height_cm"])
-                kept = done
-                for t in range(args.tries):
-                    # From the height before first, then random poses and back: a start that
-                    # holds little can trap the search where fresh poses would not.
-                    start = continued if t % 2 == 0 else None
-                    print(f"atlas: {obj} {h:g} cm, search {t + 1}/{args.tries}"
-                          + (f" from the {start[1]:g} cm pose" if start else "") + "...",
-                          file=sys.stderr, flush=True)
-                    e = build_entry(obj, h, cfg, seed=args.seed + t, engine=args.engine,
-                                    start=start)
-                    if better(kept, e):
-                        kept = e
-                    if settled(kept):
-                        break
-                print(f"atlas: {obj} {h:g} cm: verified F {kept['verified_fitness']:.1f}"
-                      + (f", independent check: {kept['independent_check']}"
-                         if kept.get("independent_check") else "")
-                      + f", servo load max {kept['servo_load_max']}, {kept['seconds']:.0f} s",
-                      file=sys.stderr, flush=True)
-                entries = [e for e in entries if e is not done] + [kept]
-                previous = kept
-                write_atlas(out, entries, meta)
-                plot_atlas(entries, out / "atlas.png")
+        entries = _build(args, heights, cfg, out, entries, meta)
         if not args.no_grid:
             picture_grid(entries, out / "atlas_grid.png", cfg)
     except KeyboardInterrupt:

@@ -236,6 +236,15 @@ class Checkpointer:
                                       "finished checkpoint, if any") from None
         return step
 
+    def leave_after_failed_save(self, err: Exception, status: int):
+        """End the process after a failed save: orbax's writer threads may still touch it and
+        its closed event loop (tracebacks, sent nowhere by ``save``) while its unfinished
+        folder is removed, so the one line goes to the terminal's stderr (``error_fd``)."""
+        sys.stdout.flush()
+        os.write(self.error_fd, f"error: {err}\n".encode(errors="backslashreplace"))
+        self.drop_unfinished()
+        os._exit(status)
+
     def drop_unfinished(self, quiet_s: float = 0.5, limit_s: float = 5.0):
         """Remove a save orbax could not finish (its temporary folder), so that the folder
         stays resumable from the previous checkpoint. orbax's writer threads may still be
@@ -309,3 +318,14 @@ def _os_cause(err: BaseException) -> str:
         seen = seen.__cause__ or seen.__context__
     text = str(err).splitlines()[0] if str(err) else type(err).__name__
     return text[:160]
+
+
+def leave_quietly(line: str, status: int, fd: int = 2):
+    """Say ``line`` on ``fd`` (the terminal's stderr: ``Checkpointer.error_fd``) and end the
+    process now: orbax's threads, left over from a failed read, would print tracebacks at a
+    normal exit (and the run's lock goes with the process)."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os.write(fd, (line + "\n").encode(errors="backslashreplace"))
+    os.dup2(os.open(os.devnull, os.O_WRONLY), 2)
+    os._exit(status)

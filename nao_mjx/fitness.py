@@ -25,9 +25,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from nao_mjx import genome as genome_lib
-from nao_mjx import protocol
+from nao_mjx import protocol, scoring
 from nao_mjx.config import Config
-from nao_mjx.protocol import ProtocolParams, Variation
+from nao_mjx import variation as variation_lib
+from nao_mjx.protocol import ProtocolParams
+from nao_mjx.variation import Variation
 from nao_mjx.scene import Scene
 
 ENGINES = ("auto", "mjx", "c")
@@ -37,7 +39,7 @@ METRIC_DOC = {
     "progress": "f32[pop] (levels passed + share of the next level survived) / L: a graded "
                 "refinement of F (1 at F = 1, 0 unplaced); what search strategies climb",
     "margin": "f32[pop] the weakest margin over the survived levels and the worlds that count "
-              "(protocol.level_margin: seat, weight share, tilt, rest speed, each 0..1); 0 "
+              "(scoring.level_margin: seat, weight share, tilt, rest speed, each 0..1); 0 "
               "when level 0 fails",
     "level_margin": "f32[pop, L] each survived level's weakest margin (NaN where not "
                     "survived)",
@@ -131,7 +133,7 @@ def _variation_fn(scene: Scene, vcfg):
     n_links, n_servos = len(layout.robot_bodies), len(layout.servos)
 
     def draw(keys):
-        return jax.vmap(lambda k: protocol.draw_variation(k, vcfg.num_worlds, n_links,
+        return jax.vmap(lambda k: variation_lib.draw_variation(k, vcfg.num_worlds, n_links,
                                                           n_servos, vcfg))(keys)
     return draw
 
@@ -158,7 +160,7 @@ def _mjx_evaluate(scene: Scene, cfg: Config, schedule, batching: str, mesh, min_
     ladder = MJXLadder(scene, cfg.fitness, schedule, min_bucket=min_bucket)
     world_map = world_map_fn(batching)
     num_worlds = cfg.variation.num_worlds
-    required = protocol.required_worlds(num_worlds, cfg.variation.required_fraction)
+    required = scoring.required_worlds(num_worlds, cfg.variation.required_fraction)
     draw = _variation_fn(scene, cfg.variation)
     hip_pitch = ladder.hip_pitch
 
@@ -181,10 +183,10 @@ def _mjx_evaluate(scene: Scene, cfg: Config, schedule, batching: str, mesh, min_
         out = ladder.ladder(params, ladder.fields_of(flat), placed.qpos, placed.ctrl,
                             jnp.repeat(runs, num_worlds), num_worlds, required, world_map)
         out = jax.tree.map(lambda x: x.reshape((pop, num_worlds) + x.shape[1:]), out)
-        measures = {k: out[k] for k in protocol.LEVEL_MEASURES}
+        measures = {k: out[k] for k in scoring.LEVEL_MEASURES}
         overflow = jnp.any(out["overflow"], axis=(1, 2))  # MuJoCo Warp lost contacts
         code = jnp.where(out["overflow"], protocol.FAIL_UNSTABLE, out["code"])
-        fitness, metrics = protocol.score(
+        fitness, metrics = scoring.score(
             invalid, sitting, info["self_penetration_m"][:, 0], info["placed"],
             info["shift_m"], info["penetration_m"], code, out["fail_step"], measures, params,
             schedule, required, jnp)
@@ -221,7 +223,7 @@ def _c_evaluate(scene: Scene, cfg: Config, schedule, nthread):
 
     engine = CEngine(scene, cfg.fitness, nthread=nthread)
     num_worlds, levels = cfg.variation.num_worlds, schedule.num_levels
-    required = protocol.required_worlds(num_worlds, cfg.variation.required_fraction)
+    required = scoring.required_worlds(num_worlds, cfg.variation.required_fraction)
     draw = _variation_fn(scene, cfg.variation)
 
     def host_evaluate(params, genomes, variation):
@@ -233,7 +235,7 @@ def _c_evaluate(scene: Scene, cfg: Config, schedule, nthread):
                 {k: np.asarray(metrics[k], shapes[k].dtype) for k in METRIC_DOC})
 
     def host_placeable(params, genomes):
-        nominal = protocol.nominal_variation(len(scene.ids.variation.robot_bodies),
+        nominal = variation_lib.nominal_variation(len(scene.ids.variation.robot_bodies),
                                              len(scene.ids.variation.servos))
         variation = Variation(*(np.broadcast_to(v, (genomes.shape[0], 1) + np.shape(v))
                                 for v in nominal))

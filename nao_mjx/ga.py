@@ -69,7 +69,7 @@ def score_fn(strategy: str, objective: str = "progress", robust_margin: float = 
     ``paper`` ranks by F. The others by ``progress`` (levels passed + the share of the next
     level survived, over L); with ``objective = "margin"`` by
     ``(levels + (share + margin) / 2) / L``: the time survived in the level that failed and the
-    weakest margin of the levels passed (``protocol.level_margin``) count half each, so a
+    weakest margin of the levels passed (``scoring.level_margin``) count half each, so a
     level more always ranks higher, and among poses that pass the same levels the ones that
     passed them with room to spare rank higher (F = 1 poses too: ``1 + margin / 2L``); with
     ``"robust"`` a level counts only when it was passed with a margin of at least

@@ -27,8 +27,10 @@ import numpy as np
 from mujoco import rollout as mj_rollout
 
 from nao_mjx import genome as genome_lib
-from nao_mjx import nao, protocol
-from nao_mjx.protocol import ProtocolParams, Schedule, Variation
+from nao_mjx import geometry, nao, protocol, scoring
+from nao_mjx import variation as variation_lib
+from nao_mjx.protocol import ProtocolParams, Schedule
+from nao_mjx.variation import Variation
 from nao_mjx.scene import Scene
 
 FULLPHYSICS = mujoco.mjtState.mjSTATE_FULLPHYSICS
@@ -79,7 +81,7 @@ class CEngine:
         self._lock = threading.Lock()
         self._rollout = mj_rollout.Rollout(nthread=self.nthread if self.nthread > 1 else 0)
         self.nstate = mujoco.mj_stateSize(m, FULLPHYSICS)
-        self.base_fields = {k: np.array(getattr(m, k)) for k in protocol.VARIED_FIELDS}
+        self.base_fields = {k: np.array(getattr(m, k)) for k in variation_lib.VARIED_FIELDS}
         capsule = m.geom_type == mujoco.mjtGeom.mjGEOM_CAPSULE
         self.radius = m.geom_size[:, 0].copy()
         self.half_length = np.where(capsule, m.geom_size[:, 1], 0.0)
@@ -115,9 +117,9 @@ class CEngine:
         return max(0.0, -float(dist.min())) if dist.size else 0.0
 
     def self_penetration(self, genome, params: ProtocolParams) -> float:
-        """``protocol.self_penetration`` of a genome's pose (kinematics only)."""
+        """``geometry.self_penetration`` of a genome's pose (kinematics only)."""
         d = self._pose_kinematics(genome, params)
-        return float(protocol.self_penetration(
+        return float(geometry.self_penetration(
             d.geom_xpos, d.geom_xmat.reshape(-1, 3, 3), self.radius, self.half_length,
             self.ids.self_pairs, self.ids.self_allowance_m))
 
@@ -140,7 +142,7 @@ class CEngine:
                  + np.asarray(hips_offset, np.float64) - hips[:2])
         xpos = d.geom_xpos.copy()
         xpos[:, :2] += shift
-        dz, supported = protocol.seat_rest_lift(
+        dz, supported = geometry.seat_rest_lift(
             xpos[self.seat], d.geom_xmat.reshape(-1, 3, 3)[self.seat], self.radius[self.seat],
             self.half_length[self.seat], self.obj, self.object_half_xy,
             _as_f64(params))
@@ -148,12 +150,12 @@ class CEngine:
         d.qpos[b:b + 2] += shift
         d.qpos[b + 2] += float(dz) if supported else 0.0
         moved = np.zeros(3)
-        for _ in range(protocol.PLACEMENT_ROUNDS):
+        for _ in range(geometry.PLACEMENT_ROUNDS):
             mujoco.mj_kinematics(m, d)
             mujoco.mj_collision(m, d)
             dist, normal, robot_first = self._robot_contacts(d)
             if dist.size:
-                move = protocol.depenetration(dist, normal, robot_first)
+                move = geometry.depenetration(dist, normal, robot_first)
                 d.qpos[b:b + 3] += move
                 moved += move
         joints = d.qpos[ids.joint_qpos].copy()
@@ -172,7 +174,7 @@ class CEngine:
         while len(self._pool) <= slot:
             self._pool.append(copy.copy(self.model))
         m = self._pool[slot]
-        for name, value in protocol.varied_fields(self.base_fields, self.ids.variation,
+        for name, value in variation_lib.varied_fields(self.base_fields, self.ids.variation,
                                                   variation).items():
             getattr(m, name)[:] = value
         return m
@@ -217,7 +219,8 @@ class CEngine:
         """F and metrics of ``genomes [pop, 22]`` over their variation worlds.
 
         Args:
-          variation: ``Variation`` with leading axes ``[pop, K]`` (``protocol.draw_variation``).
+          variation: ``Variation`` with leading axes ``[pop, K]``
+            (``variation_lib.draw_variation``).
           params: ``ProtocolParams`` (numpy or jax arrays).
           schedule: step counts (the engine's from its config when None).
           required: worlds of K that must pass a level (all when None).
@@ -261,7 +264,7 @@ class CEngine:
         code = np.full((pop, num_worlds, levels), protocol.NOT_REACHED, np.int32)
         step = np.full((pop, num_worlds, levels), -1, np.int32)
         measures = {k: np.full((pop, num_worlds, levels), np.nan)
-                    for k in protocol.LEVEL_MEASURES}
+                    for k in scoring.LEVEL_MEASURES}
         level_qpos = (np.full((pop, num_worlds, levels, m.nq), np.nan) if record_level_qpos
                       else None)
 
@@ -283,7 +286,7 @@ class CEngine:
         if worlds and not placement_only:
             self._ladder(worlds, variation, p, schedule, required, early_exit, code, step,
                          measures, level_qpos, trace, trace_every)
-        fitness, metrics = protocol.score(
+        fitness, metrics = scoring.score(
             invalid, sitting, np.nan_to_num(self_pen, nan=np.inf), placed,
             np.nan_to_num(shift, nan=0.0), np.nan_to_num(pen, nan=0.0), code, step, measures,
             p, schedule, required)

@@ -6,8 +6,9 @@
 ``stage_steps`` steps, and between stages drops the worlds that failed (and the poses that can
 no longer pass their level, as MuJoCo C's early exit does): the live ones are gathered into the
 smallest of a few static batch sizes (``buckets``), so a random population, most of which falls
-in the first second, costs little more than its survivors. The protocol itself (drive signals, checks, placement geometry, variation) is
-``nao_mjx.protocol``; this module only reads MJX's state for it.
+in the first second, costs little more than its survivors. The protocol itself (drive signals
+and checks: ``nao_mjx.protocol``; placement geometry: ``geometry``; the worlds' variation:
+``variation``) is defined apart; this module only reads MJX's state for it.
 
 Two MJX implementations roll out (``PhysicsConfig.impl``): ``jax`` and ``warp`` (MuJoCo Warp).
 Placement always runs on ``jax`` (it reads MJX-JAX's contact list; a one-off per world); the
@@ -29,8 +30,10 @@ from mujoco import mjx
 from mujoco.mjx._src import support as mjx_support
 
 from nao_mjx import genome as genome_lib
-from nao_mjx import nao, protocol, runtime
-from nao_mjx.protocol import ProtocolParams, Variation
+from nao_mjx import geometry, nao, protocol, runtime
+from nao_mjx import variation as variation_lib
+from nao_mjx.protocol import ProtocolParams
+from nao_mjx.variation import Variation
 from nao_mjx.scene import Scene
 
 
@@ -120,7 +123,7 @@ class MJXLadder:
                                    genome_lib.GENE_INDEX["RHipPitch"]])
         self.data0 = mjx.make_data(m, device=runtime.local_device())
         self.qpos0 = jnp.asarray(m.qpos0, jnp.float32)
-        self.base_fields = {k: getattr(self.roll_model, k) for k in protocol.VARIED_FIELDS}
+        self.base_fields = {k: getattr(self.roll_model, k) for k in variation_lib.VARIED_FIELDS}
         if self.impl == "warp":
             c = scene.c_model
             sensor = mujoco.mj_name2id(c, mujoco.mjtObj.mjOBJ_SENSOR, "seat_force")
@@ -149,8 +152,8 @@ class MJXLadder:
 
         Torso upright, hips over the object's centre (+ ``seat_offset_m`` + the world's
         offset), the seat resting on the object's surface where the discovered height puts it
-        (``protocol.seat_rest_lift``); limbs then inside the floor or the object move the
-        whole robot out along the contact normal (``protocol.depenetration``, for
+        (``geometry.seat_rest_lift``); limbs then inside the floor or the object move the
+        whole robot out along the contact normal (``geometry.depenetration``, for
         ``PLACEMENT_ROUNDS`` rounds on MJX's contacts). Unplaceable: no seat point over the
         object, a total move over ``max_shift_m``, or ``max_penetration_m`` left.
         """
@@ -159,23 +162,23 @@ class MJXLadder:
         qpos = self.qpos0.at[ids.joint_qpos].set(joints)
         qpos = qpos.at[b:b + 7].set(jnp.array([0, 0, 1, 1, 0, 0, 0], jnp.float32))
         d = mjx.kinematics(self.mjx_model, self.data0.replace(qpos=qpos))
-        self_pen = protocol.self_penetration(d.geom_xpos, d.geom_xmat, seat.all_radius,
+        self_pen = geometry.self_penetration(d.geom_xpos, d.geom_xmat, seat.all_radius,
                                              seat.all_half_length, self.self_pairs,
                                              self.self_allowance, jnp)
         hips = d.site_xpos[ids.sites["hips"]]
         shift = params.seat_offset_m + hips_offset - hips[:2]
         xpos = d.geom_xpos.at[:, :2].add(shift)
-        dz, supported = protocol.seat_rest_lift(
+        dz, supported = geometry.seat_rest_lift(
             xpos[seat.ids], d.geom_xmat[seat.ids], seat.radius, seat.half_length, self.obj,
             self.object_half_xy, params, xp=jnp)
         dz = jnp.where(supported, dz, 0.0)
         qpos = qpos.at[b:b + 2].add(shift).at[b + 2].add(dz)
         moved = jnp.zeros(3, jnp.float32)
-        for _ in range(protocol.PLACEMENT_ROUNDS):
+        for _ in range(geometry.PLACEMENT_ROUNDS):
             d = mjx.collision(self.mjx_model, mjx.kinematics(self.mjx_model,
                                                              d.replace(qpos=qpos)))
             contact, robot, robot_first = self._robot_contacts(d)
-            move = protocol.depenetration(jnp.where(robot, contact.dist, jnp.inf),
+            move = geometry.depenetration(jnp.where(robot, contact.dist, jnp.inf),
                                           contact.frame[:, 0], robot_first, jnp)
             qpos, moved = qpos.at[b:b + 3].add(move), moved + move
         ctrl = jnp.zeros(self.scene.mj_model.nu, jnp.float32)
@@ -298,7 +301,9 @@ class MJXLadder:
                   "weight_share": jnp.where(ends, share, nan),
                   "rest_speed_m_s": jnp.where(ends, speed, nan), "overflow": flag}
         inf = jnp.float32(jnp.inf)
-        fresh = lambda x, v: jnp.where(ends, v, x)  # the next level starts clean
+        def fresh(x, v):  # the next level starts clean
+            return jnp.where(ends, v, x)
+
         state = WorldState(d.qpos, d.qvel, d.act, d.ctrl, d.qacc_warmstart, d.time, flag,
                            fresh(code, protocol.OK), fresh(fail_step, -1),
                            fresh(head_min, inf), fresh(zz_min, inf), fresh(margin_min, inf))
@@ -399,5 +404,5 @@ class MJXLadder:
 
     def fields_of(self, variation: Variation) -> dict:
         """The varied model fields of a batch of worlds (``variation`` leaves ``[N, ...]``)."""
-        return jax.vmap(lambda v: protocol.varied_fields(self.base_fields, self.layout, v,
+        return jax.vmap(lambda v: variation_lib.varied_fields(self.base_fields, self.layout, v,
                                                          jnp))(variation)

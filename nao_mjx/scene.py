@@ -4,7 +4,7 @@ The object's top is at ``height_cm`` above the floor and its centre at the world
 is a block on a lateral slide joint driven by a shake-table servo; the ball (diameter = height)
 is a free body that can roll, pushed by a force actuator along -x. Every contact is an explicit
 ``<pair>``: robot-floor, robot-object and (ball only) object-floor; no self-collision (limbs
-inside limbs are caught at placement: ``protocol.self_penetration``).
+inside limbs are caught at placement: ``geometry.self_penetration``).
 """
 
 from __future__ import annotations
@@ -16,7 +16,8 @@ import re
 import mujoco
 import numpy as np
 
-from nao_mjx import nao, protocol, runtime
+from nao_mjx import geometry, nao, runtime
+from nao_mjx import variation as variation_lib
 from nao_mjx.config import PhysicsConfig, SceneConfig
 
 # Sensors of the physics model (``Scene.c_model``: MuJoCo C and MJX-Warp), in sensordata
@@ -114,7 +115,7 @@ class SceneIds:
     sites: dict  # name -> site id
     self_pairs: np.ndarray  # i32[n, 2] robot-robot geom pairs checked at placement
     self_allowance_m: np.ndarray  # f64[n] what those pairs overlap at the zero pose
-    variation: protocol.VariationLayout  # where the realistic variation lands in the model
+    variation: variation_lib.VariationLayout  # where the realistic variation lands in the model
 
 
 @dataclasses.dataclass(frozen=True)
@@ -177,16 +178,28 @@ class Scene:
         return xp.asarray(joints)[..., self.ids.actuator_joint]
 
 
-def _scene_xml(obj: str | None, height_m: float, physics: PhysicsConfig,
-               cfg: SceneConfig, visual: bool = True, sensors: bool = False) -> str:
-    f_floor, f_obj = cfg.floor_friction, cfg.object_friction
+def _friction(mu: float) -> str:
+    return f"{mu} {mu} 0.005 0.0001 0.0001"
+
+
+def _contact_pairs(obj: str | None, cfg: SceneConfig) -> list[str]:
+    """The explicit contact pairs: every robot collision geom with the floor and the object
+    (and the ball with the floor)."""
     pairs = []
     for g in nao.collision_geoms():
         pairs.append(f'<pair geom1="{g}" geom2="floor" condim="3" '
-                     f'friction="{f_floor} {f_floor} 0.005 0.0001 0.0001"/>')
+                     f'friction="{_friction(cfg.floor_friction)}"/>')
         if obj is not None:
             pairs.append(f'<pair geom1="{g}" geom2="object" condim="3" '
-                         f'friction="{f_obj} {f_obj} 0.005 0.0001 0.0001"/>')
+                         f'friction="{_friction(cfg.object_friction)}"/>')
+    if obj == "ball":
+        pairs.append(f'<pair geom1="object" geom2="floor" condim="3" '
+                     f'friction="{_friction(cfg.floor_friction)}"/>')
+    return pairs
+
+
+def _object_xml(obj: str | None, height_m: float, cfg: SceneConfig) -> tuple[str, str]:
+    """(the object's body, its actuator) as MJCF; empty strings without an object."""
     if obj == "box":
         # A heavy block on a lateral (y) slide joint, driven by a stiff PD "shake table" servo
         # (ctrl = target position): real dynamics, so contact velocities are consistent and the
@@ -200,33 +213,40 @@ def _scene_xml(obj: str | None, height_m: float, physics: PhysicsConfig,
                       'contype="0" conaffinity="0"/></body>')
         kp = cfg.box_drive_kp
         kv = 2.0 * np.sqrt(kp * cfg.box_mass_kg)  # critically damped table
-        table_xml = (f'<position name="box_drive" joint="box_slide" kp="{kp:.9g}" '
-                     f'kv="{kv:.9g}"/>')
-    elif obj == "ball":
+        return object_xml, (f'<position name="box_drive" joint="box_slide" kp="{kp:.9g}" '
+                            f'kv="{kv:.9g}"/>')
+    if obj == "ball":
         r = height_m / 2
         object_xml = (f'<body name="ball" pos="0 0 {r:.9g}">'
                       f'<joint name="ball_free" type="free" damping="{cfg.ball_damping:.9g}"/>'
                       f'<geom name="object" type="sphere" size="{r:.9g}" '
                       f'mass="{cfg.ball_mass_kg:.9g}" material="ball" '
                       'contype="0" conaffinity="0"/></body>')
-        pairs.append(f'<pair geom1="object" geom2="floor" condim="3" '
-                     f'friction="{f_floor} {f_floor} 0.005 0.0001 0.0001"/>')
         # The push of the ball's level: a force along -x (toward the robot's hips) at its
         # centre, as a motor on the free joint's x translation (ctrl = force [N]), so that
         # both engines drive the ball through ctrl as they drive the box.
-        table_xml = '<motor name="ball_push" joint="ball_free" gear="-1 0 0 0 0 0"/>'
-    else:
-        object_xml = ""
-        table_xml = ""
+        return object_xml, '<motor name="ball_push" joint="ball_free" gear="-1 0 0 0 0 0"/>'
+    return "", ""
+
+
+def _sensor_xml(obj: str | None, sensors: bool) -> str:
+    """The MuJoCo C engine's sensors (``C_SENSORS`` and the seat's contact force), or ''."""
+    if not sensors or obj is None:
+        return ""
+    body = "box" if obj == "box" else "ball"
+    return "<sensor>" + "".join(
+        f'<{kind} name="{n}" objtype="{t}" objname="{o or body}"/>'
+        for n, kind, t, o in C_SENSORS) + (
+        f'<contact name="{SEAT_FORCE_SENSOR}" subtree1="{nao.ROOT_BODY}" body2="{body}" '
+        'data="force" reduce="netforce"/>') + "</sensor>"
+
+
+def _scene_xml(obj: str | None, height_m: float, physics: PhysicsConfig,
+               cfg: SceneConfig, visual: bool = True, sensors: bool = False) -> str:
+    pairs = _contact_pairs(obj, cfg)
+    object_xml, table_xml = _object_xml(obj, height_m, cfg)
+    sensor_xml = _sensor_xml(obj, sensors)
     name = f"nao_{obj}_{height_m * 100:.1f}cm" if obj else "nao_floor"
-    sensor_xml = ""
-    if sensors and obj is not None:
-        body = "box" if obj == "box" else "ball"
-        sensor_xml = "<sensor>" + "".join(
-            f'<{kind} name="{n}" objtype="{t}" objname="{o or body}"/>'
-            for n, kind, t, o in C_SENSORS) + (
-            f'<contact name="{SEAT_FORCE_SENSOR}" subtree1="{nao.ROOT_BODY}" body2="{body}" '
-            'data="force" reduce="netforce"/>') + "</sensor>"
     xml = f"""<mujoco model="{name}">
 <compiler angle="radian" autolimits="true"/>
 <option timestep="{physics.timestep_s:.9g}" integrator="{physics.integrator}"
@@ -320,14 +340,14 @@ def _zero_pose_overlap(m: mujoco.MjModel, pairs: np.ndarray) -> np.ndarray:
     d = mujoco.MjData(m)
     mujoco.mj_kinematics(m, d)
     half = np.where(m.geom_type == mujoco.mjtGeom.mjGEOM_CAPSULE, m.geom_size[:, 1], 0.0)
-    p0, p1 = protocol.capsule_segments(d.geom_xpos, d.geom_xmat.reshape(-1, 3, 3), half)
+    p0, p1 = geometry.capsule_segments(d.geom_xpos, d.geom_xmat.reshape(-1, 3, 3), half)
     a, b = pairs[:, 0], pairs[:, 1]
-    dist = (protocol.segment_distance(p0[a], p1[a], p0[b], p1[b]) - m.geom_size[a, 0]
+    dist = (geometry.segment_distance(p0[a], p1[a], p0[b], p1[b]) - m.geom_size[a, 0]
             - m.geom_size[b, 0])
     return np.maximum(-dist, 0.0)
 
 
-def _variation_layout(m: mujoco.MjModel, obj: str | None) -> protocol.VariationLayout:
+def _variation_layout(m: mujoco.MjModel, obj: str | None) -> variation_lib.VariationLayout:
     floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor")
     pair_geoms = np.stack([m.pair_geom1, m.pair_geom2], axis=1)
     with_floor = np.any(pair_geoms == floor, axis=1)
@@ -335,7 +355,7 @@ def _variation_layout(m: mujoco.MjModel, obj: str | None) -> protocol.VariationL
     robot = np.array([b for b in range(m.nbody) if b == torso or m.body_rootid[b] == torso],
                      np.int32)
     body = {"box": "box", "ball": "ball"}.get(obj)
-    return protocol.VariationLayout(
+    return variation_lib.VariationLayout(
         floor_pairs=np.flatnonzero(with_floor).astype(np.int32),
         object_pairs=np.flatnonzero(~with_floor).astype(np.int32),
         robot_bodies=robot, servos=np.arange(len(nao.ACTUATED_JOINTS), dtype=np.int32),
@@ -382,7 +402,7 @@ def lowest_robot_point(scene: Scene, data: mujoco.MjData, geoms=None) -> float:
     """
     m = scene.mj_model
     ids = scene.ids.robot_geoms if geoms is None else np.asarray(geoms)
-    return float(protocol.lowest_point_z(
+    return float(geometry.lowest_point_z(
         data.geom_xpos[ids], data.geom_xmat[ids].reshape(-1, 3, 3), m.geom_size[ids, 0],
         m.geom_size[ids, 1], m.geom_type[ids] == mujoco.mjtGeom.mjGEOM_CAPSULE))
 

@@ -14,7 +14,8 @@ import numpy as np
 
 from nao_mjx import protocol
 from nao_mjx.mujoco_c import FULLPHYSICS, CEngine
-from nao_mjx.protocol import Variation
+from nao_mjx import variation as variation_lib
+from nao_mjx.variation import Variation
 from nao_mjx.scene import Scene
 
 
@@ -40,7 +41,7 @@ def verification_worlds(scene: Scene, config, key) -> Variation:
     import jax
 
     layout = scene.ids.variation
-    drawn = protocol.draw_variation(key, config.verify.num_worlds + 1,
+    drawn = variation_lib.draw_variation(key, config.verify.num_worlds + 1,
                                     len(layout.robot_bodies), len(layout.servos),
                                     config.variation)
     return Variation(*(np.asarray(jax.device_get(v))[:, None] for v in drawn))

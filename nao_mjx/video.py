@@ -16,6 +16,7 @@ from typing import NamedTuple
 import numpy as np
 
 from nao_mjx import protocol
+from nao_mjx import variation as variation_lib
 
 
 class Trace(NamedTuple):
@@ -48,7 +49,7 @@ def record(scene, config, genome, key, world: int = 0, seat_height_cm: float | N
         seat = scene.height_cm if seat_height_cm is None else float(seat_height_cm)
         params = protocol.params_from_config(scene.object, cfg, seat / 100.0)
         worlds = verification.verification_worlds(scene, config, key)
-        one = protocol.Variation(*(v[world:world + 1] for v in worlds))
+        one = variation_lib.Variation(*(v[world:world + 1] for v in worlds))
         every = max(1, int(round(1.0 / (fps * schedule.dt))))
         _, metrics = engine.evaluate(np.asarray(genome, np.float64)[None], one, params,
                                      schedule, required=1, early_exit=False,

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from nao_mjx import atlas
+from nao_mjx import atlas, atlas_files
 from nao_mjx import config as config_lib
 from nao_mjx import genome as genome_lib
 
@@ -100,7 +100,7 @@ def test_the_shipped_atlas_covers_box_and_ball_over_12_to_20_cm():
         assert set(e["servo_load"]) >= {"LHipPitch", "RKneePitch"}
         genome = atlas.start_pose(e)
         assert genome.shape == (22,) and np.all(np.isfinite(genome))
-        assert e["naoqi"] == atlas.naoqi_of(e) and len(e["naoqi"]["names"]) == 23
+        assert e["naoqi"] == atlas_files.naoqi_of(e) and len(e["naoqi"]["names"]) == 23
 
 
 @pytest.mark.parametrize("obj,height_cm", [("box", 15.0), ("ball", 15.0)])

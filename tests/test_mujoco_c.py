@@ -10,6 +10,7 @@ import pytest
 
 from nao_mjx import genome as genome_lib
 from nao_mjx import mujoco_c, protocol
+from nao_mjx import variation as variation_lib
 from nao_mjx.config import Config
 from nao_mjx.fitness import make_fitness_fn
 
@@ -50,7 +51,7 @@ def _detail(scene, genomes, num_worlds=1, early_exit=True, key=0, **kw):
     engine = mujoco_c.CEngine(scene, cfg.fitness)
     layout = scene.ids.variation
     keys = jax.random.split(jax.random.PRNGKey(key), len(genomes))
-    variation = jax.vmap(lambda k: protocol.draw_variation(
+    variation = jax.vmap(lambda k: variation_lib.draw_variation(
         k, num_worlds, len(layout.robot_bodies), len(layout.servos), cfg.variation))(keys)
     params = protocol.params_from_config(scene.object, cfg.fitness, scene.height_m)
     try:

@@ -8,7 +8,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from nao_mjx import geometry as G
 from nao_mjx import protocol as P
+from nao_mjx import scoring as S
+from nao_mjx import variation as V
 from nao_mjx.config import FitnessConfig, VariationConfig
 
 CFG = FitnessConfig()
@@ -56,7 +59,7 @@ def test_ball_push_half_sine():
 
 @pytest.mark.parametrize("xp", [np, jnp])
 def test_segment_distance_golden(xp):
-    f = lambda *a: float(P.segment_distance(*(xp.asarray(x, xp.float32) for x in a), xp))  # noqa
+    f = lambda *a: float(G.segment_distance(*(xp.asarray(x, xp.float32) for x in a), xp))  # noqa
     assert f([0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]) == pytest.approx(1.0)  # parallel
     assert f([0, 0, 0], [1, 0, 0], [0.5, -1, 1], [0.5, 1, 1]) == pytest.approx(1.0)  # crossing
     assert f([0, 0, 0], [1, 0, 0], [2, 0, 0], [3, 0, 0]) == pytest.approx(1.0)  # collinear
@@ -79,15 +82,15 @@ def test_seat_rest_lift_box_top_and_edge():
     # to rest on the top: lowest point at top + clearance.
     xpos, xmat, half = _capsule([0.0, 0.0, 1.0], [0, 1, 0], 0.04)
     r = np.array([0.03])
-    dz, ok = P.seat_rest_lift(xpos, xmat, r, half, "box", np.array([0.06, 0.15]), PARAMS)
+    dz, ok = G.seat_rest_lift(xpos, xmat, r, half, "box", np.array([0.06, 0.15]), PARAMS)
     assert ok and 1.0 + dz - 0.03 == pytest.approx(0.15 + CFG.clearance_m, abs=1e-7)
     # Beyond the front edge by 2 cm (inside the capsule radius): it rests on the edge, lower.
     xpos2 = xpos + [0.08, 0.0, 0.0]
-    dz2, ok2 = P.seat_rest_lift(xpos2, xmat, r, half, "box", np.array([0.06, 0.15]), PARAMS)
+    dz2, ok2 = G.seat_rest_lift(xpos2, xmat, r, half, "box", np.array([0.06, 0.15]), PARAMS)
     rr = 0.03 + CFG.clearance_m
     assert ok2 and 1.0 + dz2 == pytest.approx(0.15 + np.sqrt(rr**2 - 0.02**2), abs=1e-7)
     # Beyond by 5 cm: nothing under it.
-    _, ok3 = P.seat_rest_lift(xpos + [0.11, 0, 0], xmat, r, half, "box",
+    _, ok3 = G.seat_rest_lift(xpos + [0.11, 0, 0], xmat, r, half, "box",
                               np.array([0.06, 0.15]), PARAMS)
     assert not ok3
 
@@ -97,7 +100,7 @@ def test_seat_rest_lift_ball_surface():
     big = 0.075
     xpos, xmat, half = _capsule([0.03, 0.0, 1.0], [0, 1, 0], 0.0)  # a point 3 cm off axis
     r = np.array([0.03])
-    dz, ok = P.seat_rest_lift(xpos, xmat, r, half, "ball", None, p)
+    dz, ok = G.seat_rest_lift(xpos, xmat, r, half, "ball", None, p)
     rr = big + 0.03 + CFG.clearance_m
     assert ok and 1.0 + dz == pytest.approx(big + np.sqrt(rr**2 - 0.03**2), abs=1e-7)
 
@@ -107,9 +110,9 @@ def test_self_penetration_beyond_allowance():
     xmat = np.tile(np.eye(3), (2, 1, 1))
     radius, half = np.array([0.03, 0.03]), np.zeros(2)  # two spheres 1 cm into each other
     pairs = np.array([[0, 1]])
-    assert P.self_penetration(xpos, xmat, radius, half, pairs, np.zeros(1)) == \
+    assert G.self_penetration(xpos, xmat, radius, half, pairs, np.zeros(1)) == \
         pytest.approx(0.01)
-    assert P.self_penetration(xpos, xmat, radius, half, pairs, np.array([0.01])) == \
+    assert G.self_penetration(xpos, xmat, radius, half, pairs, np.array([0.01])) == \
         pytest.approx(0.0)
 
 
@@ -153,13 +156,13 @@ def test_hold_failure():
 
 def test_variation_world0_nominal_same_key_same_worlds_in_range():
     v = VariationConfig(num_worlds=8)
-    a = P.draw_variation(jax.random.PRNGKey(3), 8, 25, 23, v)
-    b = P.draw_variation(jax.random.PRNGKey(3), 8, 25, 23, v)
-    c = P.draw_variation(jax.random.PRNGKey(4), 8, 25, 23, v)
+    a = V.draw_variation(jax.random.PRNGKey(3), 8, 25, 23, v)
+    b = V.draw_variation(jax.random.PRNGKey(3), 8, 25, 23, v)
+    c = V.draw_variation(jax.random.PRNGKey(4), 8, 25, 23, v)
     for x, y in zip(a, b):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
     assert not np.array_equal(np.asarray(a.link_mass), np.asarray(c.link_mass))
-    nominal = P.nominal_variation(25, 23)
+    nominal = V.nominal_variation(25, 23)
     for x, n in zip(a, nominal):
         np.testing.assert_array_equal(np.asarray(x)[0], n)
     rest = jax.tree.map(lambda x: np.asarray(x)[1:], a)
@@ -171,18 +174,18 @@ def test_variation_world0_nominal_same_key_same_worlds_in_range():
 
 
 def test_varied_fields_scale_the_right_entries():
-    layout = P.VariationLayout(floor_pairs=np.array([0]), object_pairs=np.array([1]),
+    layout = V.VariationLayout(floor_pairs=np.array([0]), object_pairs=np.array([1]),
                                robot_bodies=np.array([2, 3]), servos=np.array([0]),
                                object_body=1)
     base = {"pair_friction": np.ones((2, 5)), "body_mass": np.ones(4),
             "body_inertia": np.ones((4, 3)), "actuator_gainprm": np.full((2, 10), 10.0),
             "actuator_biasprm": np.tile([0.0, -10.0, -0.4] + [0.0] * 7, (2, 1))}
-    v = P.Variation(np.zeros(2), np.float64(0.8), np.float64(1.2), np.array([0.9, 1.1]),
+    v = V.Variation(np.zeros(2), np.float64(0.8), np.float64(1.2), np.array([0.9, 1.1]),
                     np.array([0.7]), np.float64(2.0))
     for xp in (np, jnp):
-        out = {k: np.asarray(x) for k, x in P.varied_fields(
+        out = {k: np.asarray(x) for k, x in V.varied_fields(
             {k: xp.asarray(x) for k, x in base.items()}, layout,
-            P.Variation(*(xp.asarray(x) for x in v)), xp).items()}
+            V.Variation(*(xp.asarray(x) for x in v)), xp).items()}
         np.testing.assert_allclose(out["pair_friction"][:, 0], [0.8, 1.2])
         np.testing.assert_allclose(out["body_mass"], [1, 2, 0.9, 1.1])
         np.testing.assert_allclose(out["body_inertia"][:, 0], [1, 2, 0.9, 1.1])
@@ -201,15 +204,15 @@ def test_scoring_levels_worlds_and_first_failure():
     codes = np.array([[[ok, ok, ok], [ok, fail, nr]],
                       [[ok, ok, ok], [ok, ok, ok]]], np.int32)
     steps = np.array([[[-1, -1, -1], [-1, 40, -1]], [[-1] * 3] * 2], np.int32)
-    assert P.pose_survival(codes, 2).tolist() == [[True, False, False], [True, True, True]]
-    assert P.pose_survival(codes, 1).tolist() == [[True, True, True], [True, True, True]]
-    f, run = P.fitness_from_levels(P.pose_survival(codes, 2), np.array([True, True]))
+    assert S.pose_survival(codes, 2).tolist() == [[True, False, False], [True, True, True]]
+    assert S.pose_survival(codes, 1).tolist() == [[True, True, True], [True, True, True]]
+    f, run = S.fitness_from_levels(S.pose_survival(codes, 2), np.array([True, True]))
     assert f.tolist() == [0.0, 1.0] and run.tolist() == [1, 3]
-    step, code = P.first_failure(np.array([[-1, 40], [-1, -1]]),
+    step, code = S.first_failure(np.array([[-1, 40], [-1, -1]]),
                                  np.array([[ok, fail], [ok, ok]]))
     assert step.tolist() == [40, -1] and code.tolist() == [fail, ok]
-    measures = {k: np.ones((2, 2, 3), np.float32) for k in P.LEVEL_MEASURES}
-    fitness, m = P.score(np.zeros(2, bool), np.ones(2, bool), np.zeros(2), np.ones((2, 2), bool),
+    measures = {k: np.ones((2, 2, 3), np.float32) for k in S.LEVEL_MEASURES}
+    fitness, m = S.score(np.zeros(2, bool), np.ones(2, bool), np.zeros(2), np.ones((2, 2), bool),
                          np.zeros((2, 2)), np.zeros((2, 2)), codes, steps, measures, PARAMS,
                          SCHED3, 2)
     assert fitness.tolist() == [0.0, 1.0]
@@ -222,8 +225,8 @@ def test_scoring_levels_worlds_and_first_failure():
 
 
 def test_required_worlds():
-    assert P.required_worlds(4, 1.0) == 4 and P.required_worlds(8, 0.9) == 8
-    assert P.required_worlds(8, 0.75) == 6 and P.required_worlds(3, 0.01) == 1
+    assert S.required_worlds(4, 1.0) == 4 and S.required_worlds(8, 0.9) == 8
+    assert S.required_worlds(8, 0.75) == 6 and S.required_worlds(3, 0.01) == 1
 
 
 def test_config_rejects_a_drive_that_does_not_end_at_rest():

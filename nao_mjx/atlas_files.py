@@ -1,0 +1,100 @@
+"""The atlas's files: ``atlas.json`` and ``atlas.csv`` (each written whole, then moved into
+place), a ``naoqi/<object><height>cm.json`` a pose, ``atlas.png`` (the verified level against
+the height, per object) and ``atlas_grid.png`` (a picture per entry)."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+ATLAS_FILE = "atlas.json"
+
+
+def write_atlas(out: Path, entries: list[dict], meta: dict) -> None:
+    """atlas.json and atlas.csv (each written whole, then moved into place)."""
+    import csv
+
+    entries = sorted(entries, key=lambda e: (e["object"], e["height_cm"]))
+    tmp = out / (ATLAS_FILE + ".tmp")
+    tmp.write_text(json.dumps({**meta, "entries": entries}, indent=1) + "\n")
+    os.replace(tmp, out / ATLAS_FILE)
+    keys = ["object", "height_cm", "verified_fitness", "verified_levels", "search_fitness",
+            "servo_load_max", "symmetric", "margin_nominal", "margin_held_out_min",
+            "evaluations", "checks", "seconds", "started_from_cm", "holds"]
+    tmp = out / "atlas.csv.tmp"
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(entries)
+    os.replace(tmp, out / "atlas.csv")
+    (out / "naoqi").mkdir(exist_ok=True)  # one naoqi_pose.json a pose, as evolve writes it
+    for e in entries:
+        path = out / "naoqi" / f"{e['object']}{e['height_cm']:g}cm.json"
+        path.write_text(json.dumps(naoqi_of(e), indent=2) + "\n")
+
+
+def naoqi_of(entry: dict) -> dict:
+    """The entry's pose as ``ALMotion.angleInterpolation`` arguments (``naoqi_pose.json``)."""
+    from nao_mjx import nao
+    from nao_mjx import results as results_lib
+
+    joints = np.array([entry["pose"][name]["rad"] for name in nao.JOINT_NAMES])
+    return results_lib.naoqi_pose(joints)
+
+
+def plot_atlas(entries: list[dict], path: Path) -> None:
+    """The verified F against the height, one line per object."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 3.4), dpi=100)
+    for obj, style in (("box", "s-"), ("ball", "o-")):
+        rows = sorted((e for e in entries if e["object"] == obj), key=lambda e: e["height_cm"])
+        if rows:
+            ax.plot([e["height_cm"] for e in rows], [e["verified_fitness"] for e in rows],
+                    style, label=obj)
+    ax.set_xlabel("object height [cm]")
+    ax.set_ylabel("verified F (held in all 17 worlds)")
+    ax.set_ylim(-0.05, 1.05)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower left")
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def picture_grid(entries: list[dict], path: Path, config, size=(240, 180)) -> None:
+    """One picture per entry (the pose at the end of its check's strongest level, nominal
+    world; re-simulated), objects in rows, heights in columns."""
+    from PIL import Image, ImageDraw
+
+    from nao_mjx import discover as discover_lib
+    from nao_mjx import results as results_lib
+    from nao_mjx import scene as scene_lib
+    from nao_mjx import verification
+    from nao_mjx.render import render_png
+
+    objects = sorted({e["object"] for e in entries})
+    heights = sorted({e["height_cm"] for e in entries})
+    grid = Image.new("RGB", (size[0] * len(heights), size[1] * len(objects)), "white")
+    for e in entries:
+        scene = scene_lib.build_scene(e["object"], e["height_cm"], physics=config.physics,
+                                      config=config.scene)
+        genome = results_lib.genome_of_pose_table(e["pose"])
+        qpos, ctrl = verification.seated_state(scene, config, genome,
+                                               e.get("discovered_height_cm"))
+        tile = path.with_suffix(".tile.png")
+        render_png(scene, qpos, tile, camera=discover_lib.side_camera(), width=size[0],
+                   height=size[1], ctrl=ctrl)
+        image = Image.open(tile).convert("RGB")
+        ImageDraw.Draw(image).text((6, 4), f"{e['object']} {e['height_cm']:g} cm: "
+                                           f"F {e['verified_fitness']:.1f}", fill=(0, 0, 0))
+        grid.paste(image, (size[0] * heights.index(e["height_cm"]),
+                           size[1] * objects.index(e["object"])))
+        tile.unlink(missing_ok=True)
+    grid.save(path)
