@@ -289,7 +289,7 @@ class GAConfig:
         "cmaes_std_init": (0.001, 1.0, "of each gene's range"),
         "cmaes_restart_after": (0, 100000, "generations"),
         "cmaes_start_std": (0.001, 1.0, "of each gene's range"),
-        "cmaes_mix": (0, 65535, "fresh random poses in each batch"),
+        "cmaes_mix": (0.0, 0.9, "a share of each batch"),
         "race_top": (0, 65536, "poses a generation scored again"),
         "race_repeats": (1, 64, "more sets of K worlds for each"),
         "robust_margin": (0.01, 1.0, "of scoring.level_margin's 0..1")}
@@ -316,11 +316,11 @@ class GAConfig:
     cmaes_restart_after: int = 0
     # CMA-ES step size around a start pose (continuation from a neighbouring height's pose).
     cmaes_start_std: float = 0.05
-    # cmaes: this many of each generation's poses are fresh random placeable ones (as the
-    # random strategy draws them), the rest CMA-ES's (0: all CMA-ES's). With
+    # cmaes: this share of each generation's poses (``num_mixed``) are fresh random placeable
+    # ones (as the random strategy draws them), the rest CMA-ES's (0: all CMA-ES's). With
     # ``cmaes_mix_jump`` a fresh pose that beats every pose so far restarts the distribution
     # there (``cmaes_start_std``): random sampling's luck with CMA-ES's climbing.
-    cmaes_mix: int = 0
+    cmaes_mix: float = 0.0
     cmaes_mix_jump: bool = False
     # Racing over worlds (cmaes): the race_top best of each batch are scored again on
     # race_repeats more sets of K fresh worlds and keep the worst (0: off).
@@ -336,9 +336,6 @@ class GAConfig:
         _check_numbers(self)
         _check_choice(self, "strategy", STRATEGIES)
         _check_choice(self, "objective", OBJECTIVES)
-        if not 0 <= self.cmaes_mix < max(2, self.num_children) - 1:
-            raise ConfigError(f"ga.cmaes_mix must be in 0..{self.num_children - 2} (CMA-ES "
-                              f"keeps at least 2 of the {self.num_children} poses a generation)")
         if self.num_elites >= self.population_size:
             raise ConfigError("ga.elite_fraction leaves no room for resampled children")
 
@@ -349,6 +346,13 @@ class GAConfig:
     @property
     def num_children(self) -> int:
         return self.sample_factor * self.population_size
+
+    @property
+    def num_mixed(self) -> int:
+        """Fresh random poses in each CMA-ES generation (``cmaes_mix`` of the batch; CMA-ES
+        keeps at least 2, or the whole batch when it has fewer than 3)."""
+        m = self.num_children
+        return min(int(round(self.cmaes_mix * m)), max(0, m - 2))
 
 
 @dataclasses.dataclass(frozen=True)

@@ -132,7 +132,7 @@ def _cmaes(fitness_fn, cfg: GAConfig, delta: float, valid_fn, start=None) -> Sea
     rank = score_fn("cmaes", cfg.objective, cfg.robust_margin)
     box = box_bounds(delta, cfg.symmetric)
     dim = len(box.genes)
-    mix = cfg.cmaes_mix  # of the m poses a generation, fresh random ones; CMA-ES's: m - mix
+    mix = cfg.num_mixed  # of the m poses a generation, fresh random ones; CMA-ES's: m - mix
     es = CMA_ES(population_size=m - mix, solution=jnp.zeros(dim, jnp.float32))
     params = es.default_params.replace(std_init=jnp.float32(cfg.cmaes_std_init))
     if start is not None:  # continuation: G1 and the distribution around the start pose

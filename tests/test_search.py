@@ -229,7 +229,7 @@ def test_cmaes_continues_from_a_start_pose():
 
 
 def test_cmaes_mix_fresh_random_poses_and_the_jump():
-    """``cmaes_mix``: the last ``mix`` poses of every later generation are fresh random ones
+    """``cmaes_mix``: the last ``num_mixed`` poses of every later generation are fresh random ones
     (CMA-ES's distribution is told only its own ``m - mix``); with ``cmaes_mix_jump`` a fresh
     pose that scores above the best so far and above CMA-ES's own batch restarts the
     distribution at it. Valid sitting poses only, the same key the same run."""
@@ -240,9 +240,9 @@ def test_cmaes_mix_fresh_random_poses_and_the_jump():
         f = jnp.mod(jnp.sum(genomes, axis=-1) * 37.0, 1.0)
         return f, {"progress": f, "survived": f[:, None] > jnp.array([0.2, 0.5, 0.8])}
 
-    mix = 16
-    cfg = _cfg("cmaes", symmetric=True, cmaes_mix=mix, cmaes_mix_jump=True)
-    m = cfg.num_children
+    cfg = _cfg("cmaes", symmetric=True, cmaes_mix=0.5, cmaes_mix_jump=True)
+    m, mix = cfg.num_children, cfg.num_mixed
+    assert mix == 16
     box = box_bounds(DELTA, True)
     search = make_search(bumpy, cfg, DELTA)
     state = search.init(jax.random.PRNGKey(3))  # a key whose run has jumps (gens 4, 5)
@@ -272,4 +272,8 @@ def test_cmaes_mix_fresh_random_poses_and_the_jump():
     from nao_mjx.config import ConfigError
 
     with pytest.raises(ConfigError, match="cmaes_mix"):
-        GAConfig(strategy="cmaes", cmaes_mix=47)
+        GAConfig(strategy="cmaes", cmaes_mix=0.95)
+    # A share of any batch: CMA-ES keeps at least 2 poses (or all of a batch below 3).
+    assert GAConfig(population_size=12, cmaes_mix=0.25).num_mixed == 12
+    assert GAConfig(population_size=1, sample_factor=4, cmaes_mix=0.9).num_mixed == 2
+    assert GAConfig(population_size=1, sample_factor=2, cmaes_mix=0.5).num_mixed == 0
