@@ -18,6 +18,21 @@ CACHE_DIR = Path(os.environ.get("NAO_MJX_JAX_CACHE",
                                 Path(__file__).resolve().parents[1] / ".cache" / "jax"))
 
 
+def _short_config():
+    import dataclasses
+
+    from nao_mjx.config import Config, VariationConfig
+
+    return dataclasses.replace(Config(), fitness=dataclasses.replace(
+        Config().fitness, settle_s=0.2, drive_s=0.5, hold_s=0.2),
+        variation=VariationConfig(num_worlds=2))
+
+
+# A short protocol (one shake cycle, 0.2 s holds, 2 worlds a pose) for the contract tests:
+# the same program, fewer steps. The one definition every test module imports.
+SHORT = _short_config()
+
+
 def pytest_configure(config):
     # Persistent cache: a second test session reuses the MJX rollouts compiled by the first.
     runtime.enable_compilation_cache(CACHE_DIR)

@@ -1,20 +1,15 @@
 """Every benchmark script stays importable and runs end to end at tiny sizes (speed is never
 asserted here)."""
 
-import dataclasses
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from conftest import SHORT
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-
-from nao_mjx.config import Config, VariationConfig  # noqa: E402
-
-SHORT = dataclasses.replace(Config(), fitness=dataclasses.replace(
-    Config().fitness, settle_s=0.2, drive_s=0.5, hold_s=0.2),
-    variation=VariationConfig(num_worlds=2))
 
 
 def test_bench_fitness_c_engine_both_pose_sets_and_full_rollout():

@@ -13,7 +13,7 @@ from nao_mjx import operators, protocol
 from nao_mjx.config import Config, VariationConfig
 from nao_mjx.fitness import METRIC_DOC, make_fitness_fn
 
-from conftest import genes
+from conftest import SHORT, genes
 
 POP = 7  # every MJX batch has this many genomes: one compile per scene and protocol
 DEMO = genome_lib.genome_from_degrees(genome_lib.SEATED_DEMO_DEG)
@@ -34,11 +34,6 @@ POSES = np.stack([
           RAnklePitch=20, LShoulderPitch=0, RShoulderPitch=0),
     BALL_SITTER,
     STAND])
-# A short protocol (one shake cycle, 0.2 s holds) for the contract tests: the same program,
-# fewer steps.
-SHORT = dataclasses.replace(Config(), fitness=dataclasses.replace(
-    Config().fitness, settle_s=0.2, drive_s=0.5, hold_s=0.2),
-    variation=VariationConfig(num_worlds=2))
 FULL = dataclasses.replace(Config(), variation=VariationConfig(num_worlds=2))
 
 

@@ -108,11 +108,18 @@ def test_elites_are_the_fittest():
 
 
 @pytest.mark.parametrize("op", ["crossover", "mutate"])
-def test_same_key_same_output(op):
+def test_an_operator_is_a_function_of_its_key(op):
+    """Written for one genome and vmapped: a batch of keys gives what each key gives alone
+    (no state shared between the genomes of a batch), and other keys give other children."""
     a, b = _pop(2)
-    key = jax.random.PRNGKey(7)
-    if op == "crossover":
-        x, y = ops.block_crossover(key, a, b, 0.9), ops.block_crossover(key, a, b, 0.9)
-    else:
-        x, y = ops.mutate(key, a, 1.0, 0.1), ops.mutate(key, a, 1.0, 0.1)
-    np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    keys = jax.random.split(jax.random.PRNGKey(7), 16)
+
+    def one(key):
+        if op == "crossover":
+            return ops.block_crossover(key, a, b, 0.9)
+        return ops.mutate(key, a, 1.0, 0.1)
+
+    batched = np.asarray(jax.vmap(one)(keys))
+    alone = np.stack([np.asarray(one(k)) for k in keys])
+    np.testing.assert_allclose(batched, alone, rtol=0, atol=1e-6)
+    assert len({row.tobytes() for row in alone}) > 1

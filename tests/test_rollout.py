@@ -7,7 +7,7 @@ from nao_mjx import protocol
 from nao_mjx.config import Config
 from nao_mjx.rollout import MJXLadder, stage_steps
 
-from test_fitness import SHORT
+from conftest import SHORT
 
 
 def _schedule(**seconds):
