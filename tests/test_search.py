@@ -38,9 +38,10 @@ def _equal(a, b, atol=0.0):
             np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
 
 
-@pytest.mark.parametrize("strategy", STRATEGIES)
-def test_same_key_same_run_scan_equals_loop_valid_poses(strategy):
-    search = make_search(analytic_fitness, _cfg(strategy), DELTA)
+@pytest.mark.parametrize("strategy,extra", [(s, {}) for s in STRATEGIES] + [
+    ("cmaes", {"cmaes_mix": 0.25, "cmaes_mix_jump": True})], ids=[*STRATEGIES, "cmaes-mix"])
+def test_same_key_same_run_scan_equals_loop_valid_poses(strategy, extra):
+    search = make_search(analytic_fitness, _cfg(strategy, **extra), DELTA)
     s0 = search.init(jax.random.PRNGKey(1))
     scanned, stats = search.run(s0, 4)
     again, _ = search.run(search.init(jax.random.PRNGKey(1)), 4)
