@@ -7,8 +7,11 @@ must come out, or the model or protocol changed under it); (2) a third check on 
 held-out worlds (``--fresh-check``, a stream no search drew from): the level it holds there;
 (3) for F = 1 entries, ``independent_check.py`` (none of the project's protocol code).
 ``--annotate`` writes (2) and (3) into each entry (``third_check_fitness``,
-``independent_check``). One row per entry;
-exit 1 when an entry does not reproduce its level or an F = 1 entry fails the independent check.
+``independent_check``). ``--reverify`` runs (1) under the current verification settings
+(``VerifyConfig``'s defaults, not the atlas's own: a check made stricter since the atlas was
+computed) and, with ``--annotate``, rewrites each entry with what holds now (``atlas.reverify``).
+One row per entry; exit 1 when an entry does not reproduce its stated level or an F = 1 entry
+fails the independent check.
 
   python benchmarks/recheck_atlas.py [--atlas PATH] [--objects box ball] [--csv rows.csv]
 """
@@ -18,7 +21,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -32,8 +34,6 @@ def main(argv=None) -> int:
     from nao_mjx import config as config_lib
     from nao_mjx import scene as scene_lib
 
-    import independent_check
-
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--atlas", default=str(atlas.SHIPPED))
     ap.add_argument("--objects", nargs="+", default=["box", "ball"])
@@ -41,9 +41,15 @@ def main(argv=None) -> int:
     ap.add_argument("--csv", default=None)
     ap.add_argument("--annotate", action="store_true",
                     help="write each entry's independent check and third check into the atlas")
+    ap.add_argument("--reverify", action="store_true",
+                    help="check under the current verification settings (with --annotate: "
+                         "rewrite the entries and the atlas's config with the outcome)")
     args = ap.parse_args(argv)
     data = json.loads(Path(args.atlas).read_text())
     cfg = config_lib.from_dict(config_lib.Config, data["config"])
+    if args.reverify:
+        cfg = config_lib.merge(cfg, {"verify": config_lib.to_dict(config_lib.Config())["verify"]})
+        data["config"] = config_lib.to_dict(cfg)
     rows, bad = [], 0
     for e in sorted(data["entries"], key=lambda e: (e["object"], e["height_cm"])):
         if e["object"] not in args.objects:
@@ -53,38 +59,35 @@ def main(argv=None) -> int:
                                       config=cfg.scene)
         genome = atlas.start_pose(e)
         seat = e["discovered_height_cm"]
-        run_check = verification.verify(scene, cfg, genome, e["search_fitness"],
-                                        verification.verification_key(e["seed"], e["check"]),
-                                        seat_height_cm=seat)
-        second = atlas.second_check(scene, cfg, genome, e["search_fitness"], e["seed"], seat)
-        own = min(run_check, second, key=lambda v: v["verified_levels"])
+        stated = e["verified_fitness"]
+        if args.reverify:
+            new = atlas.reverify(e, cfg)
+            own = {"verified_fitness": new["verified_fitness"]}
+        else:
+            run_check = verification.verify(scene, cfg, genome, e["search_fitness"],
+                                            verification.verification_key(e["seed"], e["check"]),
+                                            seat_height_cm=seat)
+            second = atlas.second_check(scene, cfg, genome, e["search_fitness"], e["seed"], seat)
+            own = min(run_check, second, key=lambda v: v["verified_levels"])
         fresh = verification.verify(scene, cfg, genome, e["search_fitness"],
                                     verification.verification_key(e["seed"], args.fresh_check),
                                     seat_height_cm=seat)
-        independent = "-"
-        if e["verified_fitness"] >= 1.0 - 1e-6:
-            with tempfile.NamedTemporaryFile("w", suffix=".json", delete=False) as f:
-                json.dump({"object": e["object"], "true_height_cm": e["height_cm"],
-                           "best_pose": e["pose"]}, f)
-            checked = independent_check.check(independent_check.read_result(f.name))
-            Path(f.name).unlink()
-            last = checked[-1]
-            ok = (len(checked) == len(independent_check.BOX_CM) and last["seated"]
-                  and last["at_rest"])
-            independent = "seated at rest" if ok else f"fell at level {last['level']}"
-            bad += not ok
+        independent = atlas.independent_verdict(e) or "-"  # of the stated F = 1
+        bad += independent.startswith("fell")
         e["independent_check"] = independent if independent != "-" else None
         e["third_check_fitness"] = fresh["verified_fitness"]
-        same = abs(own["verified_fitness"] - e["verified_fitness"]) < 1e-6
+        if args.reverify:  # what holds now (its own independent verdict: None below F = 1)
+            e.update(new, third_check_fitness=fresh["verified_fitness"])
+        same = abs(own["verified_fitness"] - stated) < 1e-6
         bad += not same
         rows.append({"object": e["object"], "height_cm": e["height_cm"],
-                     "stated_F": e["verified_fitness"], "own_check_F": own["verified_fitness"],
+                     "stated_F": stated, "own_check_F": own["verified_fitness"],
                      "fresh_worlds_F": fresh["verified_fitness"],
                      "fresh_worlds": fresh["held_out_worlds"] + 1,
                      "independent_check": independent,
                      "servo_load_max": e["servo_load_max"],
                      "seconds": round(time.perf_counter() - t0, 1)})
-        print(f"{e['object']} {e['height_cm']:g} cm: stated {e['verified_fitness']:.1f}, own "
+        print(f"{e['object']} {e['height_cm']:g} cm: stated {stated:.1f}, own "
               f"check {own['verified_fitness']:.1f}, fresh worlds {fresh['verified_fitness']:.1f}"
               f", independent: {independent}", file=sys.stderr, flush=True)
     if args.annotate:

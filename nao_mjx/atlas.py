@@ -95,6 +95,19 @@ def combine_checks(entry: dict, first: dict, second: dict, obj: str, fitness_cfg
             "held_out_worlds": first["held_out_worlds"] + second["held_out_worlds"]}
 
 
+def recorded_checks(entry: dict, scene, config, genome, first: dict, second: dict) -> dict:
+    """``entry`` with what its two MuJoCo C checks measured (``first``: the run's, ``second``:
+    ``second_check``): margins, the servo load at rest after the first check's last survived
+    level, and what holds in both (``combine_checks``)."""
+    load = (servo_load(scene, genome, first["picture_qpos"])
+            if first["picture_qpos"] is not None else None)
+    entry = {**entry, "margin_nominal": first["nominal"]["margin"],
+             "margin_held_out_min": (min(first["held_out_margin"])
+                                     if first["held_out_margin"] else None),
+             "servo_load": load, "servo_load_max": None if load is None else max(load.values())}
+    return combine_checks(entry, first, second, scene.object, config.fitness)
+
+
 def entry_of(scene, config, outcome, seed: int, engine: str, seconds: float,
              seat_height_cm: float) -> dict:
     """One atlas entry from a finished search (``loop.Outcome``) and its second check."""
@@ -110,19 +123,12 @@ def entry_of(scene, config, outcome, seed: int, engine: str, seconds: float,
     second = second_check(scene, config, genome, best["fitness"], seed, seat_height_cm)
     joints = results_lib.best_pose_result(genome, (config.fitness.head_yaw_rad,
                                                    config.fitness.head_pitch_rad))
-    load = (servo_load(scene, genome, v["picture_qpos"]) if v["picture_qpos"] is not None
-            else None)
     symmetric = bool(np.allclose(genome_lib.mirror(genome), genome, atol=1e-5))
     entry = {
         "object": scene.object, "height_cm": scene.height_cm,
-        "verified_fitness": v["verified_fitness"], "verified_levels": v["verified_levels"],
-        "holds": results_lib.holds_line(v, scene.object, config.fitness),
-        "search_fitness": best["fitness"],
-        "held_out_worlds": v["held_out_worlds"],
-        "margin_nominal": v["nominal"]["margin"],
-        "margin_held_out_min": min(v["held_out_margin"]) if v["held_out_margin"] else None,
-        "servo_load": load, "servo_load_max": None if load is None else max(load.values()),
-        "symmetric": symmetric,
+        # Filled in by recorded_checks (here for the order of atlas.json's fields).
+        "verified_fitness": None, "verified_levels": None, "holds": None,
+        "search_fitness": best["fitness"], "held_out_worlds": None, "symmetric": symmetric,
         "pose": results_lib.pose_table(joints),
         "naoqi": results_lib.naoqi_pose(joints),
         "evaluations": int(outcome.state.evaluations), "checks": outcome.record.checks,
@@ -130,7 +136,27 @@ def entry_of(scene, config, outcome, seed: int, engine: str, seconds: float,
         "check": v["check"], "engine": engine,
         "versions": {"jax": jax.__version__, "mujoco": mujoco.__version__},
     }
-    return combine_checks(entry, v, second, scene.object, config.fitness)
+    return recorded_checks(entry, scene, config, genome, v, second)
+
+
+def reverify(entry: dict, config) -> dict:
+    """``entry`` checked again under ``config`` (its fitness and verification settings: a
+    protocol made stricter since the entry was found) on the same held-out worlds as before
+    (its run's check and ``second_check``), with the independent check's verdict again."""
+    from nao_mjx import scene as scene_lib
+    from nao_mjx import verification
+
+    scene = scene_lib.build_scene(entry["object"], entry["height_cm"], physics=config.physics,
+                                  config=config.scene)
+    genome = start_pose(entry)
+    seat = entry["discovered_height_cm"]
+    first = verification.verify(scene, config, genome, entry["search_fitness"],
+                                verification.verification_key(entry["seed"], entry["check"]),
+                                seat_height_cm=seat)
+    second = second_check(scene, config, genome, entry["search_fitness"], entry["seed"], seat)
+    checked = recorded_checks(entry, scene, config, genome, first, second)
+    checked["independent_check"] = independent_verdict(checked)
+    return checked
 
 
 def better(a: dict | None, b: dict) -> bool:

@@ -223,10 +223,12 @@ class VerifyConfig:
 
     RANGES: typing.ClassVar[dict] = {
         "num_worlds": (1, 1024, "held-out worlds a check"),
-        "final_hold_s": (0.1, 60.0, "seconds still after the strongest level")}
+        "final_hold_s": (0.1, 600.0, "seconds still after the strongest level")}
 
     num_worlds: int = 16  # held-out variation worlds, besides the nominal one
-    final_hold_s: float = 5.0  # still after the strongest level (longer than the GA's hold)
+    # Still after the strongest level, and after the verified level (verification.still_levels):
+    # a minute, since a pose can pass a 5 s hold and creep off a ball at ~2 mm/s (NOTES.md).
+    final_hold_s: float = 60.0
     # A best pose at the target stops the search only once it verifies; one that fails is
     # kept at what held in every world of its check, and the search goes on (fresh held-out
     # worlds for each pose checked: verification.verification_key).

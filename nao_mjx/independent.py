@@ -6,9 +6,10 @@ are written afresh and on purpose differently (none of ``nao_mjx.protocol`` is u
 robot is lowered until nothing touches, dropped onto the seat and left 2 s to land; the box is
 shaken sideways at 2 Hz for 2 s (0, 1, 2, 3, 4, 5 cm: twice the protocol's drive, a fifth
 above its peak), the ball pushed towards the hips (0-25 N for 0.25 s); after each level 2 s
-still, after the last 10 s. Every step: torso tilt, head height, hips over the seat; at the
-end of each hold: the share of the weight the object carries (contact forces) and the torso's
-speed; a simulation that goes unstable (MuJoCo's warnings, a non-finite state) fails.
+still, after the last 60 s (a slow creep off the seat shows within a minute). Every step:
+torso tilt, head height, hips over the seat; at the end of each hold: the share of the
+weight the object carries (contact forces) and the torso's speed; a simulation that goes
+unstable (MuJoCo's warnings, a non-finite state) fails.
 
 ``check(read_result(path))`` gives one row per level; ``verdict(rows)`` the words the atlas and
 ``benchmarks/independent_check.py`` report ("seated at rest" or "fell at level N"). The atlas
@@ -27,7 +28,7 @@ from nao_mjx import nao
 from nao_mjx.scene import HEIGHT_RANGE_CM, build_scene
 
 DROP_M = 0.005  # clearance the robot is dropped from, above its first contact
-LAND_S, DRIVE_S, HOLD_S, FINAL_HOLD_S = 2.0, 2.0, 2.0, 10.0
+LAND_S, DRIVE_S, HOLD_S, FINAL_HOLD_S = 2.0, 2.0, 2.0, 60.0
 BOX_HZ, BOX_CM = 2.0, (0.0, 1.0, 2.0, 3.0, 4.0, 5.0)
 BALL_PUSH_S, BALL_N = 0.25, (0.0, 5.0, 10.0, 15.0, 20.0, 25.0)
 TILT_MAX_DEG, HEAD_MIN_M, SHARE_MIN, SPEED_MAX = 45.0, 0.25, 0.5, 0.05

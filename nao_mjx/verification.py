@@ -4,7 +4,10 @@
 nominal world and ``config.verify.num_worlds`` variation worlds drawn from a key the search
 never draws from (``verification_key``: a fresh set per check number), with
 ``config.verify.final_hold_s`` still after the strongest level, and reports what holds in
-every world (``verified_fitness``). ``seated_state`` places a pose for pictures.
+every world (``verified_fitness``): levels 0..n-1 survived *and* the robot still seated after
+at least ``final_hold_s`` more without a drive (``still_levels``: a pose that creeps off its
+seat at rest holds nothing, whatever pushes it survived first). ``seated_state`` places a pose
+for pictures.
 """
 
 from __future__ import annotations
@@ -12,7 +15,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from nao_mjx import protocol
+from nao_mjx import protocol, scoring
 from nao_mjx.mujoco_c import FULLPHYSICS, CEngine
 from nao_mjx import variation as variation_lib
 from nao_mjx.variation import Variation
@@ -47,6 +50,32 @@ def verification_worlds(scene: Scene, config, key) -> Variation:
     return Variation(*(np.asarray(jax.device_get(v))[:, None] for v in drawn))
 
 
+def still_levels(engine: CEngine, genomes, worlds: Variation, params, schedule,
+                 levels: int) -> tuple[int, int, list[str] | None]:
+    """The most levels n <= ``levels`` that every world survives and then sits through the
+    rest of the ladder with the drive off (levels n.. at amplitude 0) and its final hold.
+
+    ``levels`` is what every world survived with the drive on; at the full ladder its final
+    hold already was the still test, so nothing is re-run. The engine is deterministic, so
+    each re-run is the first run up to level n - 1.
+    Returns:
+      (n, ladder re-runs, the first failures of the worlds that did not sit still after level
+      n, i.e. at claim n + 1: None where nothing was lowered).
+    """
+    amps = np.asarray(params.amplitudes, np.float64)
+    runs, failed = 0, None
+    while 0 < levels < len(amps):
+        quiet = params._replace(amplitudes=np.where(np.arange(len(amps)) < levels, amps, 0.0))
+        fitness, metrics = engine.evaluate(genomes, worlds, quiet, schedule, required=1)
+        runs += 1
+        if np.all(fitness >= 1.0 - 1e-6):
+            break
+        failed = [protocol.FAIL_NAMES[int(c)]
+                  for c, f in zip(metrics["fail_code"], fitness) if f < 1.0 - 1e-6]
+        levels -= 1
+    return levels, runs, failed
+
+
 def verify(scene: Scene, config, genome, reported_fitness: float, key,
            seat_height_cm: float | None = None, nthread: int | None = None) -> dict:
     """Re-run one pose in plain MuJoCo on the nominal world and on held-out variation worlds,
@@ -58,9 +87,10 @@ def verify(scene: Scene, config, genome, reported_fitness: float, key,
       key: the held-out worlds' key (``verification_key``).
     Returns:
       A JSON-ready dict: ``verified`` (the nominal world and every held-out world reach the
-      reported F), the nominal world's F, levels, first failure and whether it sits at rest
-      at the end, the held-out worlds survived, and ``picture_qpos`` (the nominal world's state
-      at the end of its last survived level's hold; None if level 0 fails).
+      reported F and sit still after it: ``still_levels``), the nominal world's F, levels,
+      first failure and whether it sits at rest at the end, the held-out worlds survived, and
+      ``picture_qpos`` (the nominal world's state at the end of its last survived level's
+      hold; None if level 0 fails).
     """
     cfg = config.fitness
     engine = CEngine(scene, cfg, nthread=nthread)
@@ -74,6 +104,8 @@ def verify(scene: Scene, config, genome, reported_fitness: float, key,
         genomes = np.repeat(np.asarray(genome, np.float64)[None], n + 1, axis=0)
         fitness, metrics = engine.evaluate(genomes, drawn, params, schedule, required=1,
                                            record_level_qpos=True)
+        pushed = int(np.min(metrics["levels_passed"]))
+        still, reruns, crept = still_levels(engine, genomes, drawn, params, schedule, pushed)
     finally:
         engine.close()
     nominal_f, held = float(fitness[0]), fitness[1:]
@@ -84,8 +116,8 @@ def verify(scene: Scene, config, genome, reported_fitness: float, key,
     passed = int(levels[0])
     tolerance = 1e-6
     survived = int(np.sum(held >= reported_fitness - tolerance))
-    # What holds everywhere: the lowest F (and levels) over the nominal and held-out worlds.
-    verified_fitness = float(np.min(fitness))
+    # What holds everywhere: the levels every world survives and then sits still after.
+    verified_fitness = float(fitness_of(still, cfg.num_levels))
     verified = bool(verified_fitness >= reported_fitness - tolerance)
     picture = (metrics["level_qpos"][0, 0, passed - 1] if passed > 0 else None)
     code = int(metrics["fail_code"][0])
@@ -95,8 +127,12 @@ def verify(scene: Scene, config, genome, reported_fitness: float, key,
         "verified": verified,
         "reported_fitness": float(reported_fitness),
         "verified_fitness": verified_fitness,
-        "verified_levels": int(np.min(levels)),
+        "verified_levels": still,
         "final_hold_s": float(config.verify.final_hold_s),
+        # Levels every world survived with the drive on, and the ladder re-runs with the drive
+        # off after fewer of them until every world sat still (more than verified_levels: the
+        # pose crept off at rest after the pushes it survived).
+        "pushed_levels": pushed, "still_reruns": reruns, "still_failures": crept,
         "nominal": {"fitness": nominal_f, "levels_passed": passed,
                     "progress": float(progress[0]), "margin": float(margin[0]),
                     "level_margin": [round(float(x), 5) for x in level_margin[0]],
@@ -115,6 +151,12 @@ def verify(scene: Scene, config, genome, reported_fitness: float, key,
                                    for c in metrics["fail_code"][1:]],
         "picture_qpos": None if picture is None else picture.tolist(),
     }
+
+
+def fitness_of(levels: int, num_levels: int) -> float:
+    """F of ``levels`` survived in a row (``scoring.fitness_from_levels``)."""
+    survived = np.arange(num_levels) < levels
+    return float(scoring.fitness_from_levels(survived, np.bool_(True))[0])
 
 
 def seated_state(scene: Scene, config, genome, seat_height_cm: float | None = None,

@@ -31,3 +31,79 @@ def test_verification_on_held_out_worlds(box_scene):
     assert again["held_out_fitness"] == v["held_out_fitness"]  # same key, same worlds
     claim = verification.verify(box_scene, cfg, HAND_IN_PELVIS, 1.0, key)
     assert not claim["verified"] and claim["nominal"]["first_failure"] == "self-penetration"
+
+
+class _FakeEngine:
+    """Every world sits still to the end exactly when at most ``holds`` levels drive."""
+
+    def __init__(self, holds: int):
+        self.holds, self.calls = holds, 0
+
+    def evaluate(self, genomes, worlds, params, schedule, required):
+        self.calls += 1
+        driven = int(np.count_nonzero(params.amplitudes[1:]))  # level 0 never drives
+        ok = driven + 1 <= self.holds
+        return (np.full(len(genomes), 1.0 if ok else 0.2),
+                {"fail_code": np.full(len(genomes), 0 if ok else 8)})
+
+
+def _params(levels=6):
+    from nao_mjx.protocol import ProtocolParams
+
+    amps = np.arange(levels, dtype=np.float64)
+    return ProtocolParams(*([amps] + [0.0] * (len(ProtocolParams._fields) - 1)))
+
+
+def test_still_levels_lowers_a_claim_to_what_sits_still_after_it():
+    genomes = np.zeros((3, 22))
+    for pushed, holds, want in [(6, 0, (6, 0)),   # the full ladder's final hold was the test
+                                (0, 6, (0, 0)),   # nothing to claim
+                                (4, 6, (4, 1)),   # still after level 3: kept, one re-run
+                                (4, 2, (2, 3)),   # crept off after levels 3 and 2
+                                (3, 0, (0, 3))]:  # creeps off at rest: holds nothing
+        engine = _FakeEngine(holds)
+        n, runs, crept = verification.still_levels(engine, genomes, None, _params(), None,
+                                                   pushed)
+        assert (n, runs) == want and engine.calls == runs, (pushed, holds, n, runs)
+        assert crept == (None if n == pushed else ["off the seat"] * 3)
+
+
+def _creeping():
+    import json
+    from pathlib import Path
+
+    from nao_mjx import results
+
+    r = json.loads((Path(__file__).parent / "data" / "creeping_ball175.json").read_text())
+    return r, results.genome_of_pose_table(r["best_pose"])
+
+
+def test_a_pose_that_creeps_off_the_ball_holds_nothing():
+    """The 17.5 cm ball pose of 2026-12-17: it passes every level and a 5 s final hold, then
+    slides off the ball at ~2 mm/s once left still; a minute's hold finds it."""
+    from nao_mjx import results
+    from nao_mjx import scene as scene_lib
+
+    r, genome = _creeping()
+    scene = scene_lib.build_scene("ball", r["true_height_cm"])
+    key = verification.verification_key(0)
+    for hold, want in [(5.0, 1.0), (60.0, 0.0)]:
+        cfg = dataclasses.replace(Config(), verify=dataclasses.replace(
+            Config().verify, num_worlds=1, final_hold_s=hold))
+        v = verification.verify(scene, cfg, genome, 1.0, key,
+                                seat_height_cm=r["discovered_height_cm"])
+        assert v["pushed_levels"] == (6 if hold == 5.0 else 5)
+        assert v["verified_fitness"] == want and v["verified"] == (want == 1.0), hold
+    assert v["nominal"]["first_failure"] == "off the seat" and v["still_reruns"] == 5
+    assert v["still_failures"] == ["off the seat"] * 2
+    words = results.holds_line(v, "ball", cfg.fitness)
+    assert words.startswith("holds no level") and "left still for 60 s" in words, words
+
+
+def test_the_independent_check_sees_the_creep_too():
+    from nao_mjx import independent
+
+    r, _ = _creeping()
+    joints = {name: row["rad"] for name, row in r["best_pose"].items()}
+    assert independent.FINAL_HOLD_S >= 60.0
+    assert independent.check_pose("ball", r["true_height_cm"], joints).startswith("fell")
