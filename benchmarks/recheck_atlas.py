@@ -4,7 +4,9 @@ independent check on each F = 1 entry.
 For each entry (``nao_mjx/data/atlas.json`` by default): (1) its two MuJoCo C checks re-run on
 the worlds it was verified on (its run's check and ``atlas.second_check``: the level it states
 must come out, or the model or protocol changed under it); (2) a third check on a fresh set of
-held-out worlds (``--fresh-check``, a stream no search drew from): the level it holds there;
+held-out worlds (``--fresh-check``, a stream no search drew from; ``--fresh-worlds`` of them
+besides the nominal one): the level it holds there, and in how many of those worlds alone
+the stated level holds (for an F = 1 entry: every level, then the minute's still hold);
 (3) for F = 1 entries, ``independent_check.py`` (none of the project's protocol code).
 ``--annotate`` writes (2) and (3) into each entry (``third_check_fitness``,
 ``independent_check``). ``--reverify`` runs (1) under the current verification settings
@@ -38,6 +40,9 @@ def main(argv=None) -> int:
     ap.add_argument("--atlas", default=str(atlas.SHIPPED))
     ap.add_argument("--objects", nargs="+", default=["box", "ball"])
     ap.add_argument("--fresh-check", type=int, default=FRESH_CHECK)
+    ap.add_argument("--fresh-worlds", type=int, default=None,
+                    help="held-out worlds of the fresh check (default: the atlas's "
+                         "verify.num_worlds): more worlds estimate how often a pose fails")
     ap.add_argument("--csv", default=None)
     ap.add_argument("--annotate", action="store_true",
                     help="write each entry's independent check and third check into the atlas")
@@ -50,6 +55,8 @@ def main(argv=None) -> int:
     if args.reverify:
         cfg = config_lib.merge(cfg, {"verify": config_lib.to_dict(config_lib.Config())["verify"]})
         data["config"] = config_lib.to_dict(cfg)
+    fresh_cfg = (cfg if args.fresh_worlds is None else
+                 config_lib.merge(cfg, {"verify": {"num_worlds": args.fresh_worlds}}))
     rows, bad = [], 0
     for e in sorted(data["entries"], key=lambda e: (e["object"], e["height_cm"])):
         if e["object"] not in args.objects:
@@ -69,27 +76,35 @@ def main(argv=None) -> int:
                                             seat_height_cm=seat)
             second = atlas.second_check(scene, cfg, genome, e["search_fitness"], e["seed"], seat)
             own = min(run_check, second, key=lambda v: v["verified_levels"])
-        fresh = verification.verify(scene, cfg, genome, e["search_fitness"],
+        fresh = verification.verify(scene, fresh_cfg, genome, e["search_fitness"],
                                     verification.verification_key(e["seed"], args.fresh_check),
                                     seat_height_cm=seat)
         independent = atlas.independent_verdict(e) or "-"  # of the stated F = 1
         bad += independent.startswith("fell")
         e["independent_check"] = independent if independent != "-" else None
         e["third_check_fitness"] = fresh["verified_fitness"]
+        # Worlds where the stated level holds, each on its own (its F in the first run: at
+        # F = 1 that includes the minute's hold).
+        worlds_f = [fresh["nominal"]["fitness"]] + fresh["held_out_fitness"]
+        e["third_check_worlds"] = [int(sum(f >= stated - 1e-6 for f in worlds_f)),
+                                   len(worlds_f)]
         if args.reverify:  # what holds now (its own independent verdict: None below F = 1)
-            e.update(new, third_check_fitness=fresh["verified_fitness"])
+            e.update(new, third_check_fitness=fresh["verified_fitness"],
+                     third_check_worlds=e["third_check_worlds"])
         same = abs(own["verified_fitness"] - stated) < 1e-6
         bad += not same
         rows.append({"object": e["object"], "height_cm": e["height_cm"],
                      "stated_F": stated, "own_check_F": own["verified_fitness"],
                      "fresh_worlds_F": fresh["verified_fitness"],
                      "fresh_worlds": fresh["held_out_worlds"] + 1,
+                     "fresh_worlds_holding": e["third_check_worlds"][0],
                      "independent_check": independent,
                      "servo_load_max": e["servo_load_max"],
                      "seconds": round(time.perf_counter() - t0, 1)})
         print(f"{e['object']} {e['height_cm']:g} cm: stated {stated:.1f}, own "
               f"check {own['verified_fitness']:.1f}, fresh worlds {fresh['verified_fitness']:.1f}"
-              f", independent: {independent}", file=sys.stderr, flush=True)
+              f" ({e['third_check_worlds'][0]}/{e['third_check_worlds'][1]} hold"
+              f" {stated:.1f}), independent: {independent}", file=sys.stderr, flush=True)
     if args.annotate:
         atlas_files.write_atlas(Path(args.atlas).parent, data["entries"],
                           {k: v for k, v in data.items() if k != "entries"})

@@ -16,8 +16,9 @@ The protocol of the loop, once:
    ``verify.num_worlds`` held-out worlds, float64, a long final hold) whenever it claims more
    levels than the best checked pose holds. The k-th check draws the k-th fresh set of
    held-out worlds (``verification.verification_key``), so no pose is judged on worlds that
-   decided about another. What a pose *holds* is its ``verified_fitness``: the lowest F over
-   those worlds.
+   decided about another. What a pose *holds* is its ``verified_fitness``: the most levels
+   every one of those worlds survives and then stays seated after when left still (the
+   still test).
 2. **Keep the best checked pose** (``Record.best``): most levels held, then the highest score
    of its worst world. It is the result, never an unchecked claim.
 3. **Tell the search.** A pose that holds less than it claimed is kept by the search at what
@@ -38,6 +39,7 @@ from typing import Callable, NamedTuple
 
 import numpy as np
 
+from nao_mjx.scoring import fitness_of_levels
 from nao_mjx.ga import GAState, Search, reject_best, score_fn
 from nao_mjx.types import HISTORY_COLUMNS
 
@@ -113,12 +115,22 @@ def world_scores(verification: dict, num_levels: int, ga_cfg):
     v = verification
     fitness = np.array([v["nominal"]["fitness"]] + v["held_out_fitness"], np.float32)
     levels = np.array([v["nominal"]["levels_passed"]] + v["held_out_levels_passed"])
-    metrics = {"progress": np.array([v["nominal"]["progress"]] + v["held_out_progress"],
-                                    np.float32),
+    progress = np.array([v["nominal"]["progress"]] + v["held_out_progress"], np.float32)
+    level_margin = np.array([v["nominal"]["level_margin"]] + v["held_out_level_margin"],
+                            np.float32)
+    if v["verified_levels"] < levels.min():
+        # The still test lowered the claim (a world crept off its seat at rest after levels it
+        # had survived): no world holds more than that.
+        levels = np.minimum(levels, v["verified_levels"])
+        fitness = np.array([fitness_of_levels(n, num_levels) for n in levels],
+                           np.float32)
+        progress = np.minimum(progress, levels / num_levels).astype(np.float32)
+        level_margin = np.where(np.arange(num_levels)[None, :] < levels[:, None],
+                                level_margin, -1.0).astype(np.float32)
+    metrics = {"progress": progress,
                "margin": np.array([v["nominal"]["margin"]] + v["held_out_margin"], np.float32),
                "levels_passed": levels,
-               "level_margin": np.array([v["nominal"]["level_margin"]]
-                                        + v["held_out_level_margin"], np.float32),
+               "level_margin": level_margin,
                "survived": levels[:, None] > np.arange(num_levels)[None, :]}
     rank = score_fn(ga_cfg.strategy, ga_cfg.objective, ga_cfg.robust_margin)
     return fitness, np.asarray(rank(fitness, metrics)), levels

@@ -29,6 +29,12 @@ def fitness_from_levels(survived, valid, xp=np):
     return fitness, run.astype(xp.int32)
 
 
+def fitness_of_levels(levels: int, num_levels: int) -> float:
+    """F of ``levels`` survived in a row (``fitness_from_levels`` of one pose)."""
+    survived = np.arange(num_levels) < levels
+    return float(fitness_from_levels(survived, np.bool_(True))[0])
+
+
 def required_worlds(num_worlds: int, fraction: float) -> int:
     """Worlds (of K) that must survive a level for it to count."""
     return max(1, int(math.ceil(fraction * num_worlds - 1e-9)))

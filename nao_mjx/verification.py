@@ -117,7 +117,7 @@ def verify(scene: Scene, config, genome, reported_fitness: float, key,
     tolerance = 1e-6
     survived = int(np.sum(held >= reported_fitness - tolerance))
     # What holds everywhere: the levels every world survives and then sits still after.
-    verified_fitness = float(fitness_of(still, cfg.num_levels))
+    verified_fitness = scoring.fitness_of_levels(still, cfg.num_levels)
     verified = bool(verified_fitness >= reported_fitness - tolerance)
     picture = (metrics["level_qpos"][0, 0, passed - 1] if passed > 0 else None)
     code = int(metrics["fail_code"][0])
@@ -151,12 +151,6 @@ def verify(scene: Scene, config, genome, reported_fitness: float, key,
                                    for c in metrics["fail_code"][1:]],
         "picture_qpos": None if picture is None else picture.tolist(),
     }
-
-
-def fitness_of(levels: int, num_levels: int) -> float:
-    """F of ``levels`` survived in a row (``scoring.fitness_from_levels``)."""
-    survived = np.arange(num_levels) < levels
-    return float(scoring.fitness_from_levels(survived, np.bool_(True))[0])
 
 
 def seated_state(scene: Scene, config, genome, seat_height_cm: float | None = None,

@@ -104,6 +104,22 @@ def test_a_pose_that_holds_less_is_kept_at_what_held_and_the_search_goes_on():
     assert float(out.state.best_fitness) <= 0.4 + 1e-6
 
 
+def test_a_pose_that_creeps_off_at_rest_is_held_at_what_the_still_test_left():
+    """Every world survived 5 levels, but left still after them the robot slid off its seat
+    (``verification.still_levels`` lowered the claim to 2): the search is told 2 levels in
+    every world, never the 5 of the pushes."""
+    v = fake_check(lambda claimed, k: 5)(np.zeros(22), 0.8, 0)
+    v = {**v, "verified_fitness": 0.2, "verified_levels": 2, "pushed_levels": 5,
+         "still_failures": ["off the seat"]}
+    cfg = _cfg()
+    fitness, score, levels = loop.world_scores(v, LEVELS, cfg.ga)
+    assert list(levels) == [2, 2, 2] and np.allclose(fitness, 0.2)
+    plain, plain_score, _ = loop.world_scores(fake_check(lambda c, k: 2)(np.zeros(22), 0.2, 0),
+                                              LEVELS, cfg.ga)
+    # No more than a pose that passed 2 levels with the same margins scores.
+    assert np.all(score <= plain_score + 1e-6) and np.all(score < 3 / LEVELS)
+
+
 def test_a_starting_pose_is_checked_first_and_ends_the_run_where_it_holds():
     cfg = _cfg()
     search = _search(cfg)
@@ -195,8 +211,8 @@ WEAK_DEG = (9, 31, 53, -9, 36, -9, 31, -53, 9, -36, -15, -88, 67, 24, 2, 12,
 
 def test_verified_fitness_is_what_every_checked_world_reaches(box_scene):
     """``verified_fitness`` on hand-made poses, the real MuJoCo C check: the demo pose holds
-    all six levels everywhere (1.0); the weak pose claims 0.8 (its nominal world) and holds
-    0.4 (3 levels) in every world, so it verifies at 0.4, not at 0.8."""
+    all six levels everywhere (1.0); the weak pose claims 0.8 (its nominal world), survives 3
+    levels in every world and stays seated at rest after 2 of them, so it verifies at 0.2."""
     from nao_mjx import genome as genome_lib
 
     cfg = config_lib.Config()
@@ -208,9 +224,13 @@ def test_verified_fitness_is_what_every_checked_world_reaches(box_scene):
     assert demo["verified_levels"] == LEVELS
     weak = check(genome_lib.genome_from_degrees(WEAK_DEG), 0.8, 0)
     levels = [weak["nominal"]["levels_passed"]] + weak["held_out_levels_passed"]
-    assert levels == [5, 6, 3]
-    assert weak["verified_levels"] == 3 and weak["verified_fitness"] == pytest.approx(0.4)
+    assert levels == [5, 6, 3] and weak["pushed_levels"] == 3
+    # Every world survived levels 0-2; left still after level 2 (the drive off from level 3
+    # on), the third world's robot slides off the seat: the claim falls to 2 levels (0.2).
+    assert weak["verified_levels"] == 2 and weak["verified_fitness"] == pytest.approx(0.2)
+    assert weak["still_failures"] == ["off the seat"] and weak["still_reruns"] == 2
     assert not weak["verified"]  # it claimed 0.8
     line = results_lib.holds_line(weak, "box", cfg.fitness)
-    assert line.startswith("holds levels 0–2 (shakes up to 1.6 cm) in the nominal world and "
-                           "2/2 held-out worlds; level 3 (shakes up to 2.4 cm) fails in 1 of 3")
+    assert line == ("holds levels 0–1 (shakes up to 0.8 cm) in the nominal world and 2/2 "
+                    "held-out worlds; after level 2 (shakes up to 1.6 cm), left still for "
+                    "10 s, it does not stay seated in 1 of 3 worlds (off the seat)"), line

@@ -97,7 +97,7 @@ def test_a_pose_that_creeps_off_the_ball_holds_nothing():
     assert v["nominal"]["first_failure"] == "off the seat" and v["still_reruns"] == 5
     assert v["still_failures"] == ["off the seat"] * 2
     words = results.holds_line(v, "ball", cfg.fitness)
-    assert words.startswith("holds no level") and "left still for 60 s" in words, words
+    assert words.startswith("holds no level") and "left still for 75 s" in words, words
 
 
 def test_the_independent_check_sees_the_creep_too():
