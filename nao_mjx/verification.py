@@ -99,48 +99,57 @@ def verify(scene: Scene, config, genome, reported_fitness: float, key,
                                           final_hold_s=config.verify.final_hold_s)
         seat = scene.height_cm if seat_height_cm is None else float(seat_height_cm)
         params = protocol.params_from_config(scene.object, cfg, seat / 100.0)
-        n = config.verify.num_worlds
         drawn = verification_worlds(scene, config, key)
-        genomes = np.repeat(np.asarray(genome, np.float64)[None], n + 1, axis=0)
+        genomes = np.repeat(np.asarray(genome, np.float64)[None], len(drawn.floor_friction),
+                            axis=0)
         fitness, metrics = engine.evaluate(genomes, drawn, params, schedule, required=1,
                                            record_level_qpos=True)
         pushed = int(np.min(metrics["levels_passed"]))
-        still, reruns, crept = still_levels(engine, genomes, drawn, params, schedule, pushed)
+        still = still_levels(engine, genomes, drawn, params, schedule, pushed)
     finally:
         engine.close()
-    nominal_f, held = float(fitness[0]), fitness[1:]
+    # What holds everywhere: the levels every world survives and then sits still after.
+    verified_fitness = scoring.fitness_of_levels(still[0], cfg.num_levels)
+    return {
+        "engine": "mujoco-c float64",
+        "verified": bool(verified_fitness >= reported_fitness - TOLERANCE),
+        "reported_fitness": float(reported_fitness),
+        "verified_fitness": verified_fitness,
+        "verified_levels": still[0],
+        "final_hold_s": float(config.verify.final_hold_s),
+        # Levels every world survived with the drive on, and the ladder re-runs with the drive
+        # off after fewer of them until every world sat still (more than verified_levels: the
+        # pose crept off at rest after the pushes it survived).
+        "pushed_levels": pushed, "still_reruns": still[1], "still_failures": still[2],
+        **_worlds_report(fitness, metrics, reported_fitness, cfg.num_levels),
+    }
+
+
+# Slack of an F comparison (float32 F against a float claim).
+TOLERANCE = 1e-6
+
+
+def _worlds_report(fitness, metrics, reported_fitness: float, num_levels: int) -> dict:
+    """The JSON-ready per-world part of ``verify``'s report: the nominal world (row 0) and the
+    held-out worlds, from the first run's fitness and metrics."""
+    held = fitness[1:]
     progress = np.asarray(metrics["progress"], np.float64)
     margin = np.asarray(metrics["margin"], np.float64)
     level_margin = np.nan_to_num(np.asarray(metrics["level_margin"], np.float64), nan=-1.0)
     levels = np.asarray(metrics["levels_passed"], np.int64)
     passed = int(levels[0])
-    tolerance = 1e-6
-    survived = int(np.sum(held >= reported_fitness - tolerance))
-    # What holds everywhere: the levels every world survives and then sits still after.
-    verified_fitness = scoring.fitness_of_levels(still, cfg.num_levels)
-    verified = bool(verified_fitness >= reported_fitness - tolerance)
     picture = (metrics["level_qpos"][0, 0, passed - 1] if passed > 0 else None)
     code = int(metrics["fail_code"][0])
     time_s = float(metrics["fail_time_s"][0])
     return {
-        "engine": "mujoco-c float64",
-        "verified": verified,
-        "reported_fitness": float(reported_fitness),
-        "verified_fitness": verified_fitness,
-        "verified_levels": still,
-        "final_hold_s": float(config.verify.final_hold_s),
-        # Levels every world survived with the drive on, and the ladder re-runs with the drive
-        # off after fewer of them until every world sat still (more than verified_levels: the
-        # pose crept off at rest after the pushes it survived).
-        "pushed_levels": pushed, "still_reruns": reruns, "still_failures": crept,
-        "nominal": {"fitness": nominal_f, "levels_passed": passed,
+        "nominal": {"fitness": float(fitness[0]), "levels_passed": passed,
                     "progress": float(progress[0]), "margin": float(margin[0]),
                     "level_margin": [round(float(x), 5) for x in level_margin[0]],
                     "first_failure": protocol.FAIL_NAMES[code],
                     "first_failure_time_s": None if np.isnan(time_s) else round(time_s, 3),
-                    "seated_at_rest_at_end": bool(passed == cfg.num_levels)},
-        "held_out_worlds": n,
-        "held_out_survived": survived,
+                    "seated_at_rest_at_end": bool(passed == num_levels)},
+        "held_out_worlds": len(held),
+        "held_out_survived": int(np.sum(held >= reported_fitness - TOLERANCE)),
         "held_out_fitness": [float(f) for f in held],
         "held_out_progress": [float(f) for f in progress[1:]],
         "held_out_margin": [float(f) for f in margin[1:]],

@@ -10,7 +10,8 @@ import pytest
 from nao_mjx import operators as ops
 from nao_mjx.checkpoint import Checkpointer
 from nao_mjx.config import STRATEGIES, GAConfig
-from nao_mjx.search import box_bounds, from_genome, make_search, to_genome
+from nao_mjx.cmaes import box_bounds, from_genome, to_genome
+from nao_mjx.search import make_search
 
 DELTA = np.deg2rad(45.0)
 TARGET = ops.random_sitting_pose(jax.random.PRNGKey(123), DELTA)
@@ -207,7 +208,7 @@ def test_cmaes_continues_from_a_start_pose():
     """A start pose (continuation): G1 is that pose and samples close to it, and the
     distribution starts there with ``cmaes_start_std``; without one, G1 is random."""
     from nao_mjx import genome as genome_lib
-    from nao_mjx.search import box_bounds, from_genome
+    from nao_mjx.cmaes import box_bounds, from_genome
 
     start = genome_lib.genome_from_degrees(genome_lib.SEATED_DEMO_DEG)  # symmetric
     cfg = _cfg("cmaes", symmetric=True, cmaes_start_std=0.02)
