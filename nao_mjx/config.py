@@ -113,6 +113,7 @@ class FitnessConfig:
         "settle_s": (0.1, 10.0, "seconds of landing"),
         "drive_s": (0.1, 10.0, "seconds of each level's drive"),
         "hold_s": (0.1, 30.0, "seconds still after each drive"),
+        "final_hold_s": (0.0, 600.0, "the search's last hold (0: hold_s)"),
         "box_amplitude_max_m": (0.0, 0.2, "the table's peak travel"),
         "box_frequency_hz": (0.1, 20.0, "a shake the table servo can follow"),
         "box_ramp_s": (0.0, 5.0, "seconds"),
@@ -140,6 +141,10 @@ class FitnessConfig:
     settle_s: float = 1.0  # land: servos hold the pose until it rests on the seat
     drive_s: float = 1.0  # each level's drive window (box: whole cycles of the shake)
     hold_s: float = 2.0  # still after each drive: a pose on its way to falling shows it here
+    # The search's hold after the strongest level (0: hold_s). Longer lets the search see a
+    # slow creep off the seat that only the check's minute would (MuJoCo C engine only: the
+    # MJX ladder holds every level alike).
+    final_hold_s: float = 0.0
     # Box: lateral (robot y) sinusoid of the shake table, both sides, smooth in and out.
     box_amplitude_max_m: float = 0.04  # calibrated: NOTES.md, "Calibration"
     box_frequency_hz: float = 2.0

@@ -94,11 +94,14 @@ def _steps(seconds: float, dt: float, what: str) -> int:
 
 
 def make_schedule(timestep_s: float, cfg, final_hold_s: float | None = None) -> Schedule:
-    """The step counts of a ``FitnessConfig`` at ``timestep_s``; ``final_hold_s`` lengthens the
-    last level's hold (verification). Raises ValueError for windows of too few steps."""
+    """The step counts of a ``FitnessConfig`` at ``timestep_s``; the last level's hold is
+    ``final_hold_s`` where given (verification), else the config's ``final_hold_s`` (0:
+    ``hold_s``). Raises ValueError for windows of too few steps."""
     if not (math.isfinite(timestep_s) and timestep_s > 0):
         raise ValueError(f"timestep {timestep_s!r} s must be finite and > 0")
-    final = cfg.hold_s if final_hold_s is None else final_hold_s
+    if final_hold_s is None:
+        final_hold_s = getattr(cfg, "final_hold_s", 0.0) or cfg.hold_s
+    final = final_hold_s
     return Schedule(dt=float(timestep_s), n_settle=_steps(cfg.settle_s, timestep_s, "settle_s"),
                     n_drive=_steps(cfg.drive_s, timestep_s, "drive_s"),
                     n_hold=_steps(cfg.hold_s, timestep_s, "hold_s"),

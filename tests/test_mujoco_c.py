@@ -194,3 +194,35 @@ def test_the_fitness_is_safe_to_call_from_several_threads(box_c):
 def test_genomes_must_be_real_floating_point(box_c, dtype):
     with pytest.raises(ValueError, match="real floating-point"):
         box_c(np.zeros((2, 22), dtype), jax.random.PRNGKey(0))
+
+
+def test_a_longer_search_hold_sees_the_creep_the_check_sees():
+    """``fitness.final_hold_s`` (0: ``hold_s``) lengthens the search's last hold: the 17.5 cm
+    ball pose that creeps off at rest (tests/data/creeping_ball175.json) passes every level
+    with the 2 s hold and fails the last one, off the seat, with 20 s."""
+    import dataclasses
+    import json
+    from pathlib import Path
+
+    from nao_mjx import results
+    from nao_mjx import scene as scene_lib
+    from nao_mjx import verification
+
+    r = json.loads((Path(__file__).parent / "data" / "creeping_ball175.json").read_text())
+    genome = results.genome_of_pose_table(r["best_pose"])[None].astype(np.float64)
+    scene = scene_lib.build_scene("ball", r["true_height_cm"])
+    one = dataclasses.replace(Config(), verify=dataclasses.replace(Config().verify,
+                                                                   num_worlds=1))
+    drawn = verification.verification_worlds(scene, one, verification.verification_key(0))
+    world = type(drawn)(*(v[:1] for v in drawn))  # the nominal world alone
+    for hold, want, why in [(0.0, 1.0, "none"), (20.0, 0.8, "off the seat")]:
+        cfg = dataclasses.replace(Config().fitness, final_hold_s=hold)
+        engine = mujoco_c.CEngine(scene, cfg, nthread=1)
+        try:
+            assert engine.schedule.n_final_hold == round((hold or cfg.hold_s) / 0.004)
+            params = protocol.params_from_config("ball", cfg, r["discovered_height_cm"] / 100)
+            f, m = engine.evaluate(genome, world, params)
+        finally:
+            engine.close()
+        assert float(f[0]) == pytest.approx(want)
+        assert protocol.FAIL_NAMES[int(m["fail_code"][0])] == why
