@@ -3,7 +3,8 @@
 ``record`` re-runs the check of one pose in one of its worlds (the nominal world 0, or held-out
 world k of the same verification key: the very simulation the check ran, to the step) with the
 C engine's own ladder (``mujoco_c.CEngine.evaluate``), recording the robot's state every few
-steps and running on past a failure so that the fall shows. ``write_video`` draws the frames
+steps (the final hold past its first ``hold_s`` sped up ``FINAL_HOLD_SPEEDUP`` times) and
+running on past a failure so that the fall shows. ``write_video`` draws the frames
 (a side camera that follows the seat) with an overlay of the level, its drive, the time and
 whether the robot still passes, and encodes them with imageio (MP4 through imageio-ffmpeg's
 bundled ffmpeg; GIF through Pillow).
@@ -17,6 +18,11 @@ import numpy as np
 
 from nao_mjx import protocol
 from nao_mjx import variation as variation_lib
+
+
+# The final hold past its first ``hold_s`` is filmed this many times faster (a minute still
+# would otherwise be most of the video, and of its rendering time).
+FINAL_HOLD_SPEEDUP = 6
 
 
 class Trace(NamedTuple):
@@ -63,8 +69,16 @@ def record(scene, config, genome, key, world: int = 0, seat_height_cm: float | N
     if "trace_qpos" not in metrics or len(metrics["trace_qpos"]) == 0:
         raise ValueError("the pose cannot be placed on the seat: nothing to film "
                          f"({protocol.FAIL_NAMES[int(metrics['fail_code'][0])]})")
-    return Trace(scene.object, metrics["trace_step"] * schedule.dt, metrics["trace_qpos"],
-                 schedule, np.asarray(params.amplitudes), codes, fail_step, world)
+    steps, qpos = np.asarray(metrics["trace_step"]), np.asarray(metrics["trace_qpos"])
+    fast = steps >= _fast_from(schedule)
+    keep = ~fast | ((np.cumsum(fast) - 1) % FINAL_HOLD_SPEEDUP == 0)
+    return Trace(scene.object, steps[keep] * schedule.dt, qpos[keep], schedule,
+                 np.asarray(params.amplitudes), codes, fail_step, world)
+
+
+def _fast_from(s: protocol.Schedule) -> int:
+    """The step from which frames are thinned: the final hold after its first ``n_hold``."""
+    return s.level_start(s.num_levels - 1) + s.n_drive + s.n_hold
 
 
 def _caption(trace: Trace, t: float) -> tuple[list[str], bool | None]:
@@ -83,6 +97,8 @@ def _caption(trace: Trace, t: float) -> tuple[list[str], bool | None]:
                  f"shake {100 * amp:.1f} cm" if trace.obj == "box" else f"push {amp:.0f} N")
         phase = "drive" if into < s.n_drive else (
             "final hold" if level == s.num_levels - 1 else "hold")
+        if step >= _fast_from(s) and s.n_final_hold > s.n_hold:
+            phase += f", {FINAL_HOLD_SPEEDUP}x speed"
         lines.insert(0, f"level {level} of {s.num_levels - 1}: {drive} ({phase})")
     if trace.fail_step >= 0 and step > trace.fail_step:
         code = next(int(c) for c in trace.level_code
