@@ -259,16 +259,7 @@ def run_loop(search: Search, state: GAState, check, cfg, *, record: Record | Non
             break
         if gating:
             state, record = _check_all(state, record, check, cfg, callbacks, to_host)
-        host = to_host(state)
-        if record.verified_fitness >= cfg.ga.target_fitness - 1e-6:
-            reason = "verified"
-        elif int(host.generation) >= cfg.ga.generations:
-            reason = "generations"
-        elif not gating and bool(host.done):  # the search's best at its target, unchecked
-            reason = "target"
-        elif time_budget_s is not None and times and (
-                time.perf_counter() - began + float(np.median(times[-5:])) > time_budget_s):
-            reason = "time"
+        reason = _stop_reason(to_host(state), record, cfg, time_budget_s, began, times)
         if reason is not None:
             break
         t0 = time.perf_counter()
@@ -285,6 +276,23 @@ def run_loop(search: Search, state: GAState, check, cfg, *, record: Record | Non
     if callbacks.checkpoint:
         callbacks.checkpoint(state, record)
     return Outcome(state, record, reason)
+
+
+def _stop_reason(host: GAState, record: Record, cfg, time_budget_s, began: float,
+                 times: list) -> str | None:
+    """Step 4: why the loop stops before the next generation (None: it goes on). The time
+    budget stops it when the next generation (the median of the last five) would end past
+    it."""
+    if record.verified_fitness >= cfg.ga.target_fitness - 1e-6:
+        return "verified"
+    if int(host.generation) >= cfg.ga.generations:
+        return "generations"
+    if not cfg.verify.confirm_target and bool(host.done):  # the best at its target, unchecked
+        return "target"
+    if time_budget_s is not None and times and (
+            time.perf_counter() - began + float(np.median(times[-5:])) > time_budget_s):
+        return "time"
+    return None
 
 
 def make_check(scene, config, seed: int, seat_height_cm: float | None = None,

@@ -187,32 +187,7 @@ def write_results(out: Path, result: dict, rows: list[dict], config: dict, joint
                      f"{result['object']} {result['true_height_cm']:g} cm, "
                      f"preset {result['preset']}, seed {result['seed']}", checks,
                      int(config["fitness"]["num_levels"]))
-        if render is not None:
-            try:
-                import warnings
-
-                with warnings.catch_warnings():  # GLFW's "no DISPLAY" where no EGL loads
-                    warnings.simplefilter("ignore")
-                    render(tmp / "best_pose.png")
-            except OSError:
-                raise  # a full or read-only disk is a fault of the run's folder, not of GL
-            except Exception as err:  # noqa: BLE001 - a missing GL stack must not lose a run
-                result = {**result, "best_pose_png": f"not rendered: {err}"}
-        if film is not None:
-            try:
-                import warnings
-
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore")
-                    film(tmp / "best_pose.mp4", tmp / "best_pose.gif")
-            except OSError as err:
-                if err.errno is not None:
-                    raise  # a full or read-only disk
-                result = {**result, "best_pose_mp4": f"not filmed: {err}"}
-            except Exception as err:  # noqa: BLE001 - no GL or no encoder: the run stays
-                for name in ("best_pose.mp4", "best_pose.gif"):
-                    (tmp / name).unlink(missing_ok=True)
-                result = {**result, "best_pose_mp4": f"not filmed: {str(err).splitlines()[0]}"}
+        result = _pictures(tmp, result, render, film)
         (tmp / "result.json").write_text(json.dumps(result, indent=2) + "\n")
         names = sorted(p.name for p in tmp.iterdir())
         for name in names:
@@ -220,6 +195,37 @@ def write_results(out: Path, result: dict, rows: list[dict], config: dict, joint
         return names
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _pictures(tmp: Path, result: dict, render, film) -> dict:
+    """``best_pose.png`` (``render``) and the film (``film``) into ``tmp``; ``result`` with a
+    note of each that could not be made (no GL, no encoder: the run stays). A full or
+    read-only disk is a fault of the run's folder and raises."""
+    import warnings
+
+    if render is not None:
+        try:
+            with warnings.catch_warnings():  # GLFW's "no DISPLAY" where no EGL loads
+                warnings.simplefilter("ignore")
+                render(tmp / "best_pose.png")
+        except OSError:
+            raise
+        except Exception as err:  # noqa: BLE001 - a missing GL stack must not lose a run
+            result = {**result, "best_pose_png": f"not rendered: {err}"}
+    if film is not None:
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                film(tmp / "best_pose.mp4", tmp / "best_pose.gif")
+        except OSError as err:
+            if err.errno is not None:
+                raise
+            result = {**result, "best_pose_mp4": f"not filmed: {err}"}
+        except Exception as err:  # noqa: BLE001 - no GL or no encoder: the run stays
+            for name in ("best_pose.mp4", "best_pose.gif"):
+                (tmp / name).unlink(missing_ok=True)
+            result = {**result, "best_pose_mp4": f"not filmed: {str(err).splitlines()[0]}"}
+    return result
 
 
 def best_pose_result(genome: np.ndarray, head_rad) -> np.ndarray:
@@ -294,6 +300,18 @@ def short_of_target_line(result: dict, config) -> str:
             f"F = {result['verification']['verified_fitness']:.1f} everywhere")
 
 
+def versions() -> dict:
+    """The versions a result was computed with."""
+    import sys
+
+    import jax
+    import jaxlib
+    import mujoco
+
+    return {"jax": jax.__version__, "jaxlib": jaxlib.__version__,
+            "mujoco": mujoco.__version__, "python": sys.version.split()[0]}
+
+
 def run_result(spec: dict, obj: str, found, state, record, reason: str, config,
                timings: dict, *, wall_s: float, device: str, engine_detail: str,
                device_count: int, process_count: int, resumed: bool,
@@ -305,12 +323,6 @@ def run_result(spec: dict, obj: str, found, state, record, reason: str, config,
         ``GAState`` (host numpy); record: the ``loop.Record`` (``record.best`` is the result);
         reason: why the loop stopped (``loop.STOP_REASONS``).
     """
-    import sys
-
-    import jax
-    import jaxlib
-    import mujoco
-
     from nao_mjx import protocol
 
     best = record.best
@@ -347,8 +359,7 @@ def run_result(spec: dict, obj: str, found, state, record, reason: str, config,
         "steps_per_world": protocol.make_schedule(config.physics.timestep_s,
                                                   config.fitness).total_steps,
         "device": device, "device_count": device_count, "process_count": process_count,
-        "versions": {"jax": jax.__version__, "jaxlib": jaxlib.__version__,
-                     "mujoco": mujoco.__version__, "python": sys.version.split()[0]},
+        "versions": versions(),
         "wall_time_s": round(wall_s, 2), "search_time_s": round(timings["search"], 2),
         # Where the wall time went (compiles included in the phase that first runs them).
         "timings_s": {k: round(v, 2) for k, v in timings.items()},

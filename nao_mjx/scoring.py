@@ -93,6 +93,33 @@ LEVEL_MEASURES = {"min_head_height_m": "min", "min_torso_zz": "min",
                   "min_seat_margin_m": "min", "weight_share": "min", "rest_speed_m_s": "max"}
 
 
+def _ladder_failure(level_code, level_step, xp):
+    """(step, code) ``[pop]`` of the pose's first failure in the ladder: each world's first
+    level with a failure code, then the earliest world (``first_failure``)."""
+    failing = (level_code != OK) & (level_code != NOT_REACHED)
+    first_level = xp.argmax(failing, axis=-1)
+    any_fail = xp.any(failing, axis=-1)
+    w_code = xp.where(any_fail, xp.take_along_axis(level_code, first_level[..., None],
+                                                   axis=-1)[..., 0], OK)
+    w_step = xp.where(any_fail, xp.take_along_axis(level_step, first_level[..., None],
+                                                   axis=-1)[..., 0], -1)
+    return first_failure(w_step, w_code, xp)
+
+
+def _progress(run, step, valid, ladder, schedule: Schedule, xp):
+    """Levels passed plus the share of the next level survived, over L. The levels run in
+    sequence, so it refines F (more levels passed = later first failure) and grades the poses
+    that F alone ranks equal (search strategies climb it)."""
+    starts = xp.asarray([schedule.level_start(lv) for lv in range(schedule.num_levels)]
+                        + [schedule.total_steps])
+    nxt = xp.minimum(run, schedule.num_levels - 1)
+    window = (starts[nxt + 1] - starts[nxt]).astype(xp.float32)
+    within = xp.clip((step - starts[nxt] + 1).astype(xp.float32) / window, 0.0, 1.0)
+    within = xp.where(ladder & (step >= starts[nxt]), within, 0.0)
+    progress = xp.where(valid, (run.astype(xp.float32) + within) / schedule.num_levels, 0.0)
+    return xp.where(run == schedule.num_levels, 1.0, progress)
+
+
 def score(invalid, sitting, self_pen, placed, shift, penetration, level_code, level_step,
           measures: dict, p: ProtocolParams, schedule: Schedule, required: int, xp=np):
     """F and the metrics of a population from what an engine measured.
@@ -112,15 +139,7 @@ def score(invalid, sitting, self_pen, placed, shift, penetration, level_code, le
     valid = ~invalid & sitting & ~self_bad & all_placed
     survived = pose_survival(level_code, required, xp) & valid[..., None]
     fitness, run = fitness_from_levels(survived, valid, xp)
-    # Each world's first failure: the first level with a failure code, then over worlds.
-    failing = (level_code != OK) & (level_code != NOT_REACHED)
-    first_level = xp.argmax(failing, axis=-1)
-    any_fail = xp.any(failing, axis=-1)
-    w_code = xp.where(any_fail, xp.take_along_axis(level_code, first_level[..., None],
-                                                   axis=-1)[..., 0], OK)
-    w_step = xp.where(any_fail, xp.take_along_axis(level_step, first_level[..., None],
-                                                   axis=-1)[..., 0], -1)
-    step, code = first_failure(w_step, w_code, xp)
+    step, code = _ladder_failure(level_code, level_step, xp)
     pose_code = xp.where(all_placed, code, FAIL_UNPLACEABLE)
     pose_code = xp.where(self_bad, FAIL_SELF_PENETRATION, pose_code)
     pose_code = xp.where(sitting, pose_code, FAIL_NOT_SITTING)
@@ -128,17 +147,7 @@ def score(invalid, sitting, self_pen, placed, shift, penetration, level_code, le
     ladder = valid & (step >= 0)
     fail_time = xp.where(ladder, (step + 1).astype(xp.float32) * np.float32(schedule.dt),
                          np.nan)
-    # Progress: levels passed plus the share of the next level survived, over L. The levels
-    # run in sequence, so it refines F (more levels passed = later first failure) and grades
-    # the poses that F alone ranks equal (search strategies climb it).
-    starts = xp.asarray([schedule.level_start(lv) for lv in range(schedule.num_levels)]
-                        + [schedule.total_steps])
-    nxt = xp.minimum(run, schedule.num_levels - 1)
-    window = (starts[nxt + 1] - starts[nxt]).astype(xp.float32)
-    within = xp.clip((step - starts[nxt] + 1).astype(xp.float32) / window, 0.0, 1.0)
-    within = xp.where(ladder & (step >= starts[nxt]), within, 0.0)
-    progress = xp.where(valid, (run.astype(xp.float32) + within) / schedule.num_levels, 0.0)
-    progress = xp.where(run == schedule.num_levels, 1.0, progress)
+    progress = _progress(run, step, valid, ladder, schedule, xp)
     world_ok = xp.cumprod((level_code == OK).astype(xp.int32), axis=-1) > 0
     metrics = {"levels_passed": run, "progress": progress.astype(xp.float32),
                "survived": survived, "fail_code": pose_code.astype(
