@@ -10,10 +10,11 @@ def test_the_estimate_counts_the_protocols_steps_and_worlds():
     assert c.rollouts_per_evaluation == 48 * 4
     assert c.steps_per_rollout == round(19.0 / 0.004)  # settle 1 s, 6 levels of 1 s + 2 s
     assert c.steps_per_generation == 48 * 4 * c.steps_per_rollout
-    assert c.check_rollouts == 17 and c.steps_per_check == 17 * round(22.0 / 0.004)
+    # A check: the ladder with the minute's final hold (19 s - 2 s + 60 s).
+    assert c.check_rollouts == 17 and c.steps_per_check == 17 * round(77.0 / 0.004)
     assert c.world_bytes == 192 * (70_000 + cost.C_WORLD_EXTRA_BYTES)
     assert c.memory == "host memory"
-    assert "0.91 M physics steps" in c.summary() and "17 rollouts of 5,500" in c.summary()
+    assert "0.91 M physics steps" in c.summary() and "17 rollouts of 19,250" in c.summary()
     raced = config_lib.merge(cfg, {"ga": {"race_top": 8, "race_repeats": 3}})
     assert cost.estimate(raced, "c", 70_000).steps_per_generation == (48 + 24) * 4 * 4750
 
