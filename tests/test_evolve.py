@@ -12,6 +12,7 @@ import pytest
 
 from nao_mjx import config as config_lib
 from nao_mjx import nao
+from nao_mjx import video
 
 from conftest import CACHE_DIR
 
@@ -79,8 +80,11 @@ def test_end_to_end_writes_every_output_consistently(full_run):
     assert len(v["held_out_fitness"]) == 2 and "picture_qpos" not in v
     assert v["verified"] == (v["nominal"]["fitness"] >= result["best_fitness"]
                              and v["held_out_survived"] == 2)
-    # The result is the best checked pose; what it holds is the lowest F of its worlds.
-    assert v["verified_fitness"] == min([v["nominal"]["fitness"]] + v["held_out_fitness"])
+    # The result is the best checked pose; what it holds: the levels every world survived,
+    # lowered where a world did not then sit still (the still test).
+    lowest = min([v["nominal"]["fitness"]] + v["held_out_fitness"])
+    assert v["verified_fitness"] <= lowest
+    assert (v["verified_fitness"] == lowest) == (v["verified_levels"] == v["pushed_levels"])
     assert result["holds"].startswith("holds") and "verified F =" in proc.stdout
     assert result["stop_reason"] == "generations" and result["checks"] >= 1
     assert set(result["timings_s"]) == {"start_and_discovery", "initial_set_and_checkpoint",
@@ -99,14 +103,15 @@ def test_end_to_end_writes_every_output_consistently(full_run):
     for png in ("fitness.png", "best_pose.png"):
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # The check of the result, filmed: a frame every 1/25 s of its ladder (tiny: 0.2 s
-    # landing, 6 levels of 0.5 s drive + 0.2 s hold, a 0.4 s final hold), 640 x 480.
+    # landing, 6 levels of 0.5 s drive + 0.2 s hold, a 0.4 s final hold whose last 0.2 s
+    # run 6 times faster), 640 x 480.
     import imageio.v2 as imageio
 
     assert VIDEOS <= {p.name for p in out.iterdir()}, result.get("best_pose_mp4")
     reader = imageio.get_reader(str(out / "best_pose.mp4"))
     frames = sum(1 for _ in reader)
     assert reader.get_meta_data()["size"] == (640, 480) and reader.get_meta_data()["fps"] == 25
-    seconds = 0.2 + 6 * (0.5 + 0.2) + (0.4 - 0.2)
+    seconds = 0.2 + 6 * (0.5 + 0.2) + (0.4 - 0.2) / video.FINAL_HOLD_SPEEDUP
     assert abs(frames - (round(seconds * 25) + 1)) <= 2, frames
     assert (out / "best_pose.gif").read_bytes()[:6] == b"GIF89a"
     assert "discovered height" in proc.stderr and "verified F =" in proc.stdout
