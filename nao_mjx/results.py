@@ -269,13 +269,8 @@ def holds_line(v: dict, obj: str, fitness_cfg) -> str:
     if crept:  # the next level was survived, but the robot did not stay seated still after it
         why = ", ".join(f"{r}" + (f" x{k}" if k > 1 else "")
                         for r, k in Counter(crept).most_common())
-        # Still from the end of level n's drive: its hold, the levels after it undriven, the
-        # final hold (verification.still_levels).
-        f = fitness_cfg
-        still_s = (f.hold_s + (num_levels - 2 - n) * (f.drive_s + f.hold_s) + f.drive_s
-                   + v["final_hold_s"])
         return (text + f"; after level {n} ({_drive_words(obj, n, fitness_cfg)}), left still "
-                f"for {still_s:g} s, it does not stay seated in {len(crept)} of "
+                f"for {v['still_after_s']:g} s, it does not stay seated in {len(crept)} of "
                 f"{worlds} worlds ({why})")
     failing = Counter(r for lv, r in zip(levels, reasons) if lv == n)
     count = sum(failing.values())

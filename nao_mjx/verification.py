@@ -106,6 +106,9 @@ def verify(scene: Scene, config, genome, reported_fitness: float, key,
                                            record_level_qpos=True)
         pushed = int(np.min(metrics["levels_passed"]))
         still = still_levels(engine, genomes, drawn, params, schedule, pushed)
+        # How long the robot was left still after level n's drive when the claim n + 1 failed.
+        still_after_s = (schedule.total_steps - schedule.level_start(still[0])
+                         - schedule.n_drive) * schedule.dt
     finally:
         engine.close()
     # What holds everywhere: the levels every world survives and then sits still after.
@@ -121,6 +124,7 @@ def verify(scene: Scene, config, genome, reported_fitness: float, key,
         # off after fewer of them until every world sat still (more than verified_levels: the
         # pose crept off at rest after the pushes it survived).
         "pushed_levels": pushed, "still_reruns": still[1], "still_failures": still[2],
+        "still_after_s": None if still[2] is None else round(still_after_s, 3),
         **_worlds_report(fitness, metrics, reported_fitness, cfg.num_levels),
     }
 
