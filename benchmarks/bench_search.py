@@ -88,12 +88,18 @@ def run_one(job: dict) -> dict:
     def on_generation(state, row, record, seconds):
         state_evals[0] = int(row["evaluations"])
 
-    state = setup.search.init(jax.random.PRNGKey(job["seed"]))
-    state_evals[0] = int(state.evaluations)
-    budget = 60.0 * cfg.ga.time_budget_min if cfg.ga.time_budget_min > 0 else None
-    out = loop.run_loop(setup.search, state, setup.check, cfg, time_budget_s=budget,
-                        callbacks=loop.Callbacks(on_generation=on_generation,
-                                                 on_check=on_check), start=start)
+    hooks = loop.Callbacks(on_generation=on_generation, on_check=on_check)
+    record = loop.Record()
+    if start is not None:  # step 0, before G1, as the CLI: the starting pose checked first
+        record = loop.check_start(start, setup.check, cfg, callbacks=hooks)
+    if loop.reached(record, cfg):
+        out = loop.Outcome(None, record, "verified")
+    else:
+        state = setup.search.init(jax.random.PRNGKey(job["seed"]))
+        state_evals[0] = int(state.evaluations)
+        budget = 60.0 * cfg.ga.time_budget_min if cfg.ga.time_budget_min > 0 else None
+        out = loop.run_loop(setup.search, state, setup.check, cfg, record=record,
+                            time_budget_s=budget, callbacks=hooks)
     if setup.fitness.host is not None:
         setup.fitness.host.close()
     wall = time.perf_counter() - t0
@@ -109,7 +115,7 @@ def run_one(job: dict) -> dict:
             "search_F": out.record.best["fitness"], "reached": hit is not None,
             "evals_to_verified_f1": None if hit is None else hit[0],
             "wall_to_verified_f1": None if hit is None else hit[1],
-            "evaluations": int(out.state.evaluations), "generations": int(out.state.generation),
+            "evaluations": out.evaluations, "generations": out.generations,
             "checks": out.record.checks, "rejected": out.record.rejected,
             "stop": out.reason, "wall_s": round(wall, 1),
             "best_genome_deg": [round(float(np.rad2deg(g)), 2) for g in out.record.best["genome"]],

@@ -132,33 +132,6 @@ def run(args, signals: Signals) -> int:
             folder.release()
 
 
-def _header(args, spec: RunSpec, scene, n_devices: int, console) -> tuple[str, str]:
-    """The run's first lines (what runs where, what it costs); returns (device, engine) in
-    words for result.json."""
-    import jax
-
-    from nao_mjx import cost as cost_lib
-    from nao_mjx import mujoco_c
-    from nao_mjx.scene import resolve_impl
-
-    cfg = spec.config
-    device = jax.local_devices()[0]
-    device_name = f"{device.platform}:{getattr(device, 'device_kind', '?')}"
-    engine_name = (f"MuJoCo C, float64, {mujoco_c.host_threads()} cores" if spec.engine == "c"
-                   else f"MJX-{resolve_impl(cfg.physics.impl)} on {device_name} x{n_devices}")
-    console.print(f"nao_mjx evolve: {args.object} {spec.height_cm:g} cm, preset {spec.preset} "
-                  f"(strategy {cfg.ga.strategy}, |G| {cfg.ga.population_size}, "
-                  f"{cfg.ga.num_children} children, "
-                  f"{cfg.ga.generations} generations, {cfg.variation.num_worlds} worlds a "
-                  f"pose), seed {spec.seed}, fitness: {engine_name}, search from "
-                  f"{spec.started_from or 'random sitting poses'}"
-                  + (f" over {jax.process_count()} processes" if jax.process_count() > 1
-                     else ""), highlight=False, soft_wrap=True)
-    console.print(cost_lib.estimate(cfg, spec.engine, scene.c_model.nbuffer).summary(),
-                  highlight=False, soft_wrap=True)
-    return device_name, engine_name
-
-
 def _first_state(args, spec: RunSpec, setup, checkpointer, console):
     """(search state, loop record) to start the loop from: the latest checkpoint on
     ``--resume``, else G1 drawn and scored (the first call compiles the search step)."""
@@ -200,30 +173,40 @@ def _pipeline(args, spec, scene, mesh, n_devices, primary, checkpointer, interru
         runtime.enable_compilation_cache()
     console = Console(stderr=True, quiet=not primary)
     t_start = time.perf_counter()
-    names = _header(args, spec, scene, n_devices, console)
+    names = progress.header(args, spec, scene, n_devices, console)
     found = progress.discover(spec, scene, console, args.engine)
     if found is None:
         return EXIT_FAILED
     t_found = time.perf_counter()
     setup = loop.prepare(scene, spec.config, seed=spec.seed, engine=spec.engine,
                          seat_height_cm=found.height_cm, mesh=mesh, start=spec.start)
-    state, record = _first_state(args, spec, setup, checkpointer, console)
-    first_seconds = None if args.resume else time.perf_counter() - t_found
-    signals.deferred = True  # from here on a signal ends the running generation first
+    record = None  # step 0, before G1: a starting pose is checked first
+    if not args.resume:  # (a resumed run's checkpoint has that check)
+        record = progress.check_start(spec, setup, args.object, console)
+    t_checked = time.perf_counter()
+    outcome = (loop.Outcome(None, record, "verified")  # it holds: no search needed
+               if record is not None and loop.reached(record, spec.config) else None)
     try:
-        if not args.resume:
-            checkpointer.save(state, record)
+        if outcome is None:
+            state, restored = _first_state(args, spec, setup, checkpointer, console)
+            record = record or restored
+            first_seconds = None if args.resume else time.perf_counter() - t_checked
+            signals.deferred = True  # from here on a signal ends the running generation first
+            if not args.resume:
+                checkpointer.save(state, record)
         t_ga = time.perf_counter()
-        outcome = progress.run_loop(spec, setup, state, record, checkpointer, console,
-                                    interrupt_after, primary, signals, args.object,
-                                    first_seconds)
+        if outcome is None:
+            outcome = progress.run_loop(spec, setup, state, record, checkpointer, console,
+                                        interrupt_after, primary, signals, args.object,
+                                        first_seconds)
     except ckpt_lib.CheckpointError as err:
         checkpointer.leave_after_failed_save(err, EXIT_FAILED)
     finally:
         if setup.fitness.host is not None:
             setup.fitness.host.close()
     timings = {"start_and_discovery": t_found - t_start,
-               "initial_set_and_checkpoint": t_ga - t_found,
+               "start_pose_check": t_checked - t_found,
+               "initial_set_and_checkpoint": t_ga - t_checked,
                "search": time.perf_counter() - t_ga}
     return _finish(args, spec, scene, found, outcome, timings, names, n_devices, primary,
                    console, checkpointer, signals)

@@ -9,9 +9,10 @@ over a ``Search`` and its state).
 
 The protocol of the loop, once:
 
-0. **A starting pose is checked first.** A run continued from a pose (an atlas entry, a
-   neighbouring height's result) checks that pose before anything else: where it holds every
-   level the run is done; else it is the best checked pose so far and the search goes on.
+0. **A starting pose is checked first** (``check_start``). A run continued from a pose (an
+   atlas entry, a neighbouring height's result) checks that pose before the search draws
+   anything: where it holds every level the run is done, no generation run (the outcome's
+   state is None); else it is the best checked pose so far and the search goes on.
 1. **Check.** The search's best pose is checked (``verification.verify``: the nominal world and
    ``verify.num_worlds`` held-out worlds, float64, a long final hold) whenever it claims more
    levels than the best checked pose holds. The k-th check draws the k-th fresh set of
@@ -91,9 +92,19 @@ class Callbacks(NamedTuple):
 
 
 class Outcome(NamedTuple):
-    state: GAState  # the search state at the end
+    # The search state at the end; None where no search ran (the starting pose held every
+    # level at step 0: ``check_start``).
+    state: GAState | None
     record: Record  # the checks; ``record.best`` is the result
     reason: str  # STOP_REASONS
+
+    @property
+    def evaluations(self) -> int:
+        return 0 if self.state is None else int(self.state.evaluations)
+
+    @property
+    def generations(self) -> int:
+        return 0 if self.state is None else int(self.state.generation)
 
 
 def levels_of(survived) -> int:
@@ -172,18 +183,21 @@ def _check(state: GAState, record: Record, check, cfg, callbacks: Callbacks):
     return state, record, True
 
 
-def _check_start(genome, state: GAState, record: Record, check, cfg, callbacks: Callbacks):
+def check_start(genome, check, cfg, *, record: Record | None = None,
+                callbacks: Callbacks | None = None, generation: int = 0) -> Record:
     """Step 0 of a run continued from a pose (an atlas entry, ``--start``): that pose is
-    checked first, on the run's first fresh worlds, as a claim of every level. Where it holds
-    them the run is done; else it is the best checked pose so far, at what it holds, and the
-    search (which started around it) goes on. The search's state is not told: it never
-    claimed the pose."""
-    num_levels = int(np.asarray(state.best_survived).shape[0])
+    checked first, on the run's first fresh worlds, as a claim of every level, before the
+    search draws anything. Where it holds them the run is done (``reached``) and no search
+    runs; else it is the best checked pose so far, at what it holds, and the search (started
+    around it) goes on. The search's state is never told: it never claimed the pose.
+    Returns the record with this check added."""
+    callbacks = callbacks or Callbacks()
+    record = record or Record()
+    num_levels = int(cfg.fitness.num_levels)
     genome = np.asarray(genome, np.float64)
     candidate = {"genome": [float(x) for x in genome], "fitness": 1.0, "score": 1.0,
                  "survived": [True] * num_levels, "levels": num_levels,
-                 "generation": int(state.generation), "check": record.checks,
-                 "start": True}
+                 "generation": int(generation), "check": record.checks, "start": True}
     if callbacks.on_check_start:
         callbacks.on_check_start(candidate)
     verification = dict(check(genome, 1.0, record.checks), check=record.checks)
@@ -195,6 +209,11 @@ def _check_start(genome, state: GAState, record: Record, check, cfg, callbacks: 
     if callbacks.on_check:
         callbacks.on_check(candidate, verification, held)
     return record
+
+
+def reached(record: Record, cfg) -> bool:
+    """Whether the best checked pose holds the target (``ga.target_fitness``) everywhere."""
+    return record.verified_fitness >= cfg.ga.target_fitness - 1e-6
 
 
 def _check_all(state, record, check, cfg, callbacks, to_host):
@@ -226,7 +245,7 @@ def _reject_fn():
 
 def run_loop(search: Search, state: GAState, check, cfg, *, record: Record | None = None,
              time_budget_s: float | None = None, checkpoint_every: int = 5,
-             callbacks: Callbacks | None = None, to_host=None, start=None) -> Outcome:
+             callbacks: Callbacks | None = None, to_host=None) -> Outcome:
     """Run ``search`` from ``state`` under the loop's protocol (module docstring).
 
     Args:
@@ -238,10 +257,11 @@ def run_loop(search: Search, state: GAState, check, cfg, *, record: Record | Non
       time_budget_s: wall seconds for the loop (None: no limit); no generation starts that
         would end past it (the median of the last generations' times).
       to_host: ``state -> host state`` (gathers a sharded state; default ``jax.device_get``).
-      start: the pose ``f32[22]`` the search continues from, checked first (``_check_start``)
-        in a run that has checked nothing yet; None: no such pose.
     Returns:
       ``Outcome(state, record, reason)``; ``record.best`` is the best checked pose.
+
+    A run continued from a pose checks that pose first (``check_start``, step 0), before
+    ``search.init`` draws G1, and passes the record on here (``run`` does).
     """
     import jax
 
@@ -251,8 +271,6 @@ def run_loop(search: Search, state: GAState, check, cfg, *, record: Record | Non
     gating = cfg.verify.confirm_target
     began, times = time.perf_counter(), []
     reason = None
-    if start is not None and gating and record.checks == 0:
-        record = _check_start(start, to_host(state), record, check, cfg, callbacks)
     while reason is None:
         if callbacks.should_stop and callbacks.should_stop():
             reason = "stopped"
@@ -283,7 +301,7 @@ def _stop_reason(host: GAState, record: Record, cfg, time_budget_s, began: float
     """Step 4: why the loop stops before the next generation (None: it goes on). The time
     budget stops it when the next generation (the median of the last five) would end past
     it."""
-    if record.verified_fitness >= cfg.ga.target_fitness - 1e-6:
+    if reached(record, cfg):
         return "verified"
     if int(host.generation) >= cfg.ga.generations:
         return "generations"
@@ -354,10 +372,15 @@ def run(scene, config=None, *, seed: int = 0, engine: str = "auto",
                     start=start)
     if time_budget_s is None and config.ga.time_budget_min > 0:
         time_budget_s = 60.0 * config.ga.time_budget_min
-    state = setup.search.init(jax.random.PRNGKey(seed))
     try:
-        return run_loop(setup.search, state, setup.check, config,
-                        time_budget_s=time_budget_s, callbacks=callbacks, start=start)
+        record = Record()
+        if start is not None and config.verify.confirm_target:  # step 0, before G1
+            record = check_start(start, setup.check, config, callbacks=callbacks)
+            if reached(record, config):
+                return Outcome(None, record, "verified")
+        state = setup.search.init(jax.random.PRNGKey(seed))
+        return run_loop(setup.search, state, setup.check, config, record=record,
+                        time_budget_s=time_budget_s, callbacks=callbacks)
     finally:
         if setup.fitness.host is not None:
             setup.fitness.host.close()

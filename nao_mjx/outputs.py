@@ -41,7 +41,7 @@ def write_outputs(spec, scene, found, state, record, result: dict, console,
         trace = video.record(scene, cfg, best, key, 0, seat_height_cm=found.height_cm)
         video.write_video(scene, trace, mp4, gif=gif)
 
-    rows = results_lib.history_rows(np.asarray(state.history))
+    rows = [] if state is None else results_lib.history_rows(np.asarray(state.history))
     try:
         names = results_lib.write_results(spec.out, result, rows, config_lib.to_dict(cfg),
                                           joints, render=render, checks=record.log,

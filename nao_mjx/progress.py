@@ -1,5 +1,6 @@
-"""What a user sees and does while a run goes: the per-generation progress (``Progress``),
-the lines of each check and the checkpoints (``LoopCallbacks``, the CLI's side of
+"""What a user sees and does while a run goes: the run's first lines (``header``), the
+per-generation progress (``Progress``), the lines of each check (``CheckLines``; the starting
+pose's, before G1: ``check_start``), the checkpoints (``LoopCallbacks``, the CLI's side of
 ``loop.run_loop``), and Ctrl-C / SIGTERM (``Signals``)."""
 
 from __future__ import annotations
@@ -8,6 +9,34 @@ import os
 import signal
 import sys
 import time
+
+
+def header(args, spec, scene, n_devices: int, console) -> tuple[str, str]:
+    """The run's first lines (what runs where, what it costs); returns (device, engine) in
+    words for result.json."""
+    import jax
+
+    from nao_mjx import cost as cost_lib
+    from nao_mjx import mujoco_c
+    from nao_mjx.scene import resolve_impl
+
+    cfg = spec.config
+    device = jax.local_devices()[0]
+    device_name = f"{device.platform}:{getattr(device, 'device_kind', '?')}"
+    engine_name = (f"MuJoCo C, float64, {mujoco_c.host_threads()} cores" if spec.engine == "c"
+                   else f"MJX-{resolve_impl(cfg.physics.impl)} on {device_name} x{n_devices}")
+    console.print(f"nao_mjx evolve: {args.object} {spec.height_cm:g} cm, preset {spec.preset} "
+                  f"(strategy {cfg.ga.strategy}, |G| {cfg.ga.population_size}, "
+                  f"{cfg.ga.num_children} children, "
+                  f"{cfg.ga.generations} generations, {cfg.variation.num_worlds} worlds a "
+                  f"pose), seed {spec.seed}, fitness: {engine_name}, search from "
+                  f"{spec.started_from or 'random sitting poses'}"
+                  + (f" over {jax.process_count()} processes" if jax.process_count() > 1
+                     else ""), highlight=False, soft_wrap=True)
+    console.print(cost_lib.estimate(cfg, spec.engine, scene.c_model.nbuffer).summary(),
+                  highlight=False, soft_wrap=True)
+    return device_name, engine_name
+
 
 class Progress:
     """Per-generation progress: a rich bar on a terminal, plain lines otherwise. It shows the
@@ -87,41 +116,17 @@ class Signals:
             signal.signal(s, handler)
 
 
-class LoopCallbacks:
-    """The CLI's side of ``loop.run_loop``: progress lines, what each check found, checkpoints
-    and signals (``--interrupt-after`` stands in for a signal in tests)."""
+class CheckLines:
+    """What each MuJoCo C check found, in a line or two (the hooks ``on_check_start`` and
+    ``on_check`` of ``loop.Callbacks``; also for the starting pose's check before G1)."""
 
-    def __init__(self, spec, obj: str, console, progress: Progress, checkpointer,
-                 signals, interrupt_after: int | None, time_budget_s: float | None):
-        self.spec, self.obj, self.console, self.progress = spec, obj, console, progress
-        self.checkpointer, self.signals, self.interrupt_after = (checkpointer, signals,
-                                                                 interrupt_after)
-        self.budget, self.started, self.generations_run = time_budget_s, time.perf_counter(), 0
-        self.times = []
+    def __init__(self, spec, obj: str, console):
+        self.spec, self.obj, self.console = spec, obj, console
 
     def callbacks(self):
         from nao_mjx import loop
 
-        return loop.Callbacks(on_generation=self.on_generation,
-                              on_check_start=self.on_check_start, on_check=self.on_check,
-                              checkpoint=self.checkpointer.save,
-                              should_stop=lambda: self.signals.pending is not None)
-
-    def on_generation(self, state, row, record, seconds):
-        import numpy as np
-
-        from nao_mjx import results as results_lib
-
-        self.times.append(seconds)
-        self.generations_run += 1
-        per_generation = float(np.median(self.times[-5:]))
-        left = per_generation * (self.spec.config.ga.generations - row["generation"])
-        if self.budget is not None:
-            left = min(left, max(0.0, self.budget - (time.perf_counter() - self.started)))
-        self.progress.update(row, results_lib.verified_short(record.best),
-                             self.spec.config.ga.num_children / seconds, left)
-        if self.interrupt_after is not None and self.generations_run >= self.interrupt_after:
-            self.signals.pending = signal.SIGINT
+        return loop.Callbacks(on_check_start=self.on_check_start, on_check=self.on_check)
 
     def on_check_start(self, candidate):
         vcfg = self.spec.config.verify
@@ -147,6 +152,46 @@ class LoopCallbacks:
                                soft_wrap=True)
 
 
+class LoopCallbacks:
+    """The CLI's side of ``loop.run_loop``: progress lines, what each check found
+    (``CheckLines``), checkpoints and signals (``--interrupt-after`` stands in for a signal in
+    tests)."""
+
+    def __init__(self, spec, obj: str, console, progress: Progress, checkpointer,
+                 signals, interrupt_after: int | None, time_budget_s: float | None):
+        self.spec, self.progress = spec, progress
+        self.checkpointer, self.signals, self.interrupt_after = (checkpointer, signals,
+                                                                 interrupt_after)
+        self.budget, self.started, self.generations_run = time_budget_s, time.perf_counter(), 0
+        self.times = []
+        self.lines = CheckLines(spec, obj, console)
+
+    def callbacks(self):
+        from nao_mjx import loop
+
+        return loop.Callbacks(on_generation=self.on_generation,
+                              on_check_start=self.lines.on_check_start,
+                              on_check=self.lines.on_check,
+                              checkpoint=self.checkpointer.save,
+                              should_stop=lambda: self.signals.pending is not None)
+
+    def on_generation(self, state, row, record, seconds):
+        import numpy as np
+
+        from nao_mjx import results as results_lib
+
+        self.times.append(seconds)
+        self.generations_run += 1
+        per_generation = float(np.median(self.times[-5:]))
+        left = per_generation * (self.spec.config.ga.generations - row["generation"])
+        if self.budget is not None:
+            left = min(left, max(0.0, self.budget - (time.perf_counter() - self.started)))
+        self.progress.update(row, results_lib.verified_short(record.best),
+                             self.spec.config.ga.num_children / seconds, left)
+        if self.interrupt_after is not None and self.generations_run >= self.interrupt_after:
+            self.signals.pending = signal.SIGINT
+
+
 def discover(spec, scene, console, engine: str):
     """The discovered height, or None on failure. ``engine`` (the ``--engine`` flag): MJX for
     ``mjx``; its MuJoCo C twin otherwise, on any host: one rollout of one robot, 0.7 s on 2
@@ -170,6 +215,22 @@ def discover(spec, scene, console, engine: str):
     return found
 
 
+def check_start(spec, setup, obj: str, console):
+    """Step 0 of a continued run (``loop.check_start``), before G1 is drawn, with its lines:
+    the starting pose checked. The ``loop.Record`` of that check, or None (no start, or
+    checks off)."""
+    from nao_mjx import loop
+
+    if spec.start is None or not spec.config.verify.confirm_target:
+        return None
+    lines = CheckLines(spec, obj, console)
+    record = loop.check_start(spec.start, setup.check, spec.config, callbacks=lines.callbacks())
+    if loop.reached(record, spec.config):
+        console.print("the starting pose holds every level: no search needed",
+                      highlight=False)
+    return record
+
+
 def run_loop(spec, setup, state, record, checkpointer, console, interrupt_after,
              primary, signals, obj: str, first_seconds: float | None):
     """The generation loop (``loop.run_loop``) with the CLI's progress, check lines,
@@ -190,8 +251,7 @@ def run_loop(spec, setup, state, record, checkpointer, console, interrupt_after,
     try:
         return loop.run_loop(setup.search, state, setup.check, spec.config, record=record,
                              time_budget_s=budget, checkpoint_every=spec.checkpoint_every,
-                             callbacks=hooks.callbacks(), to_host=sharding.to_host,
-                             start=spec.start)
+                             callbacks=hooks.callbacks(), to_host=sharding.to_host)
     finally:
         progress.close()
         checkpointer.close()

@@ -129,12 +129,17 @@ def plot_fitness(rows: list[dict], path: Path, title: str, checks=(),
 
     gens = [r["generation"] for r in rows]
     fig, ax = plt.subplots(figsize=(7.6, 3.8), dpi=100)
-    ax.plot(gens, [r["best"] for r in rows], "o-", label="best of G_t (search)",
-            color="tab:blue", markersize=4)
-    ax.plot(gens, [r["mean"] for r in rows], "s-", label="mean of G_t", color="tab:orange",
-            markersize=3)
-    ax.plot(gens, [r["best_ever"] for r in rows], "-", label="best kept by the search",
-            color="tab:blue", linewidth=3, alpha=0.3)
+    if rows:
+        ax.plot(gens, [r["best"] for r in rows], "o-", label="best of G_t (search)",
+                color="tab:blue", markersize=4)
+        ax.plot(gens, [r["mean"] for r in rows], "s-", label="mean of G_t",
+                color="tab:orange", markersize=3)
+        ax.plot(gens, [r["best_ever"] for r in rows], "-", label="best kept by the search",
+                color="tab:blue", linewidth=3, alpha=0.3)
+    else:  # the starting pose held at step 0
+        ax.set_xlim(-0.5, 1.5)
+        ax.text(0.5, 0.5, "no generation ran:\nthe starting pose held its check",
+                transform=ax.transAxes, ha="center", va="center", color="0.4")
     if len(checks):
         g, claimed, held = (np.array(c, float) for c in zip(*checks))
         ax.vlines(g, held, claimed, color="tab:red", alpha=0.5, linewidth=1)
@@ -315,7 +320,8 @@ def run_result(spec: dict, obj: str, found, state, record, reason: str, config,
 
     Args:
       spec: ``evolve.RunSpec._asdict()``; found: the ``Discovery``; state: the final
-        ``GAState`` (host numpy); record: the ``loop.Record`` (``record.best`` is the result);
+        ``GAState`` (host numpy; None where no search ran); record: the ``loop.Record``
+        (``record.best`` is the result);
         reason: why the loop stopped (``loop.STOP_REASONS``).
     """
     from nao_mjx import protocol
@@ -336,20 +342,24 @@ def run_result(spec: dict, obj: str, found, state, record, reason: str, config,
         "verification": verification,
         "holds": holds_line(verification, obj, config.fitness),
         "found_at_generation": best["generation"],
+        # The starting pose itself (checked first, before the search drew anything).
+        "result_is_start_pose": bool(best.get("start")),
         "stop_reason": reason,
         "checks": record.checks,
         # Checked poses that held less than they claimed (the search kept them at what held).
         "rejected_by_verification": record.rejected,
         "best_pose": pose_table(joints),
-        "search_best_fitness": float(state.best_fitness),
-        "generations": int(state.generation), "config_generations": config.ga.generations,
+        # None, 0, 0 where no search ran (the starting pose held at step 0).
+        "search_best_fitness": None if state is None else float(state.best_fitness),
+        "generations": 0 if state is None else int(state.generation),
+        "config_generations": config.ga.generations,
         "time_budget_min": config.ga.time_budget_min,
-        "evaluations": int(state.evaluations),
+        "evaluations": 0 if state is None else int(state.evaluations),
         "reached_target": bool(verification["verified_fitness"]
                                >= config.ga.target_fitness - 1e-6),
         "seed": spec["seed"], "preset": spec["preset"], "strategy": config.ga.strategy,
         "engine": spec["engine"], "engine_detail": engine_detail,
-        "placement_checks": int(state.placement_checks),
+        "placement_checks": 0 if state is None else int(state.placement_checks),
         "worlds_per_pose": config.variation.num_worlds,
         "steps_per_world": protocol.make_schedule(config.physics.timestep_s,
                                                   config.fitness).total_steps,
@@ -381,9 +391,13 @@ def summary_table(result: dict, names: list[str], out: Path):
 
         table.add_row("independent check", f"{result['independent_check']} "
                                            f"({independent.describe(result['object'])})")
-    table.add_row("in the search", f"F = {result['best_fitness']:.1f} (levels {levels}, "
-                                   f"{result['worlds_per_pose']} worlds a pose), found in "
-                                   f"generation {result['found_at_generation']}")
+    if result.get("result_is_start_pose"):
+        table.add_row("in the search", "the starting pose itself, checked before the search "
+                                       "drew any pose")
+    else:
+        table.add_row("in the search", f"F = {result['best_fitness']:.1f} (levels {levels}, "
+                                       f"{result['worlds_per_pose']} worlds a pose), found in "
+                                       f"generation {result['found_at_generation']}")
     rejected = result["rejected_by_verification"]
     table.add_row("MuJoCo C checks", f"{result['checks']} pose{'s' * (result['checks'] != 1)} "
                   f"checked on fresh held-out worlds"

@@ -87,8 +87,9 @@ def test_end_to_end_writes_every_output_consistently(full_run):
     assert (v["verified_fitness"] == lowest) == (v["verified_levels"] == v["pushed_levels"])
     assert result["holds"].startswith("holds") and "verified F =" in proc.stdout
     assert result["stop_reason"] == "generations" and result["checks"] >= 1
-    assert set(result["timings_s"]) == {"start_and_discovery", "initial_set_and_checkpoint",
-                                        "search"}
+    assert set(result["timings_s"]) == {"start_and_discovery", "start_pose_check",
+                                        "initial_set_and_checkpoint", "search"}
+    assert not result["result_is_start_pose"]
     pose = result["best_pose"]
     assert list(pose) == list(nao.JOINT_NAMES)
     for name, q in pose.items():
@@ -539,3 +540,28 @@ def test_the_search_starts_at_the_shipped_atlas_pose(tmp_path):
     assert "search from atlas: box 15 cm" in proc.stderr
     result = json.loads((out / "result.json").read_text())
     assert result["started_from"].startswith("atlas: box 15 cm (verified F ")
+    # Step 0: the starting pose is checked before G1 is drawn (TINY's target, 1.1, is never
+    # held: the search then runs).
+    checked = proc.stderr.index("checking the starting pose")
+    assert "generation 1" not in proc.stderr[:checked] and "generation 1" in proc.stderr
+    assert result["generations"] == 3 and not result["reached_target"]
+
+
+@pytest.mark.slow
+def test_a_starting_pose_that_holds_ends_the_run_with_no_search(tmp_path):
+    """Where the atlas's pose holds the target in the run's check, no generation is drawn:
+    0 evaluations, the history empty, the result that pose, said in words."""
+    config = tmp_path / "full_ladder_short_check.toml"  # the protocol's own ladder
+    config.write_text("[verify]\nnum_worlds = 2\nfinal_hold_s = 2.0\n\n"
+                      "[ga]\npopulation_size = 4\nsample_factor = 1\ngenerations = 3\n")
+    out = tmp_path / "held"
+    proc = evolve("--object", "box", "--height", "15", "--config", config, "--out", out,
+                  "--init", "atlas")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "no search needed" in proc.stderr and "generation 1" not in proc.stderr
+    result = json.loads((out / "result.json").read_text())
+    assert result["result_is_start_pose"] and result["reached_target"]
+    assert result["generations"] == 0 and result["evaluations"] == 0 and result["checks"] == 1
+    assert result["search_best_fitness"] is None and result["stop_reason"] == "verified"
+    assert (out / "history.csv").read_text().count("\n") == 1  # the header alone
+    assert "the starting pose itself" in proc.stdout

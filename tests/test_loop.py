@@ -125,22 +125,69 @@ def test_a_starting_pose_is_checked_first_and_ends_the_run_where_it_holds():
     search = _search(cfg)
     start = np.zeros(22, np.float32)
     check = fake_check(lambda claimed, k: LEVELS if k == 0 else 1)  # only the start holds
-    state = search.init(jax.random.PRNGKey(5))
-    out = loop.run_loop(search, state, check, cfg, start=start)
-    assert out.reason == "verified" and out.record.checks == 1
+    record = loop.check_start(start, check, cfg)
+    assert loop.reached(record, cfg) and record.checks == 1
     assert check.asked == [(1.0, 0)]  # claimed every level, on the first fresh worlds
-    assert out.record.best["start"] and out.record.best["genome"] == [0.0] * 22
-    assert int(out.state.generation) == int(state.generation)  # no generation was needed
-    # Where it holds less it is the best so far and the search goes on; a loop that has
-    # checked already (a resumed one) does not check it again.
+    assert record.best["start"] and record.best["genome"] == [0.0] * 22
+    assert record.best["generation"] == 0  # before G1 was drawn
+    # Where it holds less it is the best so far and the search goes on from the record; the
+    # loop never checks it again.
     check = fake_check(lambda claimed, k: 2 if k == 0 else min(claimed, 3))
-    out = loop.run_loop(search, state, check, _cfg(generations=4), start=start)
-    assert check.asked[0] == (1.0, 0) and out.record.rejected >= 1
+    record = loop.check_start(start, check, cfg)
+    assert not loop.reached(record, cfg) and record.rejected == 1
+    state = search.init(jax.random.PRNGKey(5))
+    out = loop.run_loop(search, state, check, _cfg(generations=4), record=record)
+    assert check.asked[0] == (1.0, 0) and all(k > 0 for _, k in check.asked[1:])
     assert out.record.best["verification"]["verified_levels"] == 3
-    resumed = fake_check(lambda claimed, k: LEVELS)
-    loop.run_loop(search, state, resumed, _cfg(generations=int(state.generation)),
-                  record=loop.Record(checks=1), start=start)
-    assert all(k > 0 for _, k in resumed.asked)
+
+
+def test_run_checks_the_start_before_drawing_g1_and_runs_no_search_where_it_holds():
+    """``loop.run`` (the library call): a start that holds ends the run with no search state,
+    0 evaluations; one that does not is followed by the search."""
+    from nao_mjx import scene as scene_lib
+
+    cfg = _cfg()
+    drawn = []
+
+    def counting(genomes, key):
+        drawn.append(1)
+        return staircase_fitness(genomes, key)
+
+    scene = scene_lib.build_scene("box", 15.0)
+
+    def fake_check_factory(holds):
+        check = fake_check(holds)
+        return check, lambda *a, **k: check
+
+    import nao_mjx.fitness as fitness_mod
+
+    check, make_check = fake_check_factory(lambda claimed, k: LEVELS)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(loop, "make_check", make_check)
+        mp.setattr(fitness_mod, "make_fitness_fn", lambda *a, **k: _FakeFitness(counting))
+        out = loop.run(scene, cfg, seed=0, start=np.zeros(22, np.float32))
+        assert out.reason == "verified" and out.state is None and out.evaluations == 0
+        assert drawn == [] and check.asked == [(1.0, 0)]
+        check, make_check = fake_check_factory(lambda claimed, k: min(claimed, 3))
+        mp.setattr(loop, "make_check", make_check)
+        out = loop.run(scene, _cfg(generations=2), seed=0, start=np.zeros(22, np.float32))
+        assert out.state is not None and out.generations == 2 and drawn
+        assert check.asked[0] == (1.0, 0)
+
+
+class _FakeFitness:
+    """``make_fitness_fn``'s shape for ``loop.prepare``: callable, ``placeable``, ``host``."""
+
+    host = None
+
+    def __init__(self, fn):
+        self.fn = fn
+
+    def __call__(self, genomes, key):
+        return self.fn(genomes, key)
+
+    def placeable(self, genomes, key):
+        return jnp.ones(genomes.shape[0], bool)
 
 
 def test_the_time_budget_ends_the_loop_before_the_generation_limit():
