@@ -28,7 +28,7 @@ from nao_mjx.types import HISTORY_COLUMNS
 
 # The 21 free genes: RHipYawPitch follows LHipYawPitch (one motor).
 FREE = np.array([i for i in range(genome_lib.NUM_GENES) if i != genome_lib.R_HIP_YAW_PITCH])
-_HIP_PITCH = np.array([genome_lib.GENE_INDEX["LHipPitch"], genome_lib.GENE_INDEX["RHipPitch"]])
+_HIP_PITCH = genome_lib.HIP_PITCH
 # Weight of the squared distance outside the box in CMA-ES's objective (progress is in [0, 1]).
 BOX_PENALTY = 1.0
 

@@ -162,7 +162,6 @@ def _mjx_evaluate(scene: Scene, cfg: Config, schedule, batching: str, mesh, min_
     num_worlds = cfg.variation.num_worlds
     required = scoring.required_worlds(num_worlds, cfg.variation.required_fraction)
     draw = _variation_fn(scene, cfg.variation)
-    hip_pitch = ladder.hip_pitch
 
     def evaluate_keys(params, genomes, keys):
         pop = genomes.shape[0]
@@ -177,9 +176,9 @@ def _mjx_evaluate(scene: Scene, cfg: Config, schedule, batching: str, mesh, min_
                                  (worlds, flat.hips_offset_m))
         info = jax.tree.map(lambda x: x.reshape((pop, num_worlds) + x.shape[1:]), info)
         invalid = _invalid(genomes)
-        sitting = jnp.all(safe[:, hip_pitch] < -params.sitting_delta_rad, axis=-1)
-        runs = (~invalid & sitting & jnp.all(info["placed"], axis=-1)
-                & (info["self_penetration_m"][:, 0] <= params.self_penetration_max_m))
+        sitting = genome_lib.is_sitting(safe, params.sitting_delta_rad, jnp)
+        runs = protocol.may_roll_out(invalid, sitting, jnp.all(info["placed"], axis=-1),
+                                     info["self_penetration_m"][:, 0], params)
         out = ladder.ladder(params, ladder.fields_of(flat), placed.qpos, placed.ctrl,
                             jnp.repeat(runs, num_worlds), num_worlds, required, world_map)
         out = jax.tree.map(lambda x: x.reshape((pop, num_worlds) + x.shape[1:]), out)
@@ -197,9 +196,9 @@ def _mjx_evaluate(scene: Scene, cfg: Config, schedule, batching: str, mesh, min_
         safe = jnp.where(jnp.isfinite(genomes), genomes, 0.0)
         _, info = world_map(lambda p, g: ladder.place(p, g, jnp.zeros(2, jnp.float32)),
                             params, (safe,))
-        sitting = jnp.all(safe[:, hip_pitch] < -params.sitting_delta_rad, axis=-1)
-        return (~_invalid(genomes) & sitting & info["placed"]
-                & (info["self_penetration_m"] <= params.self_penetration_max_m))
+        sitting = genome_lib.is_sitting(safe, params.sitting_delta_rad, jnp)
+        return protocol.may_roll_out(_invalid(genomes), sitting, info["placed"],
+                                     info["self_penetration_m"], params)
 
     if mesh is not None:
         from nao_mjx import sharding
@@ -241,8 +240,9 @@ def _c_evaluate(scene: Scene, cfg: Config, schedule, nthread):
                                 for v in nominal))
         _, metrics = engine.evaluate(genomes, variation, params, schedule, required=1,
                                      placement_only=True)
-        return np.asarray(metrics["placed"] & metrics["is_sitting"] & ~metrics["invalid"]
-                          & (metrics["self_penetration_m"] <= params.self_penetration_max_m))
+        return np.asarray(protocol.may_roll_out(metrics["invalid"], metrics["is_sitting"],
+                                                metrics["placed"],
+                                                metrics["self_penetration_m"], params))
 
     def evaluate_keys(params, genomes, keys):
         pop = genomes.shape[0]

@@ -67,6 +67,13 @@ SEATED_DEMO_DEG = (-10, 40, 60, 0, 40,  # right arm
                    0, -80, 75, 5, 0, 0)  # left leg
 L_HIP_YAW_PITCH = GENE_INDEX[nao.COUPLED_MASTER]
 R_HIP_YAW_PITCH = GENE_INDEX[nao.COUPLED_JOINT]
+HIP_PITCH = np.array([GENE_INDEX["LHipPitch"], GENE_INDEX["RHipPitch"]], dtype=np.int32)
+
+
+def is_sitting(genome, sitting_delta_rad, xp=np):
+    """``bool[...]``: a genome ``[..., 22]`` sits: both hip pitches flexed past delta (the
+    protocol's and the search's test of a sitting pose, paper §V)."""
+    return xp.all(genome[..., HIP_PITCH] < -sitting_delta_rad, axis=-1)
 
 
 def _mirror_of(name: str) -> tuple[str, float]:

@@ -1,9 +1,12 @@
-"""The seated placement's geometry, one definition for both engines (``xp``: numpy or
-jax.numpy): where a pose's seat capsules come to rest on the object (``seat_rest_lift``), the
-move out of the deepest penetrating contact (``depenetration``), and how deep a limb sits
-inside another (``self_penetration``), over the robot's capsules and spheres."""
+"""The seated placement, one definition for both engines (``xp``: numpy or jax.numpy): the
+sequence (``place``, over a small engine interface: ``Upright`` and ``PlacementEngine``), where
+a pose's seat capsules come to rest on the object (``seat_rest_lift``), the move out of the
+deepest penetrating contact (``depenetration``), and how deep a limb sits inside another
+(``self_penetration``), over the robot's capsules and spheres."""
 
 from __future__ import annotations
+
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
@@ -106,3 +109,88 @@ def depenetration(dist, normal, robot_first, xp=np):
     depth = xp.maximum(-dist[deepest], 0.0)
     sign = xp.where(robot_first[deepest], -1.0, 1.0)
     return sign * depth * normal[deepest]
+
+
+class Upright(NamedTuple):
+    """A genome's pose, torso upright at the origin, after forward kinematics (one world)."""
+
+    qpos: Any  # [nq]: the joints set, the free base at the origin, upright
+    joints: Any  # [24]: the joint angles (``genome.genome_to_joints``)
+    geom_xpos: Any  # [ngeom, 3]
+    geom_xmat: Any  # [ngeom, 3, 3]
+    hips: Any  # [3]: the hips site (mid hip joints)
+
+
+class PlacementEngine(Protocol):
+    """What ``place`` needs of an engine: static sizes and three state readers."""
+
+    obj: str  # "box" or "ball"
+    object_half_xy: Any  # the box's half sizes [2] (unused for the ball)
+    base_qpos: int  # the free base's first qpos index
+    seat_ids: Any  # the seat capsules' geom ids; their radius and half length:
+    seat_radius: Any
+    seat_half_length: Any
+    actuator_joint: Any  # per actuator: its joint's index in ``Upright.joints``
+    nu: int
+
+    def robot_contacts(self, qpos):
+        """(dist [n], normal [n, 3], robot is geom 1 [n]) of the contacts that touch the robot
+        at ``qpos`` (kinematics and collision run; dist +inf where a slot is no such contact)."""
+
+    def settle(self, qpos, ctrl):
+        """(deepest penetration [m] left, the engine's placed state) after forward dynamics at
+        ``qpos`` with the servos' targets ``ctrl``."""
+
+
+def _add(x, index, value, xp):
+    if xp is np:
+        x = x.copy()
+        x[index] += value
+        return x
+    return x.at[index].add(value)
+
+
+def _set(x, index, value, xp):
+    if xp is np:
+        x = x.copy()
+        x[index] = value
+        return x
+    return x.at[index].set(value)
+
+
+def place(engine: PlacementEngine, up: Upright, hips_offset, p, xp=np):
+    """Seated placement of one pose in one world: the sequence both engines run.
+
+    The hips go over the object's centre (+ ``p.seat_offset_m`` + the world's ``hips_offset``
+    [2]), the seat resting on the object's surface where the discovered height puts it
+    (``seat_rest_lift``); limbs then inside the floor or the object move the whole robot out
+    along the contact normal (``depenetration``, ``PLACEMENT_ROUNDS`` rounds); the servos hold
+    the pose. Unplaceable: no seat point over the object, a total move over
+    ``p.max_shift_m``, or ``p.max_penetration_m`` left.
+
+    Returns:
+      (placed, shift [m], residual penetration [m], the engine's placed state, ctrl [nu]).
+    """
+    b = engine.base_qpos
+    shift = p.seat_offset_m + hips_offset - up.hips[:2]
+    xpos = _add(up.geom_xpos, (slice(None), slice(0, 2)), shift, xp)
+    seat = engine.seat_ids
+    dz, supported = seat_rest_lift(xpos[seat], up.geom_xmat[seat], engine.seat_radius,
+                                   engine.seat_half_length, engine.obj, engine.object_half_xy,
+                                   p, xp=xp)
+    qpos = _add(up.qpos, slice(b, b + 2), shift, xp)
+    qpos = _add(qpos, b + 2, xp.where(supported, dz, 0.0), xp)
+    moved = xp.zeros(3, qpos.dtype)
+    for _ in range(PLACEMENT_ROUNDS):
+        dist, normal, robot_first = engine.robot_contacts(qpos)
+        if dist.shape[0]:  # (MuJoCo C lists only the contacts there are)
+            move = depenetration(dist, normal, robot_first, xp)
+            qpos, moved = _add(qpos, slice(b, b + 3), move, xp), moved + move
+    ctrl = xp.zeros(engine.nu, qpos.dtype)
+    actuated = up.joints[engine.actuator_joint]
+    ctrl = _set(ctrl, slice(0, actuated.shape[0]), actuated, xp)
+    residual, placed_state = engine.settle(qpos, ctrl)
+    shift_m = xp.linalg.norm(moved)
+    placed = supported & (shift_m <= p.max_shift_m) & (residual <= p.max_penetration_m)
+    return placed, shift_m, residual, placed_state, ctrl
+

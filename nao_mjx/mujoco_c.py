@@ -27,7 +27,7 @@ import numpy as np
 from mujoco import rollout as mj_rollout
 
 from nao_mjx import genome as genome_lib
-from nao_mjx import geometry, nao, protocol, scoring
+from nao_mjx import geometry, protocol, scoring
 from nao_mjx import variation as variation_lib
 from nao_mjx.protocol import ProtocolParams, Schedule
 from nao_mjx.variation import Variation
@@ -86,11 +86,15 @@ class CEngine:
         self.radius = m.geom_size[:, 0].copy()
         self.half_length = np.where(capsule, m.geom_size[:, 1], 0.0)
         self.seat = self.ids.seat_geoms
+        # geometry.PlacementEngine's sizes (its readers: robot_contacts, settle)
+        self.seat_ids, self.base_qpos, self.nu = self.seat, self.ids.base_qpos, m.nu
+        self.seat_radius = self.radius[self.seat]
+        self.seat_half_length = self.half_length[self.seat]
+        self.actuator_joint = self.ids.actuator_joint
         self.object_half_xy = m.geom_size[self.ids.object_geom, :2].copy()
         self.kv_over_kp = scene.object_kv_over_kp
         self.is_robot = np.zeros(m.ngeom, bool)
         self.is_robot[self.ids.robot_geoms] = True
-        self.hip_pitch = [genome_lib.GENE_INDEX["LHipPitch"], genome_lib.GENE_INDEX["RHipPitch"]]
         names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_SENSOR, i) for i in range(m.nsensor)]
         adr = {n: int(m.sensor_adr[i]) for i, n in enumerate(names)}
         self.sensor = {n: slice(adr[n], adr[n] + 3) for n in ("head", "hips", "torso_z",
@@ -106,7 +110,7 @@ class CEngine:
     # -- placement ------------------------------------------------------------------------
     def _robot_contacts(self, d: mujoco.MjData):
         """(dist [n], normal [n, 3], robot is geom 1 [n]) of the contacts that touch the
-        robot (array views of MuJoCo's contact list)."""
+        robot (copies of MuJoCo's contact list)."""
         c = d.contact
         first, second = self.is_robot[c.geom1], self.is_robot[c.geom2]
         robot = first | second
@@ -118,12 +122,13 @@ class CEngine:
 
     def self_penetration(self, genome, params: ProtocolParams) -> float:
         """``geometry.self_penetration`` of a genome's pose (kinematics only)."""
-        d = self._pose_kinematics(genome, params)
+        up = self.upright(genome, params)
         return float(geometry.self_penetration(
-            d.geom_xpos, d.geom_xmat.reshape(-1, 3, 3), self.radius, self.half_length,
-            self.ids.self_pairs, self.ids.self_allowance_m))
+            up.geom_xpos, up.geom_xmat, self.radius, self.half_length, self.ids.self_pairs,
+            self.ids.self_allowance_m))
 
-    def _pose_kinematics(self, genome, params: ProtocolParams) -> mujoco.MjData:
+    def upright(self, genome, params: ProtocolParams) -> geometry.Upright:
+        """A genome's pose, torso upright at the origin, after kinematics (float64)."""
         m, d, ids, b = self.model, self._scratch, self.ids, self.ids.base_qpos
         joints = genome_lib.genome_to_joints(np.asarray(genome, np.float64),
                                              np.asarray(params.head_rad, np.float64))
@@ -131,44 +136,34 @@ class CEngine:
         d.qpos[ids.joint_qpos] = joints
         d.qpos[b:b + 7] = (0, 0, 1, 1, 0, 0, 0)
         mujoco.mj_kinematics(m, d)
-        return d
+        return geometry.Upright(d.qpos.copy(), d.qpos[ids.joint_qpos].copy(),
+                                d.geom_xpos.copy(), d.geom_xmat.reshape(-1, 3, 3).copy(),
+                                d.site_xpos[ids.sites["hips"]].copy())
 
-    def place(self, genome, hips_offset, params: ProtocolParams) -> Placement:
-        """Seated placement of one genome in one world, as ``rollout.MJXLadder.place``."""
-        m, ids, b = self.model, self.ids, self.ids.base_qpos
-        d = self._pose_kinematics(genome, params)
-        hips = d.site_xpos[ids.sites["hips"]].copy()
-        shift = (np.asarray(params.seat_offset_m, np.float64)
-                 + np.asarray(hips_offset, np.float64) - hips[:2])
-        xpos = d.geom_xpos.copy()
-        xpos[:, :2] += shift
-        dz, supported = geometry.seat_rest_lift(
-            xpos[self.seat], d.geom_xmat.reshape(-1, 3, 3)[self.seat], self.radius[self.seat],
-            self.half_length[self.seat], self.obj, self.object_half_xy,
-            _as_f64(params))
-        supported = bool(supported)
-        d.qpos[b:b + 2] += shift
-        d.qpos[b + 2] += float(dz) if supported else 0.0
-        moved = np.zeros(3)
-        for _ in range(geometry.PLACEMENT_ROUNDS):
-            mujoco.mj_kinematics(m, d)
-            mujoco.mj_collision(m, d)
-            dist, normal, robot_first = self._robot_contacts(d)
-            if dist.size:
-                move = geometry.depenetration(dist, normal, robot_first)
-                d.qpos[b:b + 3] += move
-                moved += move
-        joints = d.qpos[ids.joint_qpos].copy()
-        d.ctrl[:] = 0.0
-        d.ctrl[:len(nao.ACTUATED_JOINTS)] = joints[ids.actuator_joint]
+    def robot_contacts(self, qpos):
+        """``geometry.PlacementEngine.robot_contacts`` (kinematics and collision at qpos)."""
+        m, d = self.model, self._scratch
+        d.qpos[:] = qpos
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_collision(m, d)
+        return tuple(np.array(x) for x in self._robot_contacts(d))
+
+    def settle(self, qpos, ctrl):
+        """``geometry.PlacementEngine.settle``: forward at qpos; the FULLPHYSICS state."""
+        m, d = self.model, self._scratch
+        d.qpos[:] = qpos
+        d.ctrl[:] = ctrl
         mujoco.mj_forward(m, d)
-        residual = self._penetration(d)
         state = np.empty(self.nstate)
         mujoco.mj_getState(m, d, state, FULLPHYSICS)
-        shift = float(np.linalg.norm(moved))
-        placed = (supported and shift <= float(params.max_shift_m)
-                  and residual <= float(params.max_penetration_m))
-        return Placement(state, d.ctrl.copy(), placed, shift, residual)
+        return self._penetration(d), state
+
+    def place(self, genome, hips_offset, params: ProtocolParams) -> Placement:
+        """Seated placement of one genome in one world (``geometry.place``)."""
+        p = _as_f64(params)
+        placed, shift, residual, state, ctrl = geometry.place(
+            self, self.upright(genome, p), np.asarray(hips_offset, np.float64), p)
+        return Placement(state, ctrl, bool(placed), float(shift), float(residual))
 
     def _world_model(self, slot: int, variation: Variation) -> mujoco.MjModel:
         while len(self._pool) <= slot:
@@ -202,14 +197,10 @@ class CEngine:
         mujoco.mj_forward(m, d)
         robot_mass = float(np.sum(m.body_mass[ids.variation.robot_bodies]))
         # The model's contact sensor: the net force of the robot on the object (world frame).
-        share = protocol.weight_share(-float(d.sensordata[self.sensor["seat_force"]][2]),
-                                      robot_mass)
-        qvel = d.qvel
-        speed = float(np.linalg.norm(qvel[ids.base_dof:ids.base_dof + 3]))
-        ang = float(np.linalg.norm(qvel[ids.base_dof + 3:ids.base_dof + 6]))
-        joint = float(np.max(np.abs(qvel[ids.joint_dof])))
-        code = int(protocol.hold_failure(share, speed, ang, joint, params))
-        return code, share, speed
+        code, share, speed = protocol.hold_check(
+            -float(d.sensordata[self.sensor["seat_force"]][2]), robot_mass, d.qvel,
+            ids.base_dof, ids.joint_dof, params)
+        return int(code), float(share), float(speed)
 
     def evaluate(self, genomes, variation: Variation, params: ProtocolParams,
                  schedule: Schedule | None = None, *, required: int | None = None,
@@ -256,7 +247,7 @@ class CEngine:
         invalid = np.asarray(protocol.genome_invalid(
             genomes, genome_lib.LOWER, genome_lib.UPPER, genome_lib.L_HIP_YAW_PITCH,
             genome_lib.R_HIP_YAW_PITCH), bool)
-        sitting = np.all(genomes[:, self.hip_pitch] < -float(p.sitting_delta_rad), axis=1)
+        sitting = genome_lib.is_sitting(genomes, p.sitting_delta_rad)
         self_pen = np.full(pop, np.nan)
         placed = np.zeros((pop, num_worlds), bool)
         shift = np.full((pop, num_worlds), np.nan)
@@ -277,8 +268,8 @@ class CEngine:
                           for k in range(num_worlds)]
             for k, pl in enumerate(placements):
                 placed[i, k], shift[i, k], pen[i, k] = pl.placed, pl.shift_m, pl.penetration_m
-            runs = (sitting[i] and self_pen[i] <= float(p.self_penetration_max_m)
-                    and placed[i].all()) or not early_exit
+            runs = bool(protocol.may_roll_out(np.False_, sitting[i], placed[i].all(), self_pen[i],
+                                              p)) or not early_exit
             if runs:
                 worlds += [(i, k, pl) for k, pl in enumerate(placements)]
 
@@ -390,10 +381,8 @@ class CEngine:
                 alive &= ~failed
                 if ends or level_fail.any():
                     # A pose that can no longer pass this level needs none of its worlds.
-                    lost = np.zeros(code.shape[0], int)
-                    np.add.at(lost, pose, failed.astype(int))
-                    capped = lost > code.shape[1] - required
-                    alive &= ~capped[pose]
+                    alive &= ~protocol.cannot_pass(failed, pose, code.shape[0],
+                                                   code.shape[1], required)[pose]
 
 
 def _as_f64(params: ProtocolParams) -> ProtocolParams:

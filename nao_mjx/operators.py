@@ -7,13 +7,12 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from nao_mjx import genome as genome_lib
 
 LOWER = jnp.asarray(genome_lib.LOWER)
 UPPER = jnp.asarray(genome_lib.UPPER)
-_HIP_PITCH = np.array([genome_lib.GENE_INDEX["LHipPitch"], genome_lib.GENE_INDEX["RHipPitch"]])
+_HIP_PITCH = genome_lib.HIP_PITCH
 
 
 def repair(genome: jax.Array) -> jax.Array:

@@ -226,6 +226,13 @@ def genome_invalid(genome, lower, upper, l_hyp: int, r_hyp: int, xp=np):
     return ~(finite & inside & coupled)
 
 
+def may_roll_out(invalid, sitting, placed, self_penetration_m, p: ProtocolParams):
+    """Which poses roll out (every engine): a valid genome that sits (``genome.is_sitting``),
+    placed in every world (``placed``: all its worlds) and whose limbs overlap no more than
+    ``self_penetration_max_m`` beyond the zero pose's. The others score 0 unrolled."""
+    return ~invalid & sitting & placed & (self_penetration_m <= p.self_penetration_max_m)
+
+
 # ---------------------------------------------------------------------------------------------
 # Seated-survival checks.
 # ---------------------------------------------------------------------------------------------
@@ -266,3 +273,33 @@ def hold_failure(share, speed, angular_speed, joint_speed, p: ProtocolParams, xp
               | (joint_speed > p.rest_joint_speed_max_rad_s) | ~xp.isfinite(speed))
     code = xp.where(moving, FAIL_NOT_AT_REST, OK)
     return xp.where(share >= p.weight_share_min, code, FAIL_WEIGHT_OFF_SEAT)
+
+
+def hold_check(object_force_z_on_robot, robot_mass_kg, qvel, base_dof: int, joint_dof,
+               p: ProtocolParams, xp=np):
+    """The end-of-hold check of one world, from its state after the hold's last step (forces
+    computed): (failure code, weight share, torso speed [m/s]). ``qvel [nv]``: the free
+    base's 6 speeds at ``base_dof``; ``joint_dof``: the hinges' dof indices. Both engines'."""
+    share = weight_share(object_force_z_on_robot, robot_mass_kg)
+    speed = xp.linalg.norm(qvel[base_dof:base_dof + 3])
+    angular = xp.linalg.norm(qvel[base_dof + 3:base_dof + 6])
+    joint = xp.max(xp.abs(qvel[joint_dof]))
+    return hold_failure(share, speed, angular, joint, p, xp), share, speed
+
+
+# ---------------------------------------------------------------------------------------------
+# When a pose's rollout stops.
+# ---------------------------------------------------------------------------------------------
+
+def cannot_pass(failed, pose_of, num_poses: int, num_worlds: int, required: int, xp=np):
+    """``bool[num_poses]``: poses that can no longer pass the level they are in, because more
+    than ``num_worlds - required`` of their worlds failed (``failed bool[N]``, world j of pose
+    ``pose_of[j]``). Both engines stop such a pose's worlds: none of them can change its F."""
+    ones = failed.astype(xp.int32)
+    if xp is np:
+        lost = np.zeros(num_poses, np.int32)
+        np.add.at(lost, pose_of, ones)
+    else:
+        lost = xp.zeros(num_poses, xp.int32).at[pose_of].add(ones)
+    return lost > num_worlds - required
+

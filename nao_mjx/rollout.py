@@ -30,7 +30,7 @@ from mujoco import mjx
 from mujoco.mjx._src import support as mjx_support
 
 from nao_mjx import genome as genome_lib
-from nao_mjx import geometry, nao, protocol, runtime
+from nao_mjx import geometry, protocol, runtime
 from nao_mjx import variation as variation_lib
 from nao_mjx.protocol import ProtocolParams
 from nao_mjx.variation import Variation
@@ -116,11 +116,13 @@ class MJXLadder:
         self.mjx_model = scene.mjx_model_of("jax")  # placement
         self.roll_model = scene.mjx_model_of(self.impl)  # the ladder
         self.seat = SeatGeoms(m, scene.ids.seat_geoms)
+        # geometry.PlacementEngine's sizes (its readers: robot_contacts, settle)
+        self.seat_ids, self.base_qpos, self.nu = self.seat.ids, scene.ids.base_qpos, m.nu
+        self.seat_radius, self.seat_half_length = self.seat.radius, self.seat.half_length
+        self.actuator_joint = scene.ids.actuator_joint
         g = scene.ids.object_geom
         self.object_half_xy = m.geom_size[g, :2].astype(np.float32)  # box half sizes
         self.kv_over_kp = scene.object_kv_over_kp
-        self.hip_pitch = np.array([genome_lib.GENE_INDEX["LHipPitch"],
-                                   genome_lib.GENE_INDEX["RHipPitch"]])
         self.data0 = mjx.make_data(m, device=runtime.local_device())
         self.qpos0 = jnp.asarray(m.qpos0, jnp.float32)
         self.base_fields = {k: getattr(self.roll_model, k) for k in variation_lib.VARIED_FIELDS}
@@ -147,48 +149,40 @@ class MJXLadder:
         contact, robot, _ = self._robot_contacts(d)
         return jnp.maximum(0.0, -jnp.min(jnp.where(robot, contact.dist, jnp.inf)))
 
-    def place(self, params: ProtocolParams, genome: jax.Array, hips_offset: jax.Array):
-        """One genome ``f32[22]``, hips offset ``f32[2]`` -> (placed ``mjx.Data``, info).
-
-        Torso upright, hips over the object's centre (+ ``seat_offset_m`` + the world's
-        offset), the seat resting on the object's surface where the discovered height puts it
-        (``geometry.seat_rest_lift``); limbs then inside the floor or the object move the
-        whole robot out along the contact normal (``geometry.depenetration``, for
-        ``PLACEMENT_ROUNDS`` rounds on MJX's contacts). Unplaceable: no seat point over the
-        object, a total move over ``max_shift_m``, or ``max_penetration_m`` left.
-        """
-        ids, b, seat = self.ids, self.ids.base_qpos, self.seat
+    def upright(self, genome: jax.Array, params: ProtocolParams) -> geometry.Upright:
+        """A genome's pose, torso upright at the origin, after kinematics (``mjx.Data`` kept
+        out: ``geometry.Upright`` of arrays)."""
+        ids, b = self.ids, self.ids.base_qpos
         joints = genome_lib.genome_to_joints(genome, params.head_rad, xp=jnp)
         qpos = self.qpos0.at[ids.joint_qpos].set(joints)
         qpos = qpos.at[b:b + 7].set(jnp.array([0, 0, 1, 1, 0, 0, 0], jnp.float32))
         d = mjx.kinematics(self.mjx_model, self.data0.replace(qpos=qpos))
-        self_pen = geometry.self_penetration(d.geom_xpos, d.geom_xmat, seat.all_radius,
+        return geometry.Upright(qpos, joints, d.geom_xpos, d.geom_xmat,
+                                d.site_xpos[ids.sites["hips"]])
+
+    def robot_contacts(self, qpos):
+        """``geometry.PlacementEngine.robot_contacts``: MJX-JAX's contact slots (+inf where a
+        slot is no robot contact)."""
+        d = mjx.collision(self.mjx_model, mjx.kinematics(self.mjx_model,
+                                                         self.data0.replace(qpos=qpos)))
+        contact, robot, robot_first = self._robot_contacts(d)
+        return jnp.where(robot, contact.dist, jnp.inf), contact.frame[:, 0], robot_first
+
+    def settle(self, qpos, ctrl):
+        """``geometry.PlacementEngine.settle``: ``mjx.forward`` at qpos; the placed data."""
+        d = mjx.forward(self.mjx_model, self.data0.replace(qpos=qpos, ctrl=ctrl))
+        return self.penetration(d), d
+
+    def place(self, params: ProtocolParams, genome: jax.Array, hips_offset: jax.Array):
+        """One genome ``f32[22]``, hips offset ``f32[2]`` -> (placed ``mjx.Data``, info):
+        ``geometry.place`` on MJX-JAX, with the pose's sitting and self-penetration checks."""
+        seat = self.seat
+        up = self.upright(genome, params)
+        self_pen = geometry.self_penetration(up.geom_xpos, up.geom_xmat, seat.all_radius,
                                              seat.all_half_length, self.self_pairs,
                                              self.self_allowance, jnp)
-        hips = d.site_xpos[ids.sites["hips"]]
-        shift = params.seat_offset_m + hips_offset - hips[:2]
-        xpos = d.geom_xpos.at[:, :2].add(shift)
-        dz, supported = geometry.seat_rest_lift(
-            xpos[seat.ids], d.geom_xmat[seat.ids], seat.radius, seat.half_length, self.obj,
-            self.object_half_xy, params, xp=jnp)
-        dz = jnp.where(supported, dz, 0.0)
-        qpos = qpos.at[b:b + 2].add(shift).at[b + 2].add(dz)
-        moved = jnp.zeros(3, jnp.float32)
-        for _ in range(geometry.PLACEMENT_ROUNDS):
-            d = mjx.collision(self.mjx_model, mjx.kinematics(self.mjx_model,
-                                                             d.replace(qpos=qpos)))
-            contact, robot, robot_first = self._robot_contacts(d)
-            move = geometry.depenetration(jnp.where(robot, contact.dist, jnp.inf),
-                                          contact.frame[:, 0], robot_first, jnp)
-            qpos, moved = qpos.at[b:b + 3].add(move), moved + move
-        ctrl = jnp.zeros(self.scene.mj_model.nu, jnp.float32)
-        ctrl = ctrl.at[:len(nao.ACTUATED_JOINTS)].set(joints[ids.actuator_joint])
-        d = mjx.forward(self.mjx_model, d.replace(qpos=qpos, ctrl=ctrl))
-        residual = self.penetration(d)
-        shift_m = jnp.linalg.norm(moved)
-        sitting = jnp.all(genome[self.hip_pitch] < -params.sitting_delta_rad)
-        placed = supported & (shift_m <= params.max_shift_m) & (
-            residual <= params.max_penetration_m)
+        placed, shift_m, residual, d, _ = geometry.place(self, up, hips_offset, params, jnp)
+        sitting = genome_lib.is_sitting(genome, params.sitting_delta_rad, jnp)
         return d, {"is_sitting": sitting, "placed": placed, "shift_m": shift_m,
                    "penetration_m": residual, "self_penetration_m": self_pen}
 
@@ -286,12 +280,9 @@ class MJXLadder:
         ends = (g_end > sch.n_settle) & ((g_end - sch.n_settle) % sch.n_window == 0)
         df = mjx.forward(mx, d)
         robot_mass = jnp.sum(fields["body_mass"][self.robot_bodies])
-        share = protocol.weight_share(self._object_force_z(mx, df), robot_mass)
-        qvel = df.qvel
-        speed = jnp.linalg.norm(qvel[ids.base_dof:ids.base_dof + 3])
-        ang = jnp.linalg.norm(qvel[ids.base_dof + 3:ids.base_dof + 6])
-        joint = jnp.max(jnp.abs(qvel[ids.joint_dof]))
-        hold = protocol.hold_failure(share, speed, ang, joint, params, jnp)
+        hold, share, speed = protocol.hold_check(self._object_force_z(mx, df), robot_mass,
+                                                 df.qvel, ids.base_dof, ids.joint_dof, params,
+                                                 jnp)
         new = ends & (code == protocol.OK) & (hold != protocol.OK)
         code = jnp.where(new, hold, code)
         fail_step = jnp.where(new, g_end - 1, fail_step)
@@ -388,9 +379,8 @@ class MJXLadder:
             bad = alive & (stage_level[stage] >= 0) & (
                 (code != protocol.OK) | state.overflow)
             failed = failed | bad
-            lost = jax.ops.segment_sum(failed.astype(jnp.int32), pose_of,
-                                       num_segments=n_all // num_worlds)
-            capped = lost > num_worlds - required  # the pose can no longer pass this level
+            capped = protocol.cannot_pass(failed, pose_of, n_all // num_worlds, num_worlds,
+                                          required, jnp)
             alive = alive & ~failed & ~capped[pose_of]
             return stage + 1, state, rec, alive, failed
 

@@ -154,6 +154,58 @@ def test_hold_failure():
     assert P.weight_share(52.58, 5.36) == pytest.approx(1.0, abs=1e-3)
 
 
+@pytest.mark.parametrize("xp", [np, jnp])
+def test_hold_check_weight_share_and_speeds(xp):
+    """The end-of-hold check from a state: the share m g carries, the torso's speed, and the
+    failure when the base or a hinge still moves."""
+    mass, base, joints = 5.0, 2, np.array([0, 1, 8, 9])
+    still = xp.zeros(10)
+    code, share, speed = P.hold_check(0.6 * mass * P.GRAVITY_M_S2, mass, still, base, joints,
+                                      PARAMS, xp)
+    assert int(code) == P.OK and float(share) == pytest.approx(0.6) and float(speed) == 0.0
+    code, share, _ = P.hold_check(0.4 * mass * P.GRAVITY_M_S2, mass, still, base, joints,
+                                  PARAMS, xp)
+    assert int(code) == P.FAIL_WEIGHT_OFF_SEAT
+    sliding = np.zeros(10)
+    sliding[base] = 3.0 * float(PARAMS.rest_speed_max_m_s)
+    code, _, speed = P.hold_check(mass * P.GRAVITY_M_S2, mass, xp.asarray(sliding), base,
+                                  joints, PARAMS, xp)
+    assert int(code) == P.FAIL_NOT_AT_REST and float(speed) == pytest.approx(sliding[base])
+    spinning = np.zeros(10)
+    spinning[9] = 2.0 * float(PARAMS.rest_joint_speed_max_rad_s)  # a hinge, not the base
+    code, _, speed = P.hold_check(mass * P.GRAVITY_M_S2, mass, xp.asarray(spinning), base,
+                                  joints, PARAMS, xp)
+    assert int(code) == P.FAIL_NOT_AT_REST and float(speed) == 0.0
+
+
+def test_cannot_pass_counts_failed_worlds_per_pose_alike_in_numpy_and_jax():
+    # 3 poses x 4 worlds; a pose needs 3 of its 4: it cannot pass once 2 have failed.
+    failed = np.array([1, 0, 0, 0, 1, 1, 0, 0, 1, 1, 1, 1], bool)
+    pose_of = np.repeat(np.arange(3), 4)
+    expect = [False, True, True]
+    assert list(P.cannot_pass(failed, pose_of, 3, 4, 3)) == expect
+    assert list(np.asarray(P.cannot_pass(jnp.asarray(failed), jnp.asarray(pose_of), 3, 4, 3,
+                                         jnp))) == expect
+    assert not P.cannot_pass(failed, pose_of, 3, 4, 0).any()  # none required: never stopped
+
+
+def test_may_roll_out_and_is_sitting():
+    from nao_mjx import genome as genome_lib
+
+    delta = float(PARAMS.sitting_delta_rad)
+    g = np.zeros((3, genome_lib.NUM_GENES))
+    g[:, genome_lib.HIP_PITCH] = -delta - 0.1  # both flexed past delta
+    g[1, genome_lib.HIP_PITCH[1]] = -delta + 0.1  # one hip not flexed enough
+    sitting = genome_lib.is_sitting(g, delta)
+    assert list(sitting) == [True, False, True]
+    assert list(np.asarray(genome_lib.is_sitting(jnp.asarray(g), delta, jnp))) == list(sitting)
+    pen = np.array([0.0, 0.0, float(PARAMS.self_penetration_max_m) + 1e-3])
+    runs = P.may_roll_out(np.zeros(3, bool), sitting, np.ones(3, bool), pen, PARAMS)
+    assert list(runs) == [True, False, False]
+    assert not P.may_roll_out(np.ones(3, bool), sitting, np.ones(3, bool), pen, PARAMS).any()
+    assert not P.may_roll_out(np.zeros(3, bool), sitting, np.zeros(3, bool), pen, PARAMS).any()
+
+
 def test_variation_world0_nominal_same_key_same_worlds_in_range():
     v = VariationConfig(num_worlds=8)
     a = V.draw_variation(jax.random.PRNGKey(3), 8, 25, 23, v)
