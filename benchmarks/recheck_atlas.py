@@ -2,7 +2,7 @@
 independent check on each F = 1 entry.
 
 For each entry (``nao_mjx/data/atlas.json`` by default): (1) its two MuJoCo C checks re-run on
-the worlds it was verified on (its run's check and ``atlas.second_check``: the level it states
+the worlds it was verified on (its run's check and ``atlas_entry.second_check``: the level it states
 must come out, or the model or protocol changed under it); (2) a third check on a fresh set of
 held-out worlds (``--fresh-check``, a stream no search drew from; ``--fresh-worlds`` of them
 besides the nominal one): the level it holds there, and in how many of those worlds alone
@@ -11,7 +11,8 @@ the stated level holds (for an F = 1 entry: every level, then the minute's still
 ``--annotate`` writes (2) and (3) into each entry (``third_check_fitness``,
 ``independent_check``). ``--reverify`` runs (1) under the current verification settings
 (``VerifyConfig``'s defaults, not the atlas's own: a check made stricter since the atlas was
-computed) and, with ``--annotate``, rewrites each entry with what holds now (``atlas.reverify``).
+computed) and, with ``--annotate``, rewrites each entry with what holds now
+(``atlas_entry.reverify``).
 One row per entry; exit 1 when an entry does not reproduce its stated level or an F = 1 entry
 fails the independent check.
 
@@ -32,7 +33,7 @@ FRESH_CHECK = 1_000_000  # the check number of the fresh worlds: far from any ru
 
 
 def main(argv=None) -> int:
-    from nao_mjx import atlas, atlas_files, verification
+    from nao_mjx import atlas, atlas_entry, atlas_files, verification
     from nao_mjx import config as config_lib
     from nao_mjx import scene as scene_lib
 
@@ -68,13 +69,14 @@ def main(argv=None) -> int:
         seat = e["discovered_height_cm"]
         stated = e["verified_fitness"]
         if args.reverify:
-            new = atlas.reverify(e, cfg)
+            new = atlas_entry.reverify(e, cfg)
             own = {"verified_fitness": new["verified_fitness"]}
         else:
             run_check = verification.verify(scene, cfg, genome, e["search_fitness"],
                                             verification.verification_key(e["seed"], e["check"]),
                                             seat_height_cm=seat)
-            second = atlas.second_check(scene, cfg, genome, e["search_fitness"], e["seed"], seat)
+            second = atlas_entry.second_check(scene, cfg, genome, e["search_fitness"],
+                                              e["seed"], seat)
             own = min(run_check, second, key=lambda v: v["verified_levels"])
         fresh = verification.verify(scene, fresh_cfg, genome, e["search_fitness"],
                                     verification.verification_key(e["seed"], args.fresh_check),

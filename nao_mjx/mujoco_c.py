@@ -294,12 +294,48 @@ class CEngine:
                            **{f"world_{k}": v for k, v in measures.items()})
         return fitness, metrics
 
+    def _roll_chunk(self, models, state, ctrl, start: int, stop: int, level: int,
+                    schedule: Schedule, p):
+        """Steps ``start..stop`` of some worlds (their models, states and servo targets
+        ``ctrl [n, nu]``) under the object's drive of ``level`` (none in the settle, -1).
+        Returns (states ``[n, T, nstate]``, sensordata ``[n, T, ...]``, the controls, reset
+        ``bool[n, T]``: MuJoCo reset a diverging world there)."""
+        control = np.repeat(ctrl[:, None, :], stop - start, axis=1)
+        if level >= 0:
+            tau = (np.arange(start, stop) - schedule.level_start(level)) * schedule.dt
+            amplitude = np.asarray(p.amplitudes, np.float64)[level]
+            control[:, :, self.ids.object_actuator] = protocol.drive(
+                self.obj, tau, amplitude, p, self.kv_over_kp)
+        states, sens = self._rollout.rollout(models, self.datas, state, control)
+        self.steps_simulated += len(models) * (stop - start)
+        # MuJoCo resets a diverging world (and the rollout then repeats that state): its time
+        # jumps back.
+        expected = (np.arange(start, stop) + 1) * schedule.dt
+        return states, sens, control, np.abs(states[:, :, 0] - expected) > 0.5 * schedule.dt
+
+    def _step_checks(self, sens, reset, p, measures, at):
+        """Every step's checks of a chunk (``sens [n, T, nsensordata]``; ``reset [n, T]``: MuJoCo
+        reset the world there): (failure code ``[n, T]``, each world's first failing step);
+        the chunk's minima folded into ``measures[...][at]``."""
+        head_z = sens[..., self.sensor["head"].start + 2]
+        hips, centre = sens[..., self.sensor["hips"]], sens[..., self.sensor["object"]]
+        zz = sens[..., self.sensor["torso_z"].start + 2]
+        finite = np.all(np.isfinite(sens), axis=-1) & ~np.cumsum(reset, axis=1).astype(bool)
+        c = protocol.step_failure(head_z, hips, centre, zz, finite, self.obj,
+                                  self.object_half_xy, p)
+        margin = protocol.seat_margin(hips, centre, self.obj, self.object_half_xy, p)
+        for name, values in (("min_head_height_m", head_z), ("min_torso_zz", zz),
+                             ("min_seat_margin_m", margin)):
+            chunk = values.min(axis=1)
+            old = measures[name][at]
+            measures[name][at] = np.where(np.isnan(old), chunk, np.minimum(old, chunk))
+        return c, np.argmax(c != protocol.OK, axis=1)
+
     def _ladder(self, worlds, variation, p, schedule, required, early_exit, code, step,
                 measures, level_qpos, trace=None, trace_every=None):
         """Roll the placed ``worlds`` through the schedule, filling the per-level arrays (and
         ``trace`` with the first world's qpos every ``trace_every`` steps)."""
-        m, ids, dt = self.model, self.ids, schedule.dt
-        n = len(worlds)
+        m, n = self.model, len(worlds)
         pose = np.array([w[0] for w in worlds])
         world = np.array([w[1] for w in worlds])
         models = [self._world_model(j, Variation(*(v[i, k] for v in variation)))
@@ -308,10 +344,6 @@ class CEngine:
         ctrl = np.stack([w[2].ctrl for w in worlds])
         alive = np.ones(n, bool)  # still rolling out
         failed = np.zeros(n, bool)
-        head_sl, hips_sl = self.sensor["head"], self.sensor["hips"]
-        zz_at, obj_sl = self.sensor["torso_z"].start + 2, self.sensor["object"]
-        act = ids.object_actuator
-        amplitudes = np.asarray(p.amplitudes, np.float64)
         level_fail = np.zeros(n, bool)  # failed inside the current level
         if trace is not None:
             trace.append((0, state[0, 1:1 + m.nq].copy()))
@@ -322,19 +354,9 @@ class CEngine:
             run = np.flatnonzero(alive)
             if run.size == 0:
                 break
-            length = stop - start
-            control = np.repeat(ctrl[run][:, None, :], length, axis=1)
-            if level >= 0:
-                tau = (np.arange(start, stop) - schedule.level_start(level)) * dt
-                control[:, :, act] = protocol.drive(self.obj, tau, amplitudes[level], p,
-                                                    self.kv_over_kp)
-            states, sens = self._rollout.rollout([models[j] for j in run], self.datas,
-                                                 state[run], control)
-            self.steps_simulated += run.size * length
-            # MuJoCo resets a diverging world (and the rollout then repeats that state):
-            # its time jumps back.
-            expected = (np.arange(start, stop) + 1) * dt
-            reset = np.abs(states[:, :, 0] - expected) > 0.5 * dt
+            states, sens, control, reset = self._roll_chunk(
+                [models[j] for j in run], state[run], ctrl[run], start, stop, level, schedule,
+                p)
             state[run] = states[:, -1]
             if trace is not None and run[0] == 0:  # the traced world is still rolling out
                 done = np.arange(start, stop) + 1
@@ -342,24 +364,9 @@ class CEngine:
                     trace.append((int(done[i]), states[0, i, 1:1 + m.nq].copy()))
             if level < 0:
                 continue
-            finite = np.all(np.isfinite(sens), axis=-1) & ~np.cumsum(reset, axis=1).astype(bool)
-            c = protocol.step_failure(sens[..., head_sl.start + 2], sens[..., hips_sl],
-                                      sens[..., obj_sl], sens[..., zz_at], finite, self.obj,
-                                      self.object_half_xy, p)
-            margin = protocol.seat_margin(sens[..., hips_sl], sens[..., obj_sl], self.obj,
-                                          self.object_half_xy, p)
             i_w, k_w = pose[run], world[run]
-            for name, values, how in (("min_head_height_m", sens[..., head_sl.start + 2], "min"),
-                                      ("min_torso_zz", sens[..., zz_at], "min"),
-                                      ("min_seat_margin_m", margin, "min")):
-                chunk = values.min(axis=1)
-                old = measures[name][i_w, k_w, level]
-                measures[name][i_w, k_w, level] = np.where(np.isnan(old), chunk,
-                                                           np.minimum(old, chunk))
-            bad = c != protocol.OK
-            new = bad.any(axis=1) & ~level_fail[run]
-            first = np.argmax(bad, axis=1)
-            for r in np.flatnonzero(new):
+            c, first = self._step_checks(sens, reset, p, measures, (i_w, k_w, level))
+            for r in np.flatnonzero((c != protocol.OK).any(axis=1) & ~level_fail[run]):
                 j = run[r]
                 code[pose[j], world[j], level] = c[r, first[r]]
                 step[pose[j], world[j], level] = start + first[r]

@@ -14,6 +14,7 @@ def write_outputs(spec, scene, found, state, record, result: dict, console,
     from nao_mjx import config as config_lib
     from nao_mjx import verification
     from nao_mjx import results as results_lib
+    from nao_mjx import summary
 
     cfg = spec.config
     best = np.asarray(record.best["genome"], np.float32)
@@ -52,7 +53,7 @@ def write_outputs(spec, scene, found, state, record, result: dict, console,
                       "again)", style="bold red", highlight=False, soft_wrap=True)
         return False
     if result["verification"]["verified_fitness"] < cfg.ga.target_fitness - 1e-6:
-        console.print(f"note: {results_lib.short_of_target_line(result, cfg)}",
+        console.print(f"note: {summary.short_of_target_line(result, cfg)}",
                       style="bold yellow", highlight=False, soft_wrap=True)
     if str(result.get("independent_check") or "").startswith("fell"):
         console.print(f"note: the pose holds the protocol's levels, but the independent check "
@@ -60,5 +61,5 @@ def write_outputs(spec, scene, found, state, record, result: dict, console,
                       f"{result['independent_check']}; another --seed or a longer "
                       "--time-budget may find a sturdier pose",
                       style="bold yellow", highlight=False, soft_wrap=True)
-    Console().print(results_lib.summary_table(result, names, spec.out))
+    Console().print(summary.summary_table(result, names, spec.out))
     return True

@@ -138,9 +138,9 @@ class CheckLines:
                            soft_wrap=True)
 
     def on_check(self, candidate, verification, held):
-        from nao_mjx import results as results_lib
+        from nao_mjx import summary
 
-        line = results_lib.holds_line(verification, self.obj, self.spec.config.fitness)
+        line = summary.holds_line(verification, self.obj, self.spec.config.fitness)
         if held:
             self.console.print(f"  it holds what it claimed: {line}", highlight=False,
                                soft_wrap=True)
@@ -178,7 +178,7 @@ class LoopCallbacks:
     def on_generation(self, state, row, record, seconds):
         import numpy as np
 
-        from nao_mjx import results as results_lib
+        from nao_mjx import summary
 
         self.times.append(seconds)
         self.generations_run += 1
@@ -186,7 +186,7 @@ class LoopCallbacks:
         left = per_generation * (self.spec.config.ga.generations - row["generation"])
         if self.budget is not None:
             left = min(left, max(0.0, self.budget - (time.perf_counter() - self.started)))
-        self.progress.update(row, results_lib.verified_short(record.best),
+        self.progress.update(row, summary.verified_short(record.best),
                              self.spec.config.ga.num_children / seconds, left)
         if self.interrupt_after is not None and self.generations_run >= self.interrupt_after:
             self.signals.pending = signal.SIGINT

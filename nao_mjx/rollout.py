@@ -30,25 +30,11 @@ from mujoco import mjx
 from mujoco.mjx._src import support as mjx_support
 
 from nao_mjx import genome as genome_lib
-from nao_mjx import geometry, protocol, runtime
+from nao_mjx import geometry, protocol, runtime, warp_room
 from nao_mjx import variation as variation_lib
 from nao_mjx.protocol import ProtocolParams
 from nao_mjx.variation import Variation
 from nao_mjx.scene import Scene
-
-
-def _overflow_mask() -> int:
-    """Warp's overflow bits that mean lost contacts or constraints (not the solver's
-    iteration count)."""
-    try:
-        from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType
-    except Exception:  # noqa: BLE001 - no warp-lang: the bits are never read
-        return 0
-    return int(OverflowType.NEFC | OverflowType.NARROWPHASE | OverflowType.BROADPHASE
-               | OverflowType.NJMAX_NNZ | OverflowType.CONTACT_MATCH)
-
-
-OVERFLOW_MASK = _overflow_mask()
 
 
 # A stage runs the live worlds for at most this many steps (1 s at the default 4 ms) before the
@@ -199,25 +185,6 @@ class MJXLadder:
         margin = protocol.seat_margin(hips, centre, self.obj, self.object_half_xy, params, jnp)
         return code, head, torso_zz, margin
 
-    def roll_data(self, num_worlds: int):
-        """An initial ``mjx.Data`` of the rollout's implementation for a batch of
-        ``num_worlds`` worlds (MuJoCo Warp sizes its contact and constraint buffers: contacts
-        over all worlds, constraint rows per world; ``MJXLadder.contact_room``)."""
-        if self.impl == "jax":
-            return None
-        naconmax, njmax = self.contact_room(num_worlds)
-        return mjx.make_data(self.scene.c_model, impl="warp", naconmax=naconmax, njmax=njmax,
-                             device=runtime.local_device())
-
-    # MuJoCo Warp's buffers: up to this many active contacts a world (the seated robot has
-    # 3-12; a fallen one up to ~30) and constraint rows a world (4 per pyramidal contact,
-    # plus joint limits and the coupling).
-    WARP_CONTACTS_PER_WORLD = 48
-    WARP_ROWS_PER_WORLD = 240
-
-    def contact_room(self, num_worlds: int):
-        return (self.WARP_CONTACTS_PER_WORLD * num_worlds, self.WARP_ROWS_PER_WORLD)
-
     def _object_force_z(self, mx, d) -> jax.Array:
         """Vertical force [N] of all robot-object contacts on the robot."""
         if self.impl == "warp":  # the model's contact sensor: force of the robot on the object
@@ -262,7 +229,7 @@ class MJXLadder:
             ctrl = jnp.where(on, d.ctrl.at[act].set(ctrl_obj), d.ctrl)
             d = mjx.step(mx, d.replace(ctrl=ctrl))
             if warp:  # Warp drops what does not fit its buffers and says so: never score it
-                flag = flag | ((d._impl.overflow & OVERFLOW_MASK) != 0)
+                flag = flag | ((d._impl.overflow & warp_room.OVERFLOW_MASK) != 0)
             c, head, zz, margin = self._measure(params, d)
             new = on & (code == protocol.OK) & (c != protocol.OK)
             code = jnp.where(new, c, code)
@@ -275,17 +242,10 @@ class MJXLadder:
         init = (d, s.overflow, s.code, s.fail_step, s.head_min, s.zz_min, s.margin_min)
         (d, flag, code, fail_step, head_min, zz_min, margin_min), _ = jax.lax.scan(
             step, init, g0 + jnp.arange(n, dtype=jnp.int32))
-        # The window's end (the hold's): the final state's contact forces and speeds.
         g_end = g0 + n
         ends = (g_end > sch.n_settle) & ((g_end - sch.n_settle) % sch.n_window == 0)
-        df = mjx.forward(mx, d)
-        robot_mass = jnp.sum(fields["body_mass"][self.robot_bodies])
-        hold, share, speed = protocol.hold_check(self._object_force_z(mx, df), robot_mass,
-                                                 df.qvel, ids.base_dof, ids.joint_dof, params,
-                                                 jnp)
-        new = ends & (code == protocol.OK) & (hold != protocol.OK)
-        code = jnp.where(new, hold, code)
-        fail_step = jnp.where(new, g_end - 1, fail_step)
+        code, fail_step, share, speed = self._window_end(params, fields, mx, d, ends, code,
+                                                         fail_step, g_end)
         nan = jnp.float32(jnp.nan)
         record = {"code": code, "fail_step": fail_step, "min_head_height_m": head_min,
                   "min_torso_zz": zz_min, "min_seat_margin_m": margin_min,
@@ -300,6 +260,20 @@ class MJXLadder:
                            fresh(head_min, inf), fresh(zz_min, inf), fresh(margin_min, inf))
         return state, record
 
+    def _window_end(self, params, fields, mx, d, ends, code, fail_step, g_end):
+        """The hold's check where a level's window ends (``ends``): the final state's contact
+        forces and speeds (``protocol.hold_check``); a first failure recorded at the window's
+        last step. Returns (code, fail_step, weight share, torso speed)."""
+        ids = self.ids
+        df = mjx.forward(mx, d)
+        robot_mass = jnp.sum(fields["body_mass"][self.robot_bodies])
+        hold, share, speed = protocol.hold_check(self._object_force_z(mx, df), robot_mass,
+                                                 df.qvel, ids.base_dof, ids.joint_dof, params,
+                                                 jnp)
+        new = ends & (code == protocol.OK) & (hold != protocol.OK)
+        return (jnp.where(new, hold, code), jnp.where(new, g_end - 1, fail_step), share,
+                speed)
+
     def buckets(self, num_worlds: int) -> list[int]:
         """The batch sizes a stage runs at (largest first): the live worlds go to the
         smallest that holds them. Each size compiles the stage once."""
@@ -307,6 +281,48 @@ class MJXLadder:
         while -(-sizes[-1] // COMPACTION_FACTOR) >= self.min_bucket:
             sizes.append(-(-sizes[-1] // COMPACTION_FACTOR))
         return sizes
+
+    def _blank(self, qpos, ctrl, levels: int):
+        """(``WorldState`` at placement, the per-level record, nothing reached) of ``[N]``
+        placed worlds."""
+        m, n_all = self.scene.mj_model, qpos.shape[0]
+        inf = jnp.full(n_all, jnp.inf, jnp.float32)
+        state = WorldState(qpos, jnp.zeros((n_all, m.nv), jnp.float32),
+                           jnp.zeros((n_all, m.na), jnp.float32), ctrl,
+                           jnp.zeros((n_all, m.nv), jnp.float32),
+                           jnp.zeros(n_all, jnp.float32), jnp.zeros(n_all, bool),
+                           jnp.zeros(n_all, jnp.int32), jnp.full(n_all, -1, jnp.int32), inf,
+                           inf, inf)
+        nan = jnp.full((n_all, levels), jnp.nan, jnp.float32)
+        rec = {"code": jnp.full((n_all, levels), protocol.NOT_REACHED, jnp.int32),
+               "fail_step": jnp.full((n_all, levels), -1, jnp.int32),
+               "min_head_height_m": nan, "min_torso_zz": nan, "min_seat_margin_m": nan,
+               "weight_share": nan, "rest_speed_m_s": nan,
+               "overflow": jnp.zeros((n_all, levels), bool)}
+        return state, rec
+
+    def _bucket(self, size: int, params, fields, stage_level, world_map):
+        """A ``lax.switch`` branch ``(stage, state, rec, alive) -> (state, rec)``: one stage of
+        the live worlds gathered into a batch of ``size`` (padding repeats the last world and
+        is dropped when the batch is scattered back)."""
+        template = (self.data0 if self.impl == "jax"
+                    else warp_room.warp_data(self.scene.c_model, size))
+
+        def run(stage, state, rec, alive):
+            n_all = alive.shape[0]
+            idx = jnp.nonzero(alive, size=size, fill_value=n_all)[0]
+            take = jnp.minimum(idx, n_all - 1)
+            sub = jax.tree.map(lambda x: x[take], (fields, state))
+            level = jnp.maximum(stage_level[stage], 0)  # the settle: level 0's numbers
+            new, out = world_map(lambda p, f, s: self._stage_world(p, f, s, stage, level,
+                                                                   template),
+                                 params, sub)
+            state = jax.tree.map(lambda a, b: a.at[idx].set(b, mode="drop"), state, new)
+            on = stage_level[stage] >= 0
+            rec = {k: jnp.where(on, rec[k].at[idx, level].set(out[k], mode="drop"), rec[k])
+                   for k in rec}
+            return state, rec
+        return run
 
     def ladder(self, params: ProtocolParams, fields: dict, qpos, ctrl, alive, num_worlds: int,
                required: int, world_map) -> dict:
@@ -330,42 +346,12 @@ class MJXLadder:
         first = np.arange(n_stages) * self.stage_steps  # each stage's first global step
         stage_level = jnp.asarray(np.where(first >= sch.n_settle,
                                            (first - sch.n_settle) // sch.n_window, -1), jnp.int32)
-        template0 = self.data0 if self.impl == "jax" else None
-        inf = jnp.full(n_all, jnp.inf, jnp.float32)
-        state = WorldState(qpos, jnp.zeros((n_all, self.scene.mj_model.nv), jnp.float32),
-                           jnp.zeros((n_all, self.scene.mj_model.na), jnp.float32), ctrl,
-                           jnp.zeros((n_all, self.scene.mj_model.nv), jnp.float32),
-                           jnp.zeros(n_all, jnp.float32), jnp.zeros(n_all, bool),
-                           jnp.zeros(n_all, jnp.int32), jnp.full(n_all, -1, jnp.int32), inf,
-                           inf, inf)
-        nan = jnp.full((n_all, levels), jnp.nan, jnp.float32)
-        rec = {"code": jnp.full((n_all, levels), protocol.NOT_REACHED, jnp.int32),
-               "fail_step": jnp.full((n_all, levels), -1, jnp.int32),
-               "min_head_height_m": nan, "min_torso_zz": nan, "min_seat_margin_m": nan,
-               "weight_share": nan, "rest_speed_m_s": nan,
-               "overflow": jnp.zeros((n_all, levels), bool)}
-
-        def run_bucket(size):
-            template = template0 if template0 is not None else self.roll_data(size)
-
-            def run(stage, state, rec, alive):
-                idx = jnp.nonzero(alive, size=size, fill_value=n_all)[0]
-                take = jnp.minimum(idx, n_all - 1)  # padding repeats the last world: dropped
-                sub = jax.tree.map(lambda x: x[take], (fields, state))
-                level = jnp.maximum(stage_level[stage], 0)  # the settle: level 0's numbers
-                new, out = world_map(lambda p, f, s: self._stage_world(p, f, s, stage, level,
-                                                                       template),
-                                     params, sub)
-                state = jax.tree.map(lambda a, b: a.at[idx].set(b, mode="drop"), state, new)
-                on = stage_level[stage] >= 0
-                rec = {k: jnp.where(on, rec[k].at[idx, level].set(out[k], mode="drop"),
-                                    rec[k]) for k in rec}
-                return state, rec
-            return run
+        state, rec = self._blank(qpos, ctrl, levels)
 
         branches = [lambda stage, state, rec, alive: (state, rec)]  # nothing left alive
         sizes = self.buckets(n_all)
-        branches += [run_bucket(size) for size in reversed(sizes)]  # smallest first
+        branches += [self._bucket(size, params, fields, stage_level, world_map)
+                     for size in reversed(sizes)]  # smallest first
         bounds = jnp.asarray(list(reversed(sizes)), jnp.int32)
         pose_of = jnp.arange(n_all) // num_worlds
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from nao_mjx import atlas, atlas_files
+from nao_mjx import atlas, atlas_entry, atlas_files
 from nao_mjx import config as config_lib
 from nao_mjx import genome as genome_lib
 
@@ -44,7 +44,7 @@ def test_servo_load_of_the_demo_pose_seated_at_rest(box_scene):
 
     demo = genome_lib.genome_from_degrees(genome_lib.SEATED_DEMO_DEG)
     qpos, _ = verification.seated_state(box_scene, config_lib.Config(), demo)
-    load = atlas.servo_load(box_scene, demo, qpos)
+    load = atlas_entry.servo_load(box_scene, demo, qpos)
     assert len(load) == 23 and all(0.0 <= x <= 1.0 for x in load.values())
     # Seated, the legs carry little: the hips hold the trunk upright, the knees the shins.
     assert load["LHipPitch"] > load["LWristYaw"]
@@ -117,7 +117,7 @@ def test_a_shipped_entry_holds_what_it_states_in_mujoco_c(obj, height_cm):
     v = verification.verify(scene, cfg, atlas.start_pose(e), e["search_fitness"],
                             verification.verification_key(e["seed"], e["check"]),
                             seat_height_cm=e["discovered_height_cm"])
-    second = atlas.second_check(scene, cfg, atlas.start_pose(e), e["search_fitness"],
+    second = atlas_entry.second_check(scene, cfg, atlas.start_pose(e), e["search_fitness"],
                                 e["seed"], e["discovered_height_cm"])
     held = min(v["verified_levels"], second["verified_levels"])
     assert held == e["verified_levels"]

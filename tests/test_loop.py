@@ -12,7 +12,7 @@ import pytest
 
 from nao_mjx import config as config_lib
 from nao_mjx import loop
-from nao_mjx import results as results_lib
+from nao_mjx import summary
 from nao_mjx.checkpoint import Checkpointer
 from nao_mjx.search import make_search
 
@@ -277,7 +277,7 @@ def test_verified_fitness_is_what_every_checked_world_reaches(box_scene):
     assert weak["verified_levels"] == 2 and weak["verified_fitness"] == pytest.approx(0.2)
     assert weak["still_failures"] == ["off the seat"] and weak["still_reruns"] == 2
     assert not weak["verified"]  # it claimed 0.8
-    line = results_lib.holds_line(weak, "box", cfg.fitness)
+    line = summary.holds_line(weak, "box", cfg.fitness)
     assert line == ("holds levels 0–1 (shakes up to 0.8 cm) in the nominal world and 2/2 "
                     "held-out worlds; after level 2 (shakes up to 1.6 cm), left still for "
                     "10 s, it does not stay seated in 1 of 3 worlds (off the seat)"), line

@@ -8,6 +8,7 @@ import pytest
 from mujoco import mjx
 
 from nao_mjx import scene as scene_lib
+from nao_mjx import scene_xml
 from nao_mjx.config import SceneConfig
 from nao_mjx.fitness import world_map_fn
 
@@ -108,4 +109,4 @@ def test_c_model_has_the_same_physics(name, request):
             mujoco.mj_step(m, d)
     np.testing.assert_array_equal(da.qpos, db.qpos)
     names = [mujoco.mj_id2name(b, mujoco.mjtObj.mjOBJ_SENSOR, i) for i in range(b.nsensor)]
-    assert names == [s[0] for s in scene_lib.C_SENSORS] + [scene_lib.SEAT_FORCE_SENSOR]
+    assert names == [s[0] for s in scene_xml.C_SENSORS] + [scene_xml.SEAT_FORCE_SENSOR]

@@ -5,7 +5,7 @@ import dataclasses
 import numpy as np
 
 from nao_mjx import genome as genome_lib
-from nao_mjx import verification
+from nao_mjx import summary, verification
 from nao_mjx.config import Config
 
 from conftest import genes
@@ -81,7 +81,6 @@ def _creeping():
 def test_a_pose_that_creeps_off_the_ball_holds_nothing():
     """The 17.5 cm ball pose of 2026-12-17: it passes every level and a 5 s final hold, then
     slides off the ball at ~2 mm/s once left still; a minute's hold finds it."""
-    from nao_mjx import results
     from nao_mjx import scene as scene_lib
 
     r, genome = _creeping()
@@ -96,7 +95,7 @@ def test_a_pose_that_creeps_off_the_ball_holds_nothing():
         assert v["verified_fitness"] == want and v["verified"] == (want == 1.0), hold
     assert v["nominal"]["first_failure"] == "off the seat" and v["still_reruns"] == 5
     assert v["still_failures"] == ["off the seat"] * 2
-    words = results.holds_line(v, "ball", cfg.fitness)
+    words = summary.holds_line(v, "ball", cfg.fitness)
     assert words.startswith("holds no level") and "left still for 75 s" in words, words
 
 
