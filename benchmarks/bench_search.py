@@ -77,8 +77,6 @@ def run_one(job: dict) -> dict:
         with open(job["start"]) as f:
             start = results_lib.genome_of_pose_table(json.load(f)["best_pose"])
     t0 = time.perf_counter()
-    setup = loop.prepare(scene, cfg, seed=job["seed"], engine=job["engine"],
-                         nthread=job.get("nthread"), start=start)
     curve, first, state_evals = [], {}, [0]
 
     def on_check(candidate, verification, held):
@@ -89,18 +87,21 @@ def run_one(job: dict) -> dict:
         state_evals[0] = int(row["evaluations"])
 
     hooks = loop.Callbacks(on_generation=on_generation, on_check=on_check)
-    record = loop.Record()
-    if start is not None:  # step 0, before G1, as the CLI: the starting pose checked first
-        record = loop.check_start(start, setup.check, cfg, callbacks=hooks)
+    record, setup = loop.Record(), None
+    if start is not None:  # step 0, before anything is built, as the CLI: the start checked
+        check = loop.make_check(scene, cfg, job["seed"], nthread=job.get("nthread"))
+        record = loop.check_start(start, check, cfg, callbacks=hooks)
     if loop.reached(record, cfg):
         out = loop.Outcome(None, record, "verified")
     else:
+        setup = loop.prepare(scene, cfg, seed=job["seed"], engine=job["engine"],
+                             nthread=job.get("nthread"), start=start)
         state = setup.search.init(jax.random.PRNGKey(job["seed"]))
         state_evals[0] = int(state.evaluations)
         budget = 60.0 * cfg.ga.time_budget_min if cfg.ga.time_budget_min > 0 else None
         out = loop.run_loop(setup.search, state, setup.check, cfg, record=record,
                             time_budget_s=budget, callbacks=hooks)
-    if setup.fitness.host is not None:
+    if setup is not None and setup.fitness.host is not None:
         setup.fitness.host.close()
     wall = time.perf_counter() - t0
     best_so_far, curve_max = -1.0, []

@@ -178,16 +178,17 @@ def _pipeline(args, spec, scene, mesh, n_devices, primary, checkpointer, interru
     if found is None:
         return EXIT_FAILED
     t_found = time.perf_counter()
-    setup = loop.prepare(scene, spec.config, seed=spec.seed, engine=spec.engine,
-                         seat_height_cm=found.height_cm, mesh=mesh, start=spec.start)
-    record = None  # step 0, before G1: a starting pose is checked first
+    record, setup = None, None  # step 0, before G1: a starting pose is checked first
     if not args.resume:  # (a resumed run's checkpoint has that check)
-        record = progress.check_start(spec, setup, args.object, console)
+        check = loop.make_check(scene, spec.config, spec.seed, found.height_cm)
+        record = progress.check_start(spec, check, args.object, console)
     t_checked = time.perf_counter()
     outcome = (loop.Outcome(None, record, "verified")  # it holds: no search needed
                if record is not None and loop.reached(record, spec.config) else None)
     try:
         if outcome is None:
+            setup = loop.prepare(scene, spec.config, seed=spec.seed, engine=spec.engine,
+                                 seat_height_cm=found.height_cm, mesh=mesh, start=spec.start)
             state, restored = _first_state(args, spec, setup, checkpointer, console)
             record = record or restored
             first_seconds = None if args.resume else time.perf_counter() - t_checked
@@ -202,7 +203,7 @@ def _pipeline(args, spec, scene, mesh, n_devices, primary, checkpointer, interru
     except ckpt_lib.CheckpointError as err:
         checkpointer.leave_after_failed_save(err, EXIT_FAILED)
     finally:
-        if setup.fitness.host is not None:
+        if setup is not None and setup.fitness.host is not None:
             setup.fitness.host.close()
     timings = {"start_and_discovery": t_found - t_start,
                "start_pose_check": t_checked - t_found,

@@ -368,16 +368,17 @@ def run(scene, config=None, *, seed: int = 0, engine: str = "auto",
     from nao_mjx.config import Config
 
     config = Config() if config is None else config
-    setup = prepare(scene, config, seed=seed, engine=engine, seat_height_cm=seat_height_cm,
-                    start=start)
     if time_budget_s is None and config.ga.time_budget_min > 0:
         time_budget_s = 60.0 * config.ga.time_budget_min
+    record = Record()
+    if start is not None and config.verify.confirm_target:  # step 0, before anything is built
+        record = check_start(start, make_check(scene, config, seed, seat_height_cm), config,
+                             callbacks=callbacks)
+        if reached(record, config):
+            return Outcome(None, record, "verified")
+    setup = prepare(scene, config, seed=seed, engine=engine, seat_height_cm=seat_height_cm,
+                    start=start)
     try:
-        record = Record()
-        if start is not None and config.verify.confirm_target:  # step 0, before G1
-            record = check_start(start, setup.check, config, callbacks=callbacks)
-            if reached(record, config):
-                return Outcome(None, record, "verified")
         state = setup.search.init(jax.random.PRNGKey(seed))
         return run_loop(setup.search, state, setup.check, config, record=record,
                         time_budget_s=time_budget_s, callbacks=callbacks)

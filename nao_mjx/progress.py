@@ -215,16 +215,16 @@ def discover(spec, scene, console, engine: str):
     return found
 
 
-def check_start(spec, setup, obj: str, console):
-    """Step 0 of a continued run (``loop.check_start``), before G1 is drawn, with its lines:
-    the starting pose checked. The ``loop.Record`` of that check, or None (no start, or
-    checks off)."""
+def check_start(spec, check, obj: str, console):
+    """Step 0 of a continued run (``loop.check_start`` with ``check``: ``loop.make_check``),
+    before the fitness is built and G1 drawn, with its lines: the starting pose checked. The
+    ``loop.Record`` of that check, or None (no start, or checks off)."""
     from nao_mjx import loop
 
     if spec.start is None or not spec.config.verify.confirm_target:
         return None
     lines = CheckLines(spec, obj, console)
-    record = loop.check_start(spec.start, setup.check, spec.config, callbacks=lines.callbacks())
+    record = loop.check_start(spec.start, check, spec.config, callbacks=lines.callbacks())
     if loop.reached(record, spec.config):
         console.print("the starting pose holds every level: no search needed",
                       highlight=False)

@@ -164,10 +164,12 @@ def test_run_checks_the_start_before_drawing_g1_and_runs_no_search_where_it_hold
     check, make_check = fake_check_factory(lambda claimed, k: LEVELS)
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(loop, "make_check", make_check)
-        mp.setattr(fitness_mod, "make_fitness_fn", lambda *a, **k: _FakeFitness(counting))
+        built = []
+        mp.setattr(fitness_mod, "make_fitness_fn",
+                   lambda *a, **k: built.append(1) or _FakeFitness(counting))
         out = loop.run(scene, cfg, seed=0, start=np.zeros(22, np.float32))
         assert out.reason == "verified" and out.state is None and out.evaluations == 0
-        assert drawn == [] and check.asked == [(1.0, 0)]
+        assert drawn == [] and built == [] and check.asked == [(1.0, 0)]  # nothing built
         check, make_check = fake_check_factory(lambda claimed, k: min(claimed, 3))
         mp.setattr(loop, "make_check", make_check)
         out = loop.run(scene, _cfg(generations=2), seed=0, start=np.zeros(22, np.float32))
