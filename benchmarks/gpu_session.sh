@@ -23,7 +23,7 @@
 # Usage (repo root, wheels in .whl/ from shared/tools/gpu-wheels.sh, plus evosax, which the
 # lent image lacks too and the cmaes presets need:
 #   python3 -m pip download --no-deps --only-binary=:all: --python-version 3.12 \
-#     --implementation cp -d .whl evosax==0.3.2 dotmap):
+#     --implementation cp -d .whl evosax==0.3.2 dotmap tomli-w):
 #   STAGES="fitness evolve" POPS="1024 4096" bash benchmarks/gpu_session.sh
 set -uo pipefail
 pipi() { python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade \

@@ -15,6 +15,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+import tomli_w
 
 from nao_mjx import genome as genome_lib
 from nao_mjx import nao, summary
@@ -96,26 +97,6 @@ def history_rows(history: np.ndarray) -> list[dict]:
     return rows
 
 
-def toml_text(config: dict) -> str:
-    """A resolved config (nested dict of scalars) as TOML."""
-    def value(v):
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, str):
-            return json.dumps(v)
-        if isinstance(v, float):
-            return repr(v) if math.isfinite(v) else ("nan" if math.isnan(v) else
-                                                     ("inf" if v > 0 else "-inf"))
-        return str(v)
-
-    lines = []
-    for section, fields in config.items():
-        lines.append(f"[{section}]")
-        lines += [f"{k} = {value(v)}" for k, v in fields.items()]
-        lines.append("")
-    return "\n".join(lines)
-
-
 def plot_fitness(rows: list[dict], path: Path, title: str, checks=(),
                  num_levels: int = 6) -> None:
     """``fitness.png``: the search's F per generation (best of G_t, mean, the best the search
@@ -156,7 +137,8 @@ def plot_fitness(rows: list[dict], path: Path, title: str, checks=(),
     ax.set_ylim(-0.05, 1.05)
     ax.set_yticks(np.linspace(0.0, 1.0, num_levels))
     ax.grid(alpha=0.3)
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
+    if ax.get_legend_handles_labels()[0]:  # (nothing to label: no generation, no check)
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
     ax.set_title(title, fontsize=10)
     fig.tight_layout()
     fig.savefig(path)
@@ -186,7 +168,7 @@ def write_results(out: Path, result: dict, rows: list[dict], config: dict, joint
             writer = csv.DictWriter(f, fieldnames=HISTORY_COLUMNS)
             writer.writeheader()
             writer.writerows(rows)
-        (tmp / "config.toml").write_text(toml_text(config))
+        (tmp / "config.toml").write_text(tomli_w.dumps(config))
         (tmp / "naoqi_pose.json").write_text(json.dumps(naoqi_pose(joints), indent=2) + "\n")
         plot_fitness(rows, tmp / "fitness.png",
                      f"{result['object']} {result['true_height_cm']:g} cm, "

@@ -42,10 +42,16 @@ def test_naoqi_pose_leaves_the_coupled_joint_to_its_motor():
     assert pose["angleLists"][3] == pytest.approx(joints[i])
 
 
-def test_config_toml_loads_back_equal():
-    cfg = config_lib.Config()
-    text = results_lib.toml_text(config_lib.to_dict(cfg))
+def test_a_runs_config_toml_loads_back_as_the_same_config(tmp_path):
+    """config.toml of a run is the resolved config: read back (``config.load_toml``), it is
+    the config the run used, presets and overrides included."""
+    cfg = config_lib.merge(config_lib.load_preset("cpu"),
+                           {"ga": {"time_budget_min": 0.0}, "verify": {"final_hold_s": 12.5}})
+    results_lib.write_results(tmp_path, dict(RESULT), [], config_lib.to_dict(cfg),
+                              np.zeros(len(nao.JOINT_NAMES)))
+    text = (tmp_path / "config.toml").read_text()
     assert tomllib.loads(text) == config_lib.to_dict(cfg)
+    assert config_lib.load_toml(tmp_path / "config.toml") == cfg
 
 
 def test_all_or_nothing_and_a_failed_picture_is_noted(tmp_path):
