@@ -114,6 +114,10 @@ def _inspect(path: Path, *, resume: bool, overwrite: bool) -> None:
     saved = has_checkpoint(path / CHECKPOINTS)
     has_run = saved or bool(entries & set(RUN_FILES))
     if resume and not saved:
+        if "result.json" in entries:  # e.g. a run that ended at step 0: no search state
+            raise RunDirError(f"--resume: the run in {str(path)!r} finished (its result.json "
+                              "is there) and left no checkpoint: nothing to resume; "
+                              "--overwrite starts it afresh")
         raise RunDirError(f"--resume: no checkpoint in {str(path)!r}")
     if not resume and not overwrite and has_run:
         raise RunDirError(f"{str(path)!r} holds a run: pass --resume to continue it, "

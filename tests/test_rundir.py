@@ -57,6 +57,15 @@ def test_resume_needs_a_finished_checkpoint(tmp_path):
         rundir.inspect(tmp_path, resume=True, overwrite=True)
 
 
+def test_resume_of_a_finished_run_without_checkpoints_says_so(tmp_path):
+    """A run that ended at step 0 (its starting pose held) saved no search state: --resume
+    says the run finished and names the way out."""
+    rundir.claim(tmp_path, resume=False, overwrite=False).release()
+    (tmp_path / "result.json").write_text("{}")
+    with pytest.raises(rundir.RunDirError, match="finished .* no checkpoint.*--overwrite"):
+        rundir.claim(tmp_path, resume=True, overwrite=False)
+
+
 @pytest.mark.parametrize("name", [rundir.MARKER, rundir.LOCK, "result.json", "checkpoints"])
 def test_never_writes_through_a_symbolic_link(tmp_path, name):
     """A link where one of our files would be (the marker, the lock, a result, the
