@@ -10,6 +10,8 @@ from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
+from nao_mjx.types import updated
+
 # Points sampled along each seat capsule for the resting placement (spacing ~1 cm on a thigh).
 SEAT_SAMPLES = 9
 # Rounds of "move the robot out of its deepest penetration, along that contact's normal" at
@@ -142,22 +144,6 @@ class PlacementEngine(Protocol):
         ``qpos`` with the servos' targets ``ctrl``."""
 
 
-def _add(x, index, value, xp):
-    if xp is np:
-        x = x.copy()
-        x[index] += value
-        return x
-    return x.at[index].add(value)
-
-
-def _set(x, index, value, xp):
-    if xp is np:
-        x = x.copy()
-        x[index] = value
-        return x
-    return x.at[index].set(value)
-
-
 def place(engine: PlacementEngine, up: Upright, hips_offset, p, xp=np):
     """Seated placement of one pose in one world: the sequence both engines run.
 
@@ -173,22 +159,22 @@ def place(engine: PlacementEngine, up: Upright, hips_offset, p, xp=np):
     """
     b = engine.base_qpos
     shift = p.seat_offset_m + hips_offset - up.hips[:2]
-    xpos = _add(up.geom_xpos, (slice(None), slice(0, 2)), shift, xp)
+    xpos = updated(up.geom_xpos, (slice(None), slice(0, 2)), shift, xp, add=True)
     seat = engine.seat_ids
     dz, supported = seat_rest_lift(xpos[seat], up.geom_xmat[seat], engine.seat_radius,
                                    engine.seat_half_length, engine.obj, engine.object_half_xy,
                                    p, xp=xp)
-    qpos = _add(up.qpos, slice(b, b + 2), shift, xp)
-    qpos = _add(qpos, b + 2, xp.where(supported, dz, 0.0), xp)
+    qpos = updated(up.qpos, slice(b, b + 2), shift, xp, add=True)
+    qpos = updated(qpos, b + 2, xp.where(supported, dz, 0.0), xp, add=True)
     moved = xp.zeros(3, qpos.dtype)
     for _ in range(PLACEMENT_ROUNDS):
         dist, normal, robot_first = engine.robot_contacts(qpos)
         if dist.shape[0]:  # (MuJoCo C lists only the contacts there are)
             move = depenetration(dist, normal, robot_first, xp)
-            qpos, moved = _add(qpos, slice(b, b + 3), move, xp), moved + move
+            qpos, moved = updated(qpos, slice(b, b + 3), move, xp, add=True), moved + move
     ctrl = xp.zeros(engine.nu, qpos.dtype)
     actuated = up.joints[engine.actuator_joint]
-    ctrl = _set(ctrl, slice(0, actuated.shape[0]), actuated, xp)
+    ctrl = updated(ctrl, slice(0, actuated.shape[0]), actuated, xp)
     residual, placed_state = engine.settle(qpos, ctrl)
     shift_m = xp.linalg.norm(moved)
     placed = supported & (shift_m <= p.max_shift_m) & (residual <= p.max_penetration_m)

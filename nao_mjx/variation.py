@@ -8,6 +8,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from nao_mjx.types import updated
+
 
 class Variation(NamedTuple):
     """One or more variation worlds (leading axes ``[...]``); world 0 of a pose is nominal."""
@@ -78,32 +80,16 @@ def varied_fields(base: dict, layout: VariationLayout, v: Variation, xp=np) -> d
     stiffness kp is gain[0] and -bias[1] of a MuJoCo position actuator."""
     friction = base["pair_friction"]
     scale = xp.ones(friction.shape[0], friction.dtype)
-    scale = _set(scale, layout.floor_pairs, v.floor_friction, xp)
-    scale = _set(scale, layout.object_pairs, v.object_friction, xp)
+    scale = updated(scale, layout.floor_pairs, v.floor_friction, xp)
+    scale = updated(scale, layout.object_pairs, v.object_friction, xp)
     mass_scale = xp.ones(base["body_mass"].shape[0], base["body_mass"].dtype)
-    mass_scale = _set(mass_scale, layout.robot_bodies, v.link_mass, xp)
-    mass_scale = _set(mass_scale, np.array([layout.object_body]), v.object_mass, xp)
+    mass_scale = updated(mass_scale, layout.robot_bodies, v.link_mass, xp)
+    mass_scale = updated(mass_scale, np.array([layout.object_body]), v.object_mass, xp)
     kp_scale = xp.ones(base["actuator_gainprm"].shape[0], base["actuator_gainprm"].dtype)
-    kp_scale = _set(kp_scale, layout.servos, v.servo_kp, xp)
+    kp_scale = updated(kp_scale, layout.servos, v.servo_kp, xp)
     gain, bias = base["actuator_gainprm"], base["actuator_biasprm"]
     return {"pair_friction": friction * scale[:, None],
             "body_mass": base["body_mass"] * mass_scale,
             "body_inertia": base["body_inertia"] * mass_scale[:, None],
-            "actuator_gainprm": _set_col(gain, 0, gain[:, 0] * kp_scale, xp),
-            "actuator_biasprm": _set_col(bias, 1, bias[:, 1] * kp_scale, xp)}
-
-
-def _set(array, index, value, xp):
-    if xp is np:
-        out = np.array(array, copy=True)
-        out[index] = value
-        return out
-    return array.at[index].set(value)
-
-
-def _set_col(array, col, value, xp):
-    if xp is np:
-        out = np.array(array, copy=True)
-        out[:, col] = value
-        return out
-    return array.at[:, col].set(value)
+            "actuator_gainprm": updated(gain, (slice(None), 0), gain[:, 0] * kp_scale, xp),
+            "actuator_biasprm": updated(bias, (slice(None), 1), bias[:, 1] * kp_scale, xp)}
