@@ -3,7 +3,8 @@
 Each variant (``--variants``: a name, optionally ``name:key=value,key=value`` with config keys
 such as ``ga.strategy=random`` or ``ga.symmetric=true``, applied over ``--preset``;
 ``start=RESULT.json`` continues from that result's pose, ``start=atlas`` from the shipped
-atlas's nearest entry, as ``evolve --init atlas`` does) runs the
+atlas's entries around the height, discovered and carried to it as ``evolve --init atlas``
+does) runs the
 CLI's loop (``nao_mjx.loop.run_loop``: the search, the MuJoCo C check of every pose that claims
 more than the best checked pose holds, the stop at a verified target) for each seed, with the
 preset's budget (``--generations``; ``--time-budget`` minutes where given). Per variant: the
@@ -67,16 +68,17 @@ def run_one(job: dict) -> dict:
     cfg = config_lib.merge(config_lib.load_preset(job["preset"]), job["overrides"])
     scene = scene_lib.build_scene(job["object"], job["height"], physics=cfg.physics,
                                   config=cfg.scene)
-    start = None
-    if job.get("start") == "atlas":  # as evolve --init atlas: the shipped atlas's nearest pose
-        from nao_mjx import atlas
+    starts, seat_cm = (), None
+    t0 = time.perf_counter()
+    if job.get("start") == "atlas":  # as evolve --init atlas: the atlas's entries around the
+        from nao_mjx import atlas     # height, their legs carried to the discovered height
+        from nao_mjx import discover
 
-        entry = atlas.start_for(job["object"], job["height"])
-        start = None if entry is None else atlas.start_pose(entry)
+        seat_cm = discover.discover_c(scene, cfg.discovery)[0].height_cm
+        starts = loop.carry(scene, atlas.starts_for(job["object"], job["height"]), seat_cm)
     elif job.get("start"):
         with open(job["start"]) as f:
-            start = results_lib.genome_of_pose_table(json.load(f)["best_pose"])
-    t0 = time.perf_counter()
+            starts = loop.as_starts(results_lib.genome_of_pose_table(json.load(f)["best_pose"]))
     curve, first, state_evals = [], {}, [0]
 
     def on_check(candidate, verification, held):
@@ -88,14 +90,16 @@ def run_one(job: dict) -> dict:
 
     hooks = loop.Callbacks(on_generation=on_generation, on_check=on_check)
     record, setup = loop.Record(), None
-    if start is not None:  # step 0, before anything is built, as the CLI: the start checked
-        check = loop.make_check(scene, cfg, job["seed"], nthread=job.get("nthread"))
-        record = loop.check_start(start, check, cfg, callbacks=hooks)
+    if starts:  # step 0, before anything is built, as the CLI: the starts checked
+        check = loop.make_check(scene, cfg, job["seed"], seat_cm, nthread=job.get("nthread"))
+        record = loop.check_starts(starts, check, cfg, callbacks=hooks)
     if loop.reached(record, cfg):
         out = loop.Outcome(None, record, "verified")
     else:
+        chosen = loop.search_start(record, starts)
         setup = loop.prepare(scene, cfg, seed=job["seed"], engine=job["engine"],
-                             nthread=job.get("nthread"), start=start)
+                             seat_height_cm=seat_cm, nthread=job.get("nthread"),
+                             start=None if chosen is None else chosen.genome)
         state = setup.search.init(jax.random.PRNGKey(job["seed"]))
         state_evals[0] = int(state.evaluations)
         budget = 60.0 * cfg.ga.time_budget_min if cfg.ga.time_budget_min > 0 else None

@@ -61,33 +61,57 @@ def load_atlas(path=SHIPPED) -> list[dict]:
 
 def build_entry(obj: str, height_cm: float, config, *, seed: int, engine: str = "c",
                 start=None, callbacks=None) -> dict:
-    """Discover the height, search (from ``start`` = (genome, its height) where given) and
-    record the entry."""
+    """Discover the height, search (from ``start``: ``start.Start`` values, carried to the
+    discovered height, checked first) and record the entry."""
     from nao_mjx import discover as discover_lib
     from nao_mjx import loop
     from nao_mjx import scene as scene_lib
+    from nao_mjx import start as start_lib
 
     scene = scene_lib.build_scene(obj, height_cm, physics=config.physics, config=config.scene)
     t0 = time.perf_counter()
     found, _ = discover_lib.discover_c(scene, config.discovery)
     outcome = loop.run(scene, config, seed=seed, engine=engine,
-                       seat_height_cm=found.height_cm,
-                       start=None if start is None else start[0], callbacks=callbacks)
+                       seat_height_cm=found.height_cm, start=start, callbacks=callbacks)
     entry = entry_of(scene, config, outcome, seed, engine, time.perf_counter() - t0,
                      found.height_cm)
     entry["discovered_height_cm"] = round(found.height_cm, 4)
-    entry["started_from_cm"] = None if start is None else start[1]
+    # The start the search went on from (or that held): the record names it, carried.
+    named = outcome.record.start or ""
+    starts = start_lib.as_starts(start)
+    began = next((s for s in starts if named.startswith(s.source)), None)
+    entry["started_from_cm"] = None if began is None else began.height_cm
     entry["independent_check"] = independent_verdict(entry)
     return entry
 
 
-def start_for(obj: str, height_cm: float, path=SHIPPED, reach_cm: float = REACH_CM):
-    """The atlas entry to start a search for ``obj`` at ``height_cm`` from: the nearest one
-    within ``reach_cm`` that holds at least level 1 everywhere and was not seen to fall in
-    the independent check (``benchmarks/recheck_atlas.py``), or None."""
+def as_start(entry: dict):
+    """An entry as a ``start.Start``: its pose, named, at its discovered seat height."""
+    from nao_mjx.start import Start
+
+    return Start(start_pose(entry),
+                      f"atlas: {entry['object']} {entry['height_cm']:g} cm (verified F "
+                      f"{entry['verified_fitness']:.1f})",
+                      float(entry.get("discovered_height_cm", entry["height_cm"])),
+                      float(entry["height_cm"]))
+
+
+def starts_for(obj: str, height_cm: float, path=SHIPPED, reach_cm: float = REACH_CM) -> list:
+    """The atlas entries to begin a run for ``obj`` at ``height_cm`` from, as ``start.Start`` values
+    in the order step 0 checks them: the entry at that height alone where there is one, else
+    the nearest below and the nearest above within ``reach_cm`` (nearer first, the lower at a
+    tie). Only entries that hold at least level 1 everywhere and were not seen to fall in the
+    independent check (``benchmarks/recheck_atlas.py``) are offered."""
     usable = [e for e in load_atlas(path) if e["verified_fitness"] > 0
               and not str(e.get("independent_check") or "").startswith("fell")]
-    return nearest(usable, obj, height_cm, reach_cm)
+    here = nearest(usable, obj, height_cm, SAME_HEIGHT_CM)
+    if here is not None:
+        return [as_start(here)]
+    below = nearest([e for e in usable if e["height_cm"] < height_cm], obj, height_cm, reach_cm)
+    above = nearest([e for e in usable if e["height_cm"] > height_cm], obj, height_cm, reach_cm)
+    found = [e for e in (below, above) if e is not None]
+    found.sort(key=lambda e: (abs(e["height_cm"] - height_cm), e["height_cm"]))
+    return [as_start(e) for e in found]
 
 
 class AtlasError(LookupError):
@@ -110,12 +134,11 @@ def lookup(obj: str, height_cm: float, *, path=SHIPPED, config=None, seed: int =
     here = nearest(entries, obj, height_cm, SAME_HEIGHT_CM)
     if here is not None:
         return here
-    near = nearest(entries, obj, height_cm)
-    if near is None:
+    if nearest(entries, obj, height_cm) is None:
         raise AtlasError(f"the atlas {path} has no {obj} entry")
+    starts = starts_for(obj, height_cm, path) or [as_start(nearest(entries, obj, height_cm))]
     config = config_lib.load_preset("cpu") if config is None else config
-    return build_entry(obj, height_cm, config, seed=seed, engine=engine,
-                       start=(start_pose(near), near["height_cm"]))
+    return build_entry(obj, height_cm, config, seed=seed, engine=engine, start=starts)
 
 
 def _heights(text: str, step: float) -> list[float]:
@@ -189,11 +212,11 @@ def _search_entry(args, cfg, obj: str, h: float, previous: dict | None, kept: di
     not); the best of them and ``kept`` (the entry there before, or None)."""
     continued = None
     if previous is not None and not args.no_continuation:
-        continued = (start_pose(previous), previous["height_cm"])
+        continued = as_start(previous)
     for t in range(args.tries):
         start = continued if t % 2 == 0 else None
         print(f"atlas: {obj} {h:g} cm, search {t + 1}/{args.tries}"
-              + (f" from the {start[1]:g} cm pose" if start else "") + "...",
+              + (f" from the {start.height_cm:g} cm pose" if start else "") + "...",
               file=sys.stderr, flush=True)
         e = build_entry(obj, h, cfg, seed=args.seed + t, engine=args.engine, start=start)
         if better(kept, e):

@@ -76,7 +76,7 @@ def _checkpointer(args, spec: RunSpec):
     identity["ga"].pop("time_budget_min")
     meta = {"object": args.object, "true_height_cm": spec.height_cm, "seed": spec.seed,
             "engine": spec.engine, "config": identity,
-            "start_pose": None if spec.start is None else [float(x) for x in spec.start]}
+            "start_poses": [[float(x) for x in s.genome] for s in spec.starts]}
     checkpointer = ckpt_lib.Checkpointer(spec.out / rundir.CHECKPOINTS, meta,
                                          leaving_on_error=True)
     if args.resume:
@@ -178,17 +178,21 @@ def _pipeline(args, spec, scene, mesh, n_devices, primary, checkpointer, interru
     if found is None:
         return EXIT_FAILED
     t_found = time.perf_counter()
-    record, setup = None, None  # step 0, before G1: a starting pose is checked first
-    if not args.resume:  # (a resumed run's checkpoint has that check)
+    record, setup = None, None  # step 0, before G1: the starting poses are checked first
+    starts = loop.carry(scene, spec.starts, found.height_cm)
+    if not args.resume:  # (a resumed run's checkpoint has those checks)
         check = loop.make_check(scene, spec.config, spec.seed, found.height_cm)
-        record = progress.check_start(spec, check, args.object, console)
+        record = progress.check_starts(spec, starts, check, args.object, console)
+    chosen = loop.search_start(record, starts)
+    spec = spec._replace(starts=starts)  # carried: the result names the one it began from
     t_checked = time.perf_counter()
     outcome = (loop.Outcome(None, record, "verified")  # it holds: no search needed
                if record is not None and loop.reached(record, spec.config) else None)
     try:
         if outcome is None:
             setup = loop.prepare(scene, spec.config, seed=spec.seed, engine=spec.engine,
-                                 seat_height_cm=found.height_cm, mesh=mesh, start=spec.start)
+                                 seat_height_cm=found.height_cm, mesh=mesh,
+                                 start=None if chosen is None else chosen.genome)
             state, restored = _first_state(args, spec, setup, checkpointer, console)
             record = record or restored
             first_seconds = None if args.resume else time.perf_counter() - t_checked
@@ -235,7 +239,8 @@ def _finish(args, spec: RunSpec, scene, found, outcome, timings: dict, names, n_
         spec._asdict(), args.object, found, state, outcome.record, outcome.reason,
         spec.config, timings, wall_s=sum(timings.values()), device=names[0],
         engine_detail=names[1], device_count=n_devices, process_count=jax.process_count(),
-        resumed=bool(args.resume), started_from=spec.started_from)
+        resumed=bool(args.resume),
+        started_from=outcome.record.start or (spec.starts[0].source if spec.starts else None))
     # A verified F = 1 re-tested apart from the protocol (a harsher test, ~2 s); None below.
     result["independent_check"] = independent.vouch(
         args.object, spec.height_cm, result["best_pose"],

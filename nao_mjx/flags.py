@@ -129,8 +129,10 @@ class RunSpec(NamedTuple):
     out: Path
     checkpoint_every: int
     engine: str  # "auto", "mjx" or "c" ("auto" is settled by ``run`` once devices are known)
-    start: object = None  # f32[22] pose to continue from (--start, --init atlas), or None
-    started_from: str | None = None  # where ``start`` came from, in words (result.json)
+    # Poses to begin from (``start.Start``: --start's, or --init atlas's entries around the
+    # height), checked in order at step 0; () for none.
+    starts: tuple = ()
+    started_from: str | None = None  # where they came from, in words (the header)
 
 
 def resolve(args, backend: str) -> RunSpec:
@@ -172,19 +174,21 @@ def resolve(args, backend: str) -> RunSpec:
         raise UsageError(str(err)) from None
     except ValueError as err:  # a protocol window of too few steps
         raise UsageError(f"config: {err}") from None
-    start, started_from = _start(args, cfg, height)
+    starts, started_from = _starts(args, cfg, height)
     out = Path(args.out or f"runs/{args.object}{height:g}cm-{preset}-seed{seed}")
     try:  # orbax and the results' JSON name files in UTF-8: a byte it cannot name is refused
         str(out).encode("utf-8")
     except UnicodeEncodeError:
         raise UsageError(f"--out {ascii(str(out))} is not UTF-8 text") from None
-    return RunSpec(cfg, preset, height, seed, out, every, args.engine, start, started_from)
+    return RunSpec(cfg, preset, height, seed, out, every, args.engine, starts, started_from)
 
 
-def _start(args, cfg, height_cm: float):
-    """The pose the search continues from and where it came from: ``--start``'s result, the
-    atlas's nearest verified pose (``--init atlas``, the cmaes strategy), or (None, None)."""
+def _starts(args, cfg, height_cm: float):
+    """The poses the run begins from (``start.Start`` values) and where they came from, in words:
+    ``--start``'s result, the atlas's entries at or around the height (``--init atlas``, the
+    cmaes strategy: ``atlas.starts_for``), or ((), None)."""
     from nao_mjx import results as results_lib
+    from nao_mjx import start as start_lib
 
     if args.init not in ("atlas", "random"):
         raise UsageError(f"--init must be atlas or random, got {args.init!r}")
@@ -195,22 +199,18 @@ def _start(args, cfg, height_cm: float):
             raise UsageError(f"--start: {err}") from None
         if cfg.ga.strategy != "cmaes":
             raise UsageError(f"--start continues CMA-ES: the strategy is {cfg.ga.strategy}")
-        return start, str(args.start)
+        return (start_lib.Start(start, str(args.start)),), str(args.start)
     if args.init == "random" or cfg.ga.strategy != "cmaes":
-        return None, None  # the other strategies draw their own first generation
+        return (), None  # the other strategies draw their own first generation
     from nao_mjx import atlas
 
     try:
-        entry = atlas.start_for(args.object, height_cm)
+        starts = tuple(atlas.starts_for(args.object, height_cm))
     except (OSError, ValueError, KeyError) as err:  # a damaged shipped atlas: say, go on
         print(f"warning: the shipped atlas could not be read ({err}); starting from random "
               "poses", file=sys.stderr)
-        return None, None
-    if entry is None:
-        return None, None
-    return (atlas.start_pose(entry),
-            f"atlas: {entry['object']} {entry['height_cm']:g} cm (verified F "
-            f"{entry['verified_fitness']:.1f})")
+        return (), None
+    return starts, (" or ".join(s.source for s in starts) or None)
 
 
 def devices(args, jax):

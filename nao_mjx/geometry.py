@@ -18,6 +18,9 @@ SEAT_SAMPLES = 9
 # placement: feet in the floor lift it, calves against the box's front face push it forward,
 # a shin against the ball pushes it out; several contacts need several rounds.
 PLACEMENT_ROUNDS = 4
+# The free base's qpos where a pose's kinematics is read before placement (``Upright``): the
+# torso upright, 1 m above the origin (clear of everything), identity orientation.
+UPRIGHT_BASE = (0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0)
 
 
 def capsule_segments(geom_xpos, geom_xmat, half_length):

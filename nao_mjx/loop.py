@@ -9,10 +9,12 @@ over a ``Search`` and its state).
 
 The protocol of the loop, once:
 
-0. **A starting pose is checked first** (``check_start``). A run continued from a pose (an
-   atlas entry, a neighbouring height's result) checks that pose before the search draws
-   anything: where it holds every level the run is done, no generation run (the outcome's
-   state is None); else it is the best checked pose so far and the search goes on.
+0. **Starting poses are checked first** (``check_starts``, in ``nao_mjx.start``). A run
+   continued from poses (the atlas's entries at or around its height, a result) checks them
+   before the search draws anything, those of another seat height with their legs carried
+   to the run's first (``carry``: ``transfer.to_height``): where one holds every level the
+   run is done, no generation run (the outcome's state is None); else the best of them is
+   the best checked pose so far and the search goes on from it.
 1. **Check.** The search's best pose is checked (``verification.verify``: the nominal world and
    ``verify.num_worlds`` held-out worlds, float64, a long final hold) whenever it claims more
    levels than the best checked pose holds. The k-th check draws the k-th fresh set of
@@ -40,55 +42,17 @@ from typing import Callable, NamedTuple
 
 import numpy as np
 
-from nao_mjx.scoring import fitness_of_levels
-from nao_mjx.ga import GAState, Search, reject_best, score_fn
+from nao_mjx.ga import GAState, Search, reject_best
+# The loop's public names defined beside it (``loop.Record``, ``loop.check_starts``, ...):
+from nao_mjx.record import (Callbacks, Record, levels_of, rank, reached,  # noqa: F401
+                            world_scores)
+from nao_mjx.start import (Start, as_starts, carry, check_start,  # noqa: F401
+                           check_starts, search_start)
 from nao_mjx.types import HISTORY_COLUMNS
 
 # verified: the target held everywhere; target: the search's best reached it (with the checks
 # off, then checked once); generations, time: a budget spent; stopped: ``should_stop``.
 STOP_REASONS = ("verified", "target", "generations", "time", "stopped")
-
-
-class Record(NamedTuple):
-    """What the loop knows beyond the search state (host data, JSON in checkpoints)."""
-
-    checks: int = 0  # poses checked so far: the next check draws held-out set ``checks``
-    rejected: int = 0  # checked poses that held less than they claimed
-    best: dict | None = None  # the best checked pose (``_candidate``), None before any check
-    # One [generation, claimed F, verified F] per check, in order (pictures, summaries).
-    log: tuple = ()
-
-    @property
-    def verified_fitness(self) -> float:
-        return -1.0 if self.best is None else self.best["verification"]["verified_fitness"]
-
-    @property
-    def verified_levels(self) -> int:
-        return -1 if self.best is None else self.best["verification"]["verified_levels"]
-
-    def to_json(self) -> dict:
-        return {"checks": self.checks, "rejected": self.rejected, "best": self.best,
-                "log": [list(row) for row in self.log]}
-
-    @classmethod
-    def from_json(cls, data: dict) -> "Record":
-        return cls(int(data["checks"]), int(data["rejected"]), data["best"],
-                   tuple(tuple(row) for row in data["log"]))
-
-
-class Callbacks(NamedTuple):
-    """Optional hooks (brax-style): the loop never prints or writes by itself."""
-
-    # After every generation: (state, history row as a dict, record, seconds it took).
-    on_generation: Callable[[GAState, dict, Record, float], None] | None = None
-    # Before a check: (the candidate: genome, fitness, levels, generation, check number).
-    on_check_start: Callable[[dict], None] | None = None
-    # After it: (candidate, the verification dict, whether it held what it claimed).
-    on_check: Callable[[dict, dict, bool], None] | None = None
-    # Save (state, record): every ``checkpoint_every`` generations and when the loop ends.
-    checkpoint: Callable[[GAState, Record], None] | None = None
-    # Polled before every generation: True ends the loop (reason "stopped").
-    should_stop: Callable[[], bool] | None = None
 
 
 class Outcome(NamedTuple):
@@ -107,51 +71,12 @@ class Outcome(NamedTuple):
         return 0 if self.state is None else int(self.state.generation)
 
 
-def levels_of(survived) -> int:
-    """Levels passed in a row from level 0 of a per-level survival vector."""
-    return int(np.sum(np.cumprod(np.asarray(survived) > 0.5)))
-
-
 def _candidate(state: GAState, check_number: int) -> dict:
     survived = np.asarray(state.best_survived)
     return {"genome": [float(x) for x in np.asarray(state.best_genome)],
             "fitness": float(state.best_fitness), "score": float(state.best_score),
             "survived": [bool(s > 0.5) for s in survived], "levels": levels_of(survived),
             "generation": int(state.generation), "check": check_number}
-
-
-def world_scores(verification: dict, num_levels: int, ga_cfg):
-    """(F, score, levels) ``[1 + held-out]`` of a verification's worlds, nominal first, in
-    the search's own ranking (``ga.score_fn``)."""
-    v = verification
-    fitness = np.array([v["nominal"]["fitness"]] + v["held_out_fitness"], np.float32)
-    levels = np.array([v["nominal"]["levels_passed"]] + v["held_out_levels_passed"])
-    progress = np.array([v["nominal"]["progress"]] + v["held_out_progress"], np.float32)
-    level_margin = np.array([v["nominal"]["level_margin"]] + v["held_out_level_margin"],
-                            np.float32)
-    if v["verified_levels"] < levels.min():
-        # The still test lowered the claim (a world crept off its seat at rest after levels it
-        # had survived): no world holds more than that.
-        levels = np.minimum(levels, v["verified_levels"])
-        fitness = np.array([fitness_of_levels(n, num_levels) for n in levels],
-                           np.float32)
-        progress = np.minimum(progress, levels / num_levels).astype(np.float32)
-        level_margin = np.where(np.arange(num_levels)[None, :] < levels[:, None],
-                                level_margin, -1.0).astype(np.float32)
-    metrics = {"progress": progress,
-               "margin": np.array([v["nominal"]["margin"]] + v["held_out_margin"], np.float32),
-               "levels_passed": levels,
-               "level_margin": level_margin,
-               "survived": levels[:, None] > np.arange(num_levels)[None, :]}
-    rank = score_fn(ga_cfg.strategy, ga_cfg.objective, ga_cfg.robust_margin)
-    return fitness, np.asarray(rank(fitness, metrics)), levels
-
-
-def _rank(candidate: dict, num_levels: int, ga_cfg) -> tuple:
-    """Order of checked poses: levels held everywhere, then the score of the worst world."""
-    v = candidate["verification"]
-    _, score, _ = world_scores(v, num_levels, ga_cfg)
-    return (v["verified_levels"], float(np.min(score)))
 
 
 def _check(state: GAState, record: Record, check, cfg, callbacks: Callbacks):
@@ -168,11 +93,11 @@ def _check(state: GAState, record: Record, check, cfg, callbacks: Callbacks):
     held = verification["verified_levels"] >= candidate["levels"]
     candidate = {**candidate, "verification": verification}
     best = record.best
-    if best is None or _rank(candidate, num_levels, cfg.ga) > _rank(best, num_levels, cfg.ga):
+    if best is None or rank(candidate, num_levels, cfg.ga) > rank(best, num_levels, cfg.ga):
         best = candidate
     entry = (candidate["generation"], candidate["fitness"], verification["verified_fitness"])
-    record = Record(record.checks + 1, record.rejected + (not held), best,
-                    record.log + (entry,))
+    record = record._replace(checks=record.checks + 1, rejected=record.rejected + (not held),
+                             best=best, log=record.log + (entry,))
     if not held:
         fitness, score, levels = world_scores(verification, num_levels, cfg.ga)
         worst = int(np.lexsort((score, fitness))[0])
@@ -181,39 +106,6 @@ def _check(state: GAState, record: Record, check, cfg, callbacks: Callbacks):
     if callbacks.on_check:
         callbacks.on_check(candidate, verification, held)
     return state, record, True
-
-
-def check_start(genome, check, cfg, *, record: Record | None = None,
-                callbacks: Callbacks | None = None, generation: int = 0) -> Record:
-    """Step 0 of a run continued from a pose (an atlas entry, ``--start``): that pose is
-    checked first, on the run's first fresh worlds, as a claim of every level, before the
-    search draws anything. Where it holds them the run is done (``reached``) and no search
-    runs; else it is the best checked pose so far, at what it holds, and the search (started
-    around it) goes on. The search's state is never told: it never claimed the pose.
-    Returns the record with this check added."""
-    callbacks = callbacks or Callbacks()
-    record = record or Record()
-    num_levels = int(cfg.fitness.num_levels)
-    genome = np.asarray(genome, np.float64)
-    candidate = {"genome": [float(x) for x in genome], "fitness": 1.0, "score": 1.0,
-                 "survived": [True] * num_levels, "levels": num_levels,
-                 "generation": int(generation), "check": record.checks, "start": True}
-    if callbacks.on_check_start:
-        callbacks.on_check_start(candidate)
-    verification = dict(check(genome, 1.0, record.checks), check=record.checks)
-    held = verification["verified_levels"] >= num_levels
-    candidate = {**candidate, "verification": verification}
-    entry = (candidate["generation"], 1.0, verification["verified_fitness"])
-    record = Record(record.checks + 1, record.rejected + (not held), candidate,
-                    record.log + (entry,))
-    if callbacks.on_check:
-        callbacks.on_check(candidate, verification, held)
-    return record
-
-
-def reached(record: Record, cfg) -> bool:
-    """Whether the best checked pose holds the target (``ga.target_fitness``) everywhere."""
-    return record.verified_fitness >= cfg.ga.target_fitness - 1e-6
 
 
 def _check_all(state, record, check, cfg, callbacks, to_host):
@@ -358,8 +250,9 @@ def run(scene, config=None, *, seed: int = 0, engine: str = "auto",
         callbacks: Callbacks | None = None, start=None) -> Outcome:
     """Search ``scene`` for a verified sitting pose: what the CLI does after discovery.
 
-    ``time_budget_s`` defaults to ``config.ga.time_budget_min`` (0: none); ``start``: a pose
-    to continue from (a verified pose of a neighbouring height). Returns an
+    ``time_budget_s`` defaults to ``config.ga.time_budget_min`` (0: none); ``start``: poses
+    to begin from (``as_starts``: a pose f32[22] or ``Start`` values; those of a known seat height
+    carried to ``seat_height_cm``), checked first (step 0). Returns an
     ``Outcome``; ``outcome.record.best`` holds the best verified pose (``genome`` f32[22] rad,
     its search ``fitness`` and the ``verification`` with ``verified_fitness``).
     """
@@ -370,14 +263,18 @@ def run(scene, config=None, *, seed: int = 0, engine: str = "auto",
     config = Config() if config is None else config
     if time_budget_s is None and config.ga.time_budget_min > 0:
         time_budget_s = 60.0 * config.ga.time_budget_min
+    starts = as_starts(start)
+    if seat_height_cm is not None:
+        starts = carry(scene, starts, seat_height_cm)
     record = Record()
-    if start is not None and config.verify.confirm_target:  # step 0, before anything is built
-        record = check_start(start, make_check(scene, config, seed, seat_height_cm), config,
-                             callbacks=callbacks)
+    if starts and config.verify.confirm_target:  # step 0, before anything is built
+        record = check_starts(starts, make_check(scene, config, seed, seat_height_cm), config,
+                              callbacks=callbacks)
         if reached(record, config):
             return Outcome(None, record, "verified")
+    chosen = search_start(record, starts)
     setup = prepare(scene, config, seed=seed, engine=engine, seat_height_cm=seat_height_cm,
-                    start=start)
+                    start=None if chosen is None else chosen.genome)
     try:
         state = setup.search.init(jax.random.PRNGKey(seed))
         return run_loop(setup.search, state, setup.check, config, record=record,

@@ -23,7 +23,7 @@ import functools
 import mujoco
 import numpy as np
 
-from nao_mjx import nao, scene as scene_lib
+from nao_mjx import geometry, nao, scene as scene_lib
 from nao_mjx.config import DiscoveryConfig
 
 # Geoms allowed on the floor: the soles. Any other robot geom on the floor is a fall.
@@ -108,7 +108,7 @@ class _Kinematics:
         ids, b, m, d = self.scene.ids, self.scene.ids.base_qpos, self.m, self.d
         qpos = m.qpos0.copy()
         qpos[ids.joint_qpos] = joints
-        qpos[b:b + 7] = (0, 0, 1, 1, 0, 0, 0)
+        qpos[b:b + 7] = geometry.UPRIGHT_BASE
         d.qpos[:] = qpos
         mujoco.mj_kinematics(m, d)
         rot = d.xmat[self.foot].reshape(3, 3)

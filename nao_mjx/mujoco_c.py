@@ -134,7 +134,7 @@ class CEngine:
                                              np.asarray(params.head_rad, np.float64))
         mujoco.mj_resetData(m, d)
         d.qpos[ids.joint_qpos] = joints
-        d.qpos[b:b + 7] = (0, 0, 1, 1, 0, 0, 0)
+        d.qpos[b:b + 7] = geometry.UPRIGHT_BASE
         mujoco.mj_kinematics(m, d)
         return geometry.Upright(d.qpos.copy(), d.qpos[ids.joint_qpos].copy(),
                                 d.geom_xpos.copy(), d.geom_xmat.reshape(-1, 3, 3).copy(),

@@ -1,6 +1,6 @@
 """What a user sees and does while a run goes: the run's first lines (``header``), the
 per-generation progress (``Progress``), the lines of each check (``CheckLines``; the starting
-pose's, before G1: ``check_start``), the checkpoints (``LoopCallbacks``, the CLI's side of
+poses', before G1: ``check_starts``), the checkpoints (``LoopCallbacks``, the CLI's side of
 ``loop.run_loop``), and Ctrl-C / SIGTERM (``Signals``)."""
 
 from __future__ import annotations
@@ -130,8 +130,9 @@ class CheckLines:
 
     def on_check_start(self, candidate):
         vcfg = self.spec.config.verify
-        what = (f"the starting pose ({self.spec.started_from})" if candidate.get("start")
-                else f"the best pose (F = {candidate['fitness']:.1f})")
+        start = candidate.get("start")
+        what = (f"the starting pose ({start if isinstance(start, str) else self.spec.started_from})"
+                if start else f"the best pose (F = {candidate['fitness']:.1f})")
         self.console.print(f"checking {what} in MuJoCo "
                            f"C: the nominal world and {vcfg.num_worlds} held-out worlds, "
                            f"{vcfg.final_hold_s:g} s final hold...", highlight=False,
@@ -215,16 +216,17 @@ def discover(spec, scene, console, engine: str):
     return found
 
 
-def check_start(spec, check, obj: str, console):
-    """Step 0 of a continued run (``loop.check_start`` with ``check``: ``loop.make_check``),
-    before the fitness is built and G1 drawn, with its lines: the starting pose checked. The
-    ``loop.Record`` of that check, or None (no start, or checks off)."""
+def check_starts(spec, starts, check, obj: str, console):
+    """Step 0 of a continued run (``loop.check_starts`` of ``starts``, carried to the run's
+    height, with ``check``: ``loop.make_check``), before the fitness is built and G1 drawn,
+    with its lines: each starting pose checked. The ``loop.Record`` of those checks, or None
+    (no start, or checks off)."""
     from nao_mjx import loop
 
-    if spec.start is None or not spec.config.verify.confirm_target:
+    if not starts or not spec.config.verify.confirm_target:
         return None
     lines = CheckLines(spec, obj, console)
-    record = loop.check_start(spec.start, check, spec.config, callbacks=lines.callbacks())
+    record = loop.check_starts(starts, check, spec.config, callbacks=lines.callbacks())
     if loop.reached(record, spec.config):
         console.print("the starting pose holds every level: no search needed",
                       highlight=False)

@@ -288,7 +288,8 @@ def run_result(spec: dict, obj: str, found, state, record, reason: str, config,
         # Where the wall time went (compiles included in the phase that first runs them).
         "timings_s": {k: round(v, 2) for k, v in timings.items()},
         "resumed": resumed,
-        # Where the search started: the --start result.json, the atlas entry (--init atlas),
-        # or None (random sitting poses).
+        # Where the run began: the --start result.json, or the atlas entry (--init atlas) that
+        # held at step 0 or that the search went on from (with its legs carried to this
+        # height where it sat at another), or None (random sitting poses).
         "started_from": started_from,
     }

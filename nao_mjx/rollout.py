@@ -141,7 +141,7 @@ class MJXLadder:
         ids, b = self.ids, self.ids.base_qpos
         joints = genome_lib.genome_to_joints(genome, params.head_rad, xp=jnp)
         qpos = self.qpos0.at[ids.joint_qpos].set(joints)
-        qpos = qpos.at[b:b + 7].set(jnp.array([0, 0, 1, 1, 0, 0, 0], jnp.float32))
+        qpos = qpos.at[b:b + 7].set(jnp.array(geometry.UPRIGHT_BASE, jnp.float32))
         d = mjx.kinematics(self.mjx_model, self.data0.replace(qpos=qpos))
         return geometry.Upright(qpos, joints, d.geom_xpos, d.geom_xmat,
                                 d.site_xpos[ids.sites["hips"]])

@@ -125,14 +125,25 @@ def test_a_shipped_entry_holds_what_it_states_in_mujoco_c(obj, height_cm):
                - e["verified_fitness"]) < 1e-6
 
 
-def test_start_for_takes_the_nearest_entry_within_reach():
-    e = atlas.start_for("ball", 15.4)
-    assert e is not None and e["height_cm"] == 15.0
-    assert atlas.start_for("ball", 20.0 + atlas.REACH_CM + 0.5) is None
+def test_starts_for_offers_the_entry_there_or_the_neighbours_either_side():
+    """At an entry's height only that entry; between entries the nearest below and above
+    (nearer first, the lower at a tie), as ``loop.Start`` values at their discovered heights;
+    nothing beyond reach, and never an entry seen to fall."""
+    here = atlas.starts_for("box", 15.0)
+    assert [s.height_cm for s in here] == [15.0]
+    assert here[0].seat_height_cm == _shipped("box", 15.0)["discovered_height_cm"]
+    assert here[0].source.startswith("atlas: box 15 cm (verified F ")
+    assert np.array_equal(here[0].genome, atlas.start_pose(_shipped("box", 15.0)))
+    assert [s.height_cm for s in atlas.starts_for("ball", 15.4)] == [15.0, 16.0]
+    assert [s.height_cm for s in atlas.starts_for("ball", 15.6)] == [16.0, 15.0]
+    assert [s.height_cm for s in atlas.starts_for("box", 13.5)] == [13.0, 14.0]
+    # Ball 18-20 hold nothing: the ball 19 cm run has no start within reach but 17 cm's.
+    assert [s.height_cm for s in atlas.starts_for("ball", 19.0)] == [17.0]
+    assert atlas.starts_for("ball", 20.0 + atlas.REACH_CM + 0.5) == []
     for e in atlas.load_atlas():  # never one seen to fall outside the project's protocol
         if str(e.get("independent_check") or "").startswith("fell"):
-            start = atlas.start_for(e["object"], e["height_cm"])
-            assert start is None or start["height_cm"] != e["height_cm"]
+            offered = atlas.starts_for(e["object"], e["height_cm"])
+            assert all(s.height_cm != e["height_cm"] for s in offered)
     assert atlas.lookup("box", 15.0) == _shipped("box", 15.0)  # an entry: no search
 
 

@@ -49,3 +49,16 @@ def test_nothing_imports_an_entry_point():
     graph = import_graph()
     users = {m: sorted(n for n in graph if m in graph[n]) for m in ENTRY_POINTS}
     assert users == {m: [] for m in ENTRY_POINTS}
+
+
+def test_the_flags_and_a_start_need_no_jax():
+    """The CLI refuses a user's mistakes before any JAX work (a bad JAX_PLATFORMS is one
+    line, not a traceback): the flags, the atlas's starts and step 0's types import no JAX."""
+    import subprocess
+    import sys
+
+    code = ("import sys, nao_mjx.flags, nao_mjx.start, nao_mjx.record, nao_mjx.atlas; "
+            "print('jax' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    assert out.stdout.strip() == "False"

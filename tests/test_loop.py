@@ -141,6 +141,32 @@ def test_a_starting_pose_is_checked_first_and_ends_the_run_where_it_holds():
     assert out.record.best["verification"]["verified_levels"] == 3
 
 
+def test_starts_are_checked_in_order_until_one_holds_and_the_best_is_kept():
+    """``check_starts``: each start claims every level on the next fresh worlds; the first
+    that holds ends step 0; where none holds, the best checked of them is the record's best
+    and the start the search goes on from (``search_start``)."""
+    cfg = _cfg()
+    a = loop.Start(np.zeros(22, np.float32), "pose a")
+    b = loop.Start(np.full(22, -0.1, np.float32), "pose b")
+    check = fake_check(lambda claimed, k: 2 if k == 0 else LEVELS)  # only b holds
+    record = loop.check_starts((a, b), check, cfg)
+    assert loop.reached(record, cfg) and record.checks == 2 and record.rejected == 1
+    assert check.asked == [(1.0, 0), (1.0, 1)]
+    assert record.best["start"] == "pose b" and loop.search_start(record, (a, b)) is b
+    check = fake_check(lambda claimed, k: LEVELS)  # a holds: b is never checked
+    record = loop.check_starts((a, b), check, cfg)
+    assert record.checks == 1 and record.best["start"] == "pose a"
+    check = fake_check(lambda claimed, k: 2 if k == 0 else 4)  # neither: b holds more
+    record = loop.check_starts((a, b), check, cfg)
+    assert not loop.reached(record, cfg) and record.checks == 2
+    assert record.best["verification"]["verified_levels"] == 4
+    assert loop.search_start(record, (a, b)) is b
+    assert loop.search_start(loop.Record(), (a, b)) is a  # unchecked: the first
+    assert loop.search_start(record, ()) is None
+    assert loop.as_starts(None) == () and loop.as_starts(a) == (a,)
+    assert loop.as_starts(np.zeros(22))[0].seat_height_cm is None  # a bare pose: as it is
+
+
 def test_run_checks_the_start_before_drawing_g1_and_runs_no_search_where_it_holds():
     """``loop.run`` (the library call): a start that holds ends the run with no search state,
     0 evaluations; one that does not is followed by the search."""

@@ -1,0 +1,106 @@
+"""What the search loop knows of checked poses, beside the search state: the ``Record`` (the
+checks so far and the best checked pose, JSON in checkpoints), the loop's hooks
+(``Callbacks``), how checked poses are ordered (``rank``: levels held everywhere, then the
+worst world's score in the search's own ranking) and the stop test ``reached``."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Callable, NamedTuple
+
+import numpy as np
+
+from nao_mjx.scoring import fitness_of_levels
+
+if TYPE_CHECKING:  # (no JAX at import: the CLI's flags read a Start before any JAX work)
+    from nao_mjx.ga import GAState
+
+
+class Record(NamedTuple):
+    """What the loop knows beyond the search state (host data, JSON in checkpoints)."""
+
+    checks: int = 0  # poses checked so far: the next check draws held-out set ``checks``
+    rejected: int = 0  # checked poses that held less than they claimed
+    best: dict | None = None  # the best checked pose (``_candidate``), None before any check
+    # One [generation, claimed F, verified F] per check, in order (pictures, summaries).
+    log: tuple = ()
+    # The source of the start the search goes on from (``check_starts``), None without one:
+    # kept so that a resumed run names the start the uninterrupted one did.
+    start: str | None = None
+
+    @property
+    def verified_fitness(self) -> float:
+        return -1.0 if self.best is None else self.best["verification"]["verified_fitness"]
+
+    @property
+    def verified_levels(self) -> int:
+        return -1 if self.best is None else self.best["verification"]["verified_levels"]
+
+    def to_json(self) -> dict:
+        return {"checks": self.checks, "rejected": self.rejected, "best": self.best,
+                "log": [list(row) for row in self.log], "start": self.start}
+
+    @classmethod
+    def from_json(cls, data: dict) -> "Record":
+        return cls(int(data["checks"]), int(data["rejected"]), data["best"],
+                   tuple(tuple(row) for row in data["log"]), data.get("start"))
+
+
+class Callbacks(NamedTuple):
+    """Optional hooks (brax-style): the loop never prints or writes by itself."""
+
+    # After every generation: (state, history row as a dict, record, seconds it took).
+    on_generation: Callable[[GAState, dict, Record, float], None] | None = None
+    # Before a check: (the candidate: genome, fitness, levels, generation, check number).
+    on_check_start: Callable[[dict], None] | None = None
+    # After it: (candidate, the verification dict, whether it held what it claimed).
+    on_check: Callable[[dict, dict, bool], None] | None = None
+    # Save (state, record): every ``checkpoint_every`` generations and when the loop ends.
+    checkpoint: Callable[[GAState, Record], None] | None = None
+    # Polled before every generation: True ends the loop (reason "stopped").
+    should_stop: Callable[[], bool] | None = None
+
+
+def levels_of(survived) -> int:
+    """Levels passed in a row from level 0 of a per-level survival vector."""
+    return int(np.sum(np.cumprod(np.asarray(survived) > 0.5)))
+
+
+def world_scores(verification: dict, num_levels: int, ga_cfg):
+    """(F, score, levels) ``[1 + held-out]`` of a verification's worlds, nominal first, in
+    the search's own ranking (``ga.score_fn``)."""
+    v = verification
+    fitness = np.array([v["nominal"]["fitness"]] + v["held_out_fitness"], np.float32)
+    levels = np.array([v["nominal"]["levels_passed"]] + v["held_out_levels_passed"])
+    progress = np.array([v["nominal"]["progress"]] + v["held_out_progress"], np.float32)
+    level_margin = np.array([v["nominal"]["level_margin"]] + v["held_out_level_margin"],
+                            np.float32)
+    if v["verified_levels"] < levels.min():
+        # The still test lowered the claim (a world crept off its seat at rest after levels it
+        # had survived): no world holds more than that.
+        levels = np.minimum(levels, v["verified_levels"])
+        fitness = np.array([fitness_of_levels(n, num_levels) for n in levels],
+                           np.float32)
+        progress = np.minimum(progress, levels / num_levels).astype(np.float32)
+        level_margin = np.where(np.arange(num_levels)[None, :] < levels[:, None],
+                                level_margin, -1.0).astype(np.float32)
+    metrics = {"progress": progress,
+               "margin": np.array([v["nominal"]["margin"]] + v["held_out_margin"], np.float32),
+               "levels_passed": levels,
+               "level_margin": level_margin,
+               "survived": levels[:, None] > np.arange(num_levels)[None, :]}
+    from nao_mjx.ga import score_fn
+
+    rank = score_fn(ga_cfg.strategy, ga_cfg.objective, ga_cfg.robust_margin)
+    return fitness, np.asarray(rank(fitness, metrics)), levels
+
+
+def rank(candidate: dict, num_levels: int, ga_cfg) -> tuple:
+    """Order of checked poses: levels held everywhere, then the score of the worst world."""
+    v = candidate["verification"]
+    _, score, _ = world_scores(v, num_levels, ga_cfg)
+    return (v["verified_levels"], float(np.min(score)))
+
+
+def reached(record: Record, cfg) -> bool:
+    """Whether the best checked pose holds the target (``ga.target_fitness``) everywhere."""
+    return record.verified_fitness >= cfg.ga.target_fitness - 1e-6

@@ -1,0 +1,115 @@
+"""Step 0 of a run: the poses it begins from (``Start``: an atlas entry, a ``--start``
+result), carried to the run's seat height (``carry``: ``transfer.to_height``) and checked
+first, in order, before the search draws anything (``check_starts``); the search goes on
+from the best checked of them (``search_start``)."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from nao_mjx.record import Callbacks, Record, rank, reached
+
+
+class Start(NamedTuple):
+    """A pose a run begins from (step 0)."""
+
+    genome: object  # f32[22] rad
+    source: str  # where it came from, in words ("atlas: ball 15 cm (verified F 1.0)")
+    # The seat height [cm] it sat at (an atlas entry's discovered height): ``carry`` moves it
+    # to the run's; None: it is taken as it is (a ``--start`` result, a bare pose).
+    seat_height_cm: float | None = None
+    height_cm: float | None = None  # the object height it was found for, where known
+
+
+def as_starts(start) -> tuple[Start, ...]:
+    """``start`` as a tuple of ``Start``: None (none), one pose f32[22], one ``Start`` or a
+    sequence of them."""
+    if start is None:
+        return ()
+    if isinstance(start, Start):
+        return (start,)
+    if isinstance(start, (list, tuple)) and start and isinstance(start[0], Start):
+        return tuple(start)
+    return (Start(np.asarray(start, np.float32), "the given pose"),)
+
+
+def carry(scene, starts, seat_height_cm: float) -> tuple[Start, ...]:
+    """``starts`` with their legs re-solved for the run's seat height ``seat_height_cm`` [cm]
+    (``transfer.to_height``); a start at that height, or of no known height, is unchanged."""
+    from nao_mjx import transfer
+
+    carried = []
+    for s in starts:
+        if s.seat_height_cm is None or abs(s.seat_height_cm - seat_height_cm) < 1e-4:
+            carried.append(s)
+            continue
+        genome = transfer.to_height(scene, s.genome, (seat_height_cm - s.seat_height_cm) / 100)
+        carried.append(s._replace(genome=genome, seat_height_cm=seat_height_cm,
+                                  source=f"{s.source}, legs carried from "
+                                         f"{s.seat_height_cm:.2f} to {seat_height_cm:.2f} cm"))
+    return tuple(carried)
+
+
+def check_start(genome, check, cfg, *, record: Record | None = None,
+                callbacks: Callbacks | None = None, generation: int = 0,
+                source: str | None = None) -> Record:
+    """Step 0 of a run continued from a pose (an atlas entry, ``--start``): that pose is
+    checked first, on the run's next fresh worlds, as a claim of every level, before the
+    search draws anything. Where it holds them the run is done (``reached``) and no search
+    runs; else the best checked pose so far is the better of it and ``record.best``, and the
+    search (started around it) goes on. The search's state is never told: it never claimed
+    the pose. ``source``: where the pose came from (the candidate's ``start``). Returns the
+    record with this check added."""
+    callbacks = callbacks or Callbacks()
+    record = record or Record()
+    num_levels = int(cfg.fitness.num_levels)
+    genome = np.asarray(genome, np.float64)
+    candidate = {"genome": [float(x) for x in genome], "fitness": 1.0, "score": 1.0,
+                 "survived": [True] * num_levels, "levels": num_levels,
+                 "generation": int(generation), "check": record.checks,
+                 "start": source or True}
+    if callbacks.on_check_start:
+        callbacks.on_check_start(candidate)
+    verification = dict(check(genome, 1.0, record.checks), check=record.checks)
+    held = verification["verified_levels"] >= num_levels
+    candidate = {**candidate, "verification": verification}
+    entry = (candidate["generation"], 1.0, verification["verified_fitness"])
+    best = record.best
+    if best is None or rank(candidate, num_levels, cfg.ga) > rank(best, num_levels, cfg.ga):
+        best = candidate
+    record = record._replace(checks=record.checks + 1, rejected=record.rejected + (not held),
+                             best=best, log=record.log + (entry,))
+    if callbacks.on_check:
+        callbacks.on_check(candidate, verification, held)
+    return record
+
+
+def check_starts(starts, check, cfg, *, callbacks: Callbacks | None = None) -> Record:
+    """Step 0 over several starting poses (``Start``, in order): each is checked
+    (``check_start``) until one holds every level. Returns the record of those checks, with
+    the start the search goes on from (``search_start``) in ``record.start``."""
+    record = Record()
+    for s in starts:
+        record = check_start(s.genome, check, cfg, record=record, callbacks=callbacks,
+                             source=s.source)
+        if reached(record, cfg):
+            break
+    chosen = search_start(record, starts)
+    return record._replace(start=None if chosen is None else chosen.source)
+
+
+def search_start(record: Record | None, starts) -> Start | None:
+    """The start the search goes on from: the one ``record.start`` names (a resumed run's),
+    else the best checked of ``starts`` (the record's best where that is one of them), else
+    the first; None without starts."""
+    if not starts:
+        return None
+    named = None if record is None else record.start
+    best = None if record is None or record.best is None else record.best.get("start")
+    for source in (named, best):
+        for s in starts:
+            if source and s.source == source:
+                return s
+    return starts[0]
