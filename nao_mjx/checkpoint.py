@@ -1,8 +1,9 @@
 """GA checkpoints with orbax-checkpoint: the whole ``GAState`` plus the run's identity.
 
-Each checkpoint holds the state (population, fitness, best, generation, key, history) as host
-numpy arrays, so one written on a GPU restores on a CPU, a JSON ``meta`` item (object,
-heights, seed, resolved config), the search loop's record (``loop``) and a SHA-256 ``digest``
+Each checkpoint holds the state (population, fitness, best, generation, key, strategy data)
+as host numpy arrays, so one written on a GPU restores on a CPU, a JSON ``meta`` item (object,
+heights, seed, resolved config), the search loop's record (``loop``: its checks and the
+history) and a SHA-256 ``digest``
 of every state array and of the record. ``check_meta`` (before any long work) and ``restore``
 refuse a checkpoint whose meta differs from the run asking for it or whose arrays or record
 no longer match their digest (one flipped byte), and turn unreadable ones into a
@@ -293,7 +294,7 @@ class Checkpointer:
                 raise CheckpointError(f"checkpoint {step} in {self.directory} is damaged "
                                       f"({name} has shape {np.shape(a)}, expected "
                                       f"{np.shape(b)})")
-            checked = not any(f in name for f in ("history", "extra"))
+            checked = "extra" not in name
             if checked and np.issubdtype(np.asarray(a).dtype, np.floating) and \
                     not np.all(np.isfinite(a)):
                 raise CheckpointError(f"checkpoint {step} in {self.directory} is damaged "

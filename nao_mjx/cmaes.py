@@ -24,7 +24,6 @@ from nao_mjx import operators as ops
 from nao_mjx.config import GAConfig
 from nao_mjx.ga import (GAState, Search, finish, first_state, make_step, race, scan_run,
                         score_fn, with_best)
-from nao_mjx.types import HISTORY_COLUMNS
 
 # The 21 free genes: RHipYawPitch follows LHipYawPitch (one motor).
 FREE = np.array([i for i in range(genome_lib.NUM_GENES) if i != genome_lib.R_HIP_YAW_PITCH])
@@ -110,10 +109,10 @@ def make_cmaes(fitness_fn, cfg: GAConfig, delta: float, valid_fn=None, start=Non
                es, params, box, cfg.num_children, mix,
                cfg.init_oversample if valid_fn is not None else 1, jax.tree.structure(shape),
                start_u, start_params)
-    step = jax.jit(make_step(lambda state: _generation(c, state), cfg))
+    step = jax.jit(make_step(lambda state: _generation(c, state)))
     blank = jax.jit(lambda key: _blank(c, key))
     return Search(lambda key: step(blank(key))[0], step,
-                  jax.jit(scan_run(make_step(lambda state: _generation(c, state), cfg)),
+                  jax.jit(scan_run(make_step(lambda state: _generation(c, state))),
                           static_argnums=1))
 
 
@@ -151,9 +150,7 @@ def _blank(c: _Setup, key) -> GAState:
         best_genome=genome, best_fitness=zero, best_score=low, best_survived=none,
         generation=count, evaluations=count, placement_checks=count,
         previous={"genome": genome, "fitness": zero, "score": low, "survived": none},
-        done=jnp.bool_(False), key=key,
-        history=jnp.full((c.cfg.generations, len(HISTORY_COLUMNS)), jnp.nan, jnp.float32),
-        extra=_pack(es_state))
+        done=jnp.bool_(False), key=key, extra=_pack(es_state))
 
 
 def _where(flag, a, b):

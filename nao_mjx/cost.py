@@ -11,7 +11,6 @@ from __future__ import annotations
 from typing import NamedTuple
 
 from nao_mjx import protocol
-from nao_mjx.types import HISTORY_COLUMNS
 
 # Device memory a world of one MJX evaluation takes, its Data and the scan's temporaries:
 # measured peak 5.7 GiB at 65,536 worlds (MJX-Warp, H100; NOTES.md, "Throughput"), ~91 KB,
@@ -33,7 +32,6 @@ class Cost(NamedTuple):
     check_rollouts: int  # a MuJoCo C check: the nominal world + verify.num_worlds
     steps_per_check: int  # check_rollouts x steps with the final hold
     world_bytes: int  # memory of one evaluation's worlds on its engine
-    history_bytes: int  # the preallocated history (generations x columns, float32)
     memory: str  # "host memory" (MuJoCo C) or "device memory" (MJX)
 
     def summary(self) -> str:
@@ -67,14 +65,13 @@ def estimate(config, engine: str, c_buffer_bytes: int) -> Cost:
                 check_rollouts=check_rollouts,
                 steps_per_check=check_rollouts * check.total_steps,
                 world_bytes=rollouts * per_world,
-                history_bytes=(ga.generations + 1) * len(HISTORY_COLUMNS) * 4,
                 memory="host memory" if engine == "c" else "device memory")
 
 
 def check_fits(cost: Cost, available_bytes: int) -> str | None:
-    """None where the run's worlds and history fit ``MEMORY_SHARE`` of ``available_bytes``;
-    else the one line that says why not."""
-    need = cost.world_bytes + cost.history_bytes
+    """None where the run's worlds fit ``MEMORY_SHARE`` of ``available_bytes``; else the one
+    line that says why not."""
+    need = cost.world_bytes
     if need <= MEMORY_SHARE * available_bytes:
         return None
     return (f"{cost.rollouts_per_evaluation:,} worlds an evaluation need about {_size(need)} "

@@ -23,7 +23,7 @@ import numpy as np
 
 from nao_mjx import operators as ops
 from nao_mjx.config import GAConfig
-from nao_mjx.types import HISTORY_COLUMNS, FitnessFn, ValidFn
+from nao_mjx.types import FitnessFn, ValidFn
 
 
 class GAState(NamedTuple):
@@ -42,7 +42,6 @@ class GAState(NamedTuple):
     previous: dict  # the best before the current one (genome, fitness, score, survived)
     done: jax.Array  # bool[] stop rule met
     key: jax.Array  # PRNG key for the next generation
-    history: jax.Array  # f32[generations, 7] HISTORY_COLUMNS per generation (row t-1)
     extra: dict  # strategy data (CMA-ES's distribution); {} for the GA
 
 
@@ -166,19 +165,15 @@ def initial_set(key, n: int, oversample: int, delta: float, valid_fn: ValidFn | 
 
 
 def finish(state: GAState, cfg: GAConfig) -> GAState:
-    """Apply the stop rule and write this generation's history row."""
+    """Apply the stop rule."""
     done = (state.best_fitness >= cfg.target_fitness) | (state.generation >= cfg.generations)
-    state = state._replace(done=done)
-    row = jnp.clip(state.generation - 1, 0, cfg.generations - 1)
-    return state._replace(history=state.history.at[row].set(stats_row(state)))
+    return state._replace(done=done)
 
 
 def first_state(population, fitness, metrics, score, key, checks, cfg: GAConfig,
                 extra=None) -> GAState:
     """The state after G1 was evaluated."""
     best = jnp.argmax(score)
-    history = jnp.full((cfg.generations, len(HISTORY_COLUMNS)), jnp.nan,
-                       jnp.float32)
     survived = survived_of(metrics, best)
     # The runner-up of G1 stands behind the best (none, at the lowest score, for one pose).
     second = jnp.argsort(-score, stable=True)[min(1, score.shape[0] - 1)]
@@ -189,7 +184,7 @@ def first_state(population, fitness, metrics, score, key, checks, cfg: GAConfig,
     return finish(GAState(population, fitness, score, population[best], fitness[best],
                           score[best], survived, jnp.int32(1),
                           jnp.int32(population.shape[0]), jnp.int32(checks), previous,
-                          jnp.bool_(False), key, history, extra or {}), cfg)
+                          jnp.bool_(False), key, extra or {}), cfg)
 
 
 def with_best(state: GAState, genomes, fitness, metrics, score) -> GAState:
@@ -235,11 +230,12 @@ def scan_run(step):
     return run
 
 
-def make_step(breed, cfg: GAConfig):
-    """``step(state)``: ``breed`` unless done (a finished state passes through unchanged)."""
+def make_step(breed):
+    """``step(state)``: ``breed`` unless done (a finished state passes through unchanged);
+    returns (state, its ``stats_row``: the generation's history row)."""
     def step(state: GAState):
         new = jax.lax.cond(state.done, lambda s: s, breed, state)
-        return new, new.history[jnp.clip(new.generation - 1, 0, cfg.generations - 1)]
+        return new, stats_row(new)
     return step
 
 
@@ -294,5 +290,5 @@ def make_ga(fitness_fn: FitnessFn, cfg: GAConfig, sitting_delta_rad: float,
             score=jnp.concatenate([state.score[keep], child_score[chosen]]),
             generation=state.generation + 1, evaluations=state.evaluations + m, key=key), cfg)
 
-    step = make_step(breed, cfg)
+    step = make_step(breed)
     return Search(jax.jit(init), jax.jit(step), jax.jit(scan_run(step), static_argnums=1))

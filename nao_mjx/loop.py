@@ -42,7 +42,7 @@ from typing import Callable, NamedTuple
 
 import numpy as np
 
-from nao_mjx.ga import GAState, Search, reject_best
+from nao_mjx.ga import GAState, Search, reject_best, stats_row
 # The loop's public names defined beside it (``loop.Record``, ``loop.check_starts``, ...):
 from nao_mjx.record import (Callbacks, Record, levels_of, rank, reached,  # noqa: F401
                             world_scores)
@@ -103,6 +103,7 @@ def _check(state: GAState, record: Record, check, cfg, callbacks: Callbacks):
         worst = int(np.lexsort((score, fitness))[0])
         state = _reject_fn()(state, float(fitness[worst]), float(score[worst]),
                              int(levels[worst]), cfg.ga)
+        record = with_stats(record, state)  # the generation's row with the demoted best
     if callbacks.on_check:
         callbacks.on_check(candidate, verification, held)
     return state, record, True
@@ -135,6 +136,17 @@ def _reject_fn():
     return _REJECT["fn"]
 
 
+def with_stats(record: Record, state: GAState) -> Record:
+    """``record`` with the history row of ``state``'s generation (``ga.stats_row``) written:
+    G1's before the loop's first generation, a generation's again after a check demoted its
+    best."""
+    if "stats" not in _REJECT:
+        import jax
+
+        _REJECT["stats"] = jax.jit(stats_row)
+    return record.with_row(np.asarray(_REJECT["stats"](state)), int(state.generation))
+
+
 def run_loop(search: Search, state: GAState, check, cfg, *, record: Record | None = None,
              time_budget_s: float | None = None, checkpoint_every: int = 5,
              callbacks: Callbacks | None = None, to_host=None) -> Outcome:
@@ -160,6 +172,8 @@ def run_loop(search: Search, state: GAState, check, cfg, *, record: Record | Non
     callbacks = callbacks or Callbacks()
     record = record or Record()
     to_host = to_host or jax.device_get
+    if len(record.history) < int(to_host(state.generation)):  # G1's row (a fresh run)
+        record = with_stats(record, to_host(state))
     gating = cfg.verify.confirm_target
     began, times = time.perf_counter(), []
     reason = None
@@ -174,8 +188,10 @@ def run_loop(search: Search, state: GAState, check, cfg, *, record: Record | Non
             break
         t0 = time.perf_counter()
         state, row = search.step(state)
-        row = dict(zip(HISTORY_COLUMNS, np.asarray(to_host(row)).tolist()))
+        values = np.asarray(to_host(row))
+        row = dict(zip(HISTORY_COLUMNS, values.tolist()))
         row["generation"] = int(row["generation"])
+        record = record.with_row(values, row["generation"])
         times.append(time.perf_counter() - t0)
         if callbacks.on_generation:
             callbacks.on_generation(state, row, record, times[-1])

@@ -15,6 +15,7 @@ def write_outputs(spec, scene, found, state, record, result: dict, console,
     from nao_mjx import verification
     from nao_mjx import results as results_lib
     from nao_mjx import summary
+    from nao_mjx.types import HISTORY_COLUMNS
 
     cfg = spec.config
     best = np.asarray(record.best["genome"], np.float32)
@@ -42,7 +43,8 @@ def write_outputs(spec, scene, found, state, record, result: dict, console,
         trace = video.record(scene, cfg, best, key, 0, seat_height_cm=found.height_cm)
         video.write_video(scene, trace, mp4, gif=gif)
 
-    rows = [] if state is None else results_lib.history_rows(np.asarray(state.history))
+    rows = results_lib.history_rows(np.asarray(record.history, np.float64).reshape(
+        -1, len(HISTORY_COLUMNS)))
     try:
         names = results_lib.write_results(spec.out, result, rows, config_lib.to_dict(cfg),
                                           joints, render=render, checks=record.log,

@@ -246,7 +246,8 @@ def run_loop(spec, setup, state, record, checkpointer, console, interrupt_after,
     host = sharding.to_host(state)
     progress = Progress(ga.generations, int(host.generation), budget, enabled=primary)
     if first_seconds is not None:  # G1's line (its time includes compiling the step)
-        progress.update(results_lib.history_rows(host.history)[-1], "-",
+        record = loop.with_stats(record or loop.Record(), host)
+        progress.update(results_lib.history_rows([record.history[-1]])[0], "-",
                         int(host.evaluations) / first_seconds, 0.0)
     hooks = LoopCallbacks(spec, obj, console, progress, checkpointer, signals,
                           interrupt_after, budget)

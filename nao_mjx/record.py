@@ -26,6 +26,9 @@ class Record(NamedTuple):
     # The source of the start the search goes on from (``check_starts``), None without one:
     # kept so that a resumed run names the start the uninterrupted one did.
     start: str | None = None
+    # One row per generation run (``ga.stats_row``, ``HISTORY_COLUMNS``; floats), grown by the
+    # loop and rewritten where a check demoted that generation's best: history.csv.
+    history: tuple = ()
 
     @property
     def verified_fitness(self) -> float:
@@ -37,12 +40,21 @@ class Record(NamedTuple):
 
     def to_json(self) -> dict:
         return {"checks": self.checks, "rejected": self.rejected, "best": self.best,
-                "log": [list(row) for row in self.log], "start": self.start}
+                "log": [list(row) for row in self.log], "start": self.start,
+                "history": [list(row) for row in self.history]}
 
     @classmethod
     def from_json(cls, data: dict) -> "Record":
         return cls(int(data["checks"]), int(data["rejected"]), data["best"],
-                   tuple(tuple(row) for row in data["log"]), data.get("start"))
+                   tuple(tuple(row) for row in data["log"]), data.get("start"),
+                   tuple(tuple(row) for row in data.get("history", ())))
+
+    def with_row(self, row, generation: int) -> "Record":
+        """The record with ``row`` (``HISTORY_COLUMNS`` values) as generation
+        ``generation``'s: appended for a new generation, replacing the last for the same."""
+        row = tuple(float(x) for x in row)
+        rows = self.history[:generation - 1] + (row,)
+        return self._replace(history=rows)
 
 
 class Callbacks(NamedTuple):

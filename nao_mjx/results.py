@@ -86,7 +86,8 @@ def naoqi_pose(joints: np.ndarray, seconds: float = 3.0) -> dict:
 
 
 def history_rows(history: np.ndarray) -> list[dict]:
-    """Rows of the filled part of a ``GAState.history`` (NaN rows are generations not run)."""
+    """Rows of a history ``[generations, HISTORY_COLUMNS]`` (``loop.Record.history``; a NaN
+    row ends it)."""
     rows = []
     for r in np.asarray(history, np.float64):
         if not np.isfinite(r[0]):

@@ -68,5 +68,5 @@ def _random_search(fitness_fn, cfg: GAConfig, delta: float, valid_fn) -> Search:
             evaluations=state.evaluations + m, placement_checks=state.placement_checks + checks,
             key=key), cfg)
 
-    step = make_step(sample, cfg)
+    step = make_step(sample)
     return Search(jax.jit(init), jax.jit(step), jax.jit(scan_run(step), static_argnums=1))

@@ -8,7 +8,7 @@ import pytest
 
 from nao_mjx import operators as ops
 from nao_mjx.config import ConfigError, GAConfig
-from nao_mjx.ga import make_ga, reject_best
+from nao_mjx.ga import make_ga, reject_best, stats_row
 from nao_mjx.types import HISTORY_COLUMNS
 
 DELTA = np.deg2rad(45.0)
@@ -85,14 +85,21 @@ def test_bad_ga_config():
         GAConfig(population_size=4, elite_fraction=1.0)
 
 
-def test_history_holds_each_generations_stats(ga):
-    init, _, run = ga
-    state, stats = run(init(jax.random.PRNGKey(4)), 6)
-    history = np.asarray(state.history)
-    assert history.shape == (CFG.generations, 7)
-    np.testing.assert_array_equal(history[1:7], np.asarray(stats))  # rows for t = 2..7
-    assert history[0, 0] == 1.0 and history[0, 5] == CFG.population_size
-    assert np.all(np.isnan(history[7:]))
+def test_each_step_returns_its_generations_history_row(ga):
+    """A step's second output is ``stats_row`` of the state it returns (the loop grows the
+    history from them); a scan returns one row a generation, t = 2..7 after G1."""
+    init, step, run = ga
+    s0 = init(jax.random.PRNGKey(4))
+    g1 = np.asarray(stats_row(s0))
+    assert g1[0] == 1.0 and g1[5] == CFG.population_size
+    state, stats = run(s0, 6)
+    stats = np.asarray(stats)
+    assert stats.shape == (6, len(HISTORY_COLUMNS))
+    assert list(stats[:, 0]) == [2.0, 3.0, 4.0, 5.0, 6.0, 7.0]
+    np.testing.assert_array_equal(stats[-1], np.asarray(stats_row(state)))
+    one, row = step(s0)
+    np.testing.assert_array_equal(np.asarray(row), np.asarray(stats_row(one)))
+    assert "history" not in state._fields  # no row of a generation not run is held
 
 
 def test_initial_set_prefers_valid_poses():
@@ -148,7 +155,8 @@ def test_ga_runs_the_c_engine_inside_its_jitted_step(box_scene):
 
 def test_a_rejected_best_is_kept_at_what_held_and_the_search_goes_on(ga):
     """``reject_best`` (the loop's check failed): the best keeps the F, score and levels that
-    held, never more; the stop rule is applied again and the history row rewritten."""
+    held, never more; the stop rule is applied again (the loop rewrites the generation's
+    history row from it: ``loop.with_stats``)."""
     init, step, _ = ga
     state = init(jax.random.PRNGKey(4))
     state = state._replace(best_fitness=jnp.float32(1.0), best_score=jnp.float32(1.0),
@@ -159,7 +167,7 @@ def test_a_rejected_best_is_kept_at_what_held_and_the_search_goes_on(ga):
     assert float(rejected.best_score) == pytest.approx(0.4)
     assert not bool(rejected.done)
     assert np.array_equal(np.asarray(rejected.best_genome), np.asarray(state.best_genome))
-    row = dict(zip(HISTORY_COLUMNS, np.asarray(rejected.history)[0]))
+    row = dict(zip(HISTORY_COLUMNS, np.asarray(stats_row(rejected))))
     assert row["best_ever"] == pytest.approx(0.4)
     assert float(reject_best(state, 2.0, 2.0, 3, CFG).best_fitness) == 1.0  # never raised
     stepped, _ = step(rejected)  # the search goes on from there

@@ -102,6 +102,12 @@ def test_a_pose_that_holds_less_is_kept_at_what_held_and_the_search_goes_on():
     assert out.record.best["verification"]["verified_levels"] == 3
     # The search's best was brought down to what held: never above the best checked level.
     assert float(out.state.best_fitness) <= 0.4 + 1e-6
+    # The loop grew the history: a row a generation, G1 first; a generation whose best was
+    # demoted by its check has its row rewritten, so no row claims more than held.
+    rows = [dict(zip(loop.HISTORY_COLUMNS, r)) for r in out.record.history]
+    assert [r["generation"] for r in rows] == [1, 2, 3, 4, 5, 6]
+    assert all(r["best_ever"] <= 0.4 + 1e-6 for r in rows)
+    assert rows[0]["evaluations"] == cfg.ga.population_size
 
 
 def test_a_pose_that_creeps_off_at_rest_is_held_at_what_the_still_test_left():
@@ -271,7 +277,8 @@ def test_resumed_from_a_checkpoint_equals_an_uninterrupted_loop(tmp_path):
 
 def test_record_json_round_trip():
     record = loop.Record(3, 1, {"genome": [0.0] * 22, "verification": {
-        "verified_fitness": 0.4, "verified_levels": 3}})
+        "verified_fitness": 0.4, "verified_levels": 3}}, ((1, 0.4, 0.2),), "atlas: box 15 cm",
+        ((1.0, 0.4, 0.1, 0.0, 0.3, 48.0, 0.4), (2.0, 0.6, 0.2, 0.0, 0.3, 96.0, 0.6)))
     import json
 
     assert loop.Record.from_json(json.loads(json.dumps(record.to_json()))) == record

@@ -11,6 +11,7 @@ from nao_mjx import operators as ops
 from nao_mjx.checkpoint import Checkpointer
 from nao_mjx.config import STRATEGIES, GAConfig
 from nao_mjx.cmaes import box_bounds, from_genome, to_genome
+from nao_mjx.ga import stats_row
 from nao_mjx.search import make_search
 
 DELTA = np.deg2rad(45.0)
@@ -68,8 +69,8 @@ def test_same_key_same_run_scan_equals_loop_valid_poses(strategy, extra):
     assert not np.array_equal(np.asarray(other.population), np.asarray(scanned.population))
     pop = np.asarray(scanned.population)
     np.testing.assert_array_equal(np.asarray(jax.vmap(ops.repair)(scanned.population)), pop)
-    history = np.asarray(scanned.history)
-    np.testing.assert_array_equal(history[1:5], np.asarray(stats))
+    history = np.concatenate([np.asarray(stats_row(s0))[None], np.asarray(stats)])
+    assert list(history[:, 0]) == [1.0, 2.0, 3.0, 4.0, 5.0]
     assert int(scanned.evaluations) == int(s0.evaluations) + 4 * 32
     assert np.all(np.diff(history[:5, 6]) >= 0)  # best ever never drops
     assert float(scanned.best_fitness) == pytest.approx(float(history[4, 6]))
