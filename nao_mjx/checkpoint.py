@@ -65,13 +65,32 @@ def _held_stderr(owner, leaving: bool | None = None):
     held.close()
 
 
+# What a checkpoint holds, by version (in the meta: one of another version is refused as
+# another run's). 2: the history in the loop record, evosax's own CMA-ES state in the state.
+FORMAT = 2
+
+
+def _path_name(path) -> str:
+    """A leaf's path by key names alone ("extra/es/mean"), the same whether a node reads back
+    as the dataclass it was saved from (evosax's state) or as a dict (no template)."""
+    names = []
+    for k in path:
+        for attr in ("key", "name", "idx"):
+            if hasattr(k, attr):
+                names.append(str(getattr(k, attr)))
+                break
+        else:
+            names.append(str(k))
+    return "/".join(names)
+
+
 def digest(tree) -> str:
     """SHA-256 over every array of a state (path, dtype, shape and bytes, in path order)."""
     h = hashlib.sha256()
-    leaves = jax.tree_util.tree_flatten_with_path(tree)[0]
-    for path, leaf in sorted(leaves, key=lambda item: jax.tree_util.keystr(item[0])):
+    leaves = [(_path_name(p), leaf) for p, leaf in jax.tree_util.tree_flatten_with_path(tree)[0]]
+    for name, leaf in sorted(leaves, key=lambda item: item[0]):
         a = np.ascontiguousarray(np.asarray(leaf))
-        h.update(f"{jax.tree_util.keystr(path)}|{a.dtype.str}|{a.shape}|".encode())
+        h.update(f"{name}|{a.dtype.str}|{a.shape}|".encode())
         h.update(a.tobytes())
     return h.hexdigest()
 
@@ -119,7 +138,8 @@ class Checkpointer:
         stderr then stays sent nowhere and its one line goes to ``error_fd``."""
         self.directory = Path(directory).resolve()
         self.leaving_on_error = leaving_on_error
-        self.meta = json.loads(json.dumps(meta))  # JSON-normalised, as it will read back
+        # JSON-normalised, as it will read back; with the checkpoint format's version.
+        self.meta = json.loads(json.dumps({**meta, "checkpoint_format": FORMAT}))
         self._mgr = None
         # Where the one line of a failed save or read goes (after one, fd 2 is sent nowhere:
         # orbax's threads go on printing tracebacks there).

@@ -84,7 +84,6 @@ class _Setup(NamedTuple):
     m: int  # poses a generation
     mix: int  # of them fresh random ones (CMA-ES's: m - mix)
     rounds: int  # batches drawn a generation, the first placeable kept
-    treedef: object  # of evosax's state, flattened into GAState.extra
     start_u: object  # the start pose in the box (None: no start)
     start_params: object
 
@@ -103,12 +102,10 @@ def make_cmaes(fitness_fn, cfg: GAConfig, delta: float, valid_fn=None, start=Non
     if start is not None:  # continuation: G1 and the distribution around the start pose
         start_u = jnp.clip(from_genome(jnp.asarray(start, jnp.float32), box), 0.0, 1.0)
         start_params = params.replace(std_init=jnp.float32(cfg.cmaes_start_std))
-    shape = jax.eval_shape(es.init, jax.random.PRNGKey(0), jnp.zeros(dim), params)
     c = _Setup(cfg, delta, fitness_fn, valid_fn, score_fn("cmaes", cfg.objective,
                                                           cfg.robust_margin),
                es, params, box, cfg.num_children, mix,
-               cfg.init_oversample if valid_fn is not None else 1, jax.tree.structure(shape),
-               start_u, start_params)
+               cfg.init_oversample if valid_fn is not None else 1, start_u, start_params)
     step = jax.jit(make_step(lambda state: _generation(c, state)))
     blank = jax.jit(lambda key: _blank(c, key))
     return Search(lambda key: step(blank(key))[0], step,
@@ -117,19 +114,14 @@ def make_cmaes(fitness_fn, cfg: GAConfig, delta: float, valid_fn=None, start=Non
 
 
 def _pack(es_state, stall=0, fresh=False) -> dict:
-    """evosax's state as ``GAState.extra``. Strong-typed leaves: evosax's init leaves some
-    weak-typed, which would make the second generation's step compile again. ``stall``:
-    generations since the best improved; ``fresh``: the next generation restarts from fresh
-    random poses."""
-    leaves = {f"cma{i:02d}": jax.lax.convert_element_type(leaf, leaf.dtype)
-              for i, leaf in enumerate(jax.tree.leaves(es_state))}
-    return {**leaves, "stall": jnp.asarray(stall, jnp.int32),
+    """``GAState.extra``: evosax's own CMA-ES state (``es``, its pytree as it is; orbax saves
+    and restores it), ``stall`` (generations since the best improved) and ``fresh`` (the next
+    generation restarts from fresh random poses). Strong-typed leaves: evosax's init leaves
+    some weak-typed, which would make the second generation's step compile again."""
+    es_state = jax.tree.map(lambda leaf: jax.lax.convert_element_type(leaf, leaf.dtype),
+                            es_state)
+    return {"es": es_state, "stall": jnp.asarray(stall, jnp.int32),
             "fresh": jnp.asarray(fresh, jnp.bool_)}
-
-
-def _unpack(c: _Setup, extra: dict):
-    return jax.tree.unflatten(c.treedef, [extra[f"cma{i:02d}"]
-                                          for i in range(c.treedef.num_leaves)])
 
 
 def _blank(c: _Setup, key) -> GAState:
@@ -223,7 +215,7 @@ def _generation(c: _Setup, state: GAState) -> GAState:
     key_init, key_eval0, key_es, key_next0 = jax.random.split(state.key, 4)
     key, key_ask, key_tell, key_eval, key_valid = jax.random.split(state.key, 5)
     key_draw, key_valid0 = jax.random.split(key_init)
-    candidates, u_asked, es_state = _draw(c, _unpack(c, state.extra), first, fresh,
+    candidates, u_asked, es_state = _draw(c, state.extra["es"], first, fresh,
                                           key_draw, key_ask)
     order, checks = _placeable_order(c, candidates, _where(first, key_valid0, key_valid))
     genomes = candidates[order]

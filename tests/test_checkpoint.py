@@ -98,11 +98,10 @@ def test_a_flipped_byte_in_the_state_is_damage_before_any_work(states, tmp_path)
 
     state = first._asdict()
     changed = jax.tree.map(np.asarray, state)
-    changed["extra"] = dict(changed["extra"])
-    name = sorted(changed["extra"])[0]
-    flipped = np.array(changed["extra"][name], copy=True)
+    es = changed["extra"]["es"]  # evosax's own CMA-ES state
+    flipped = np.array(es.mean, copy=True)
     flipped.reshape(-1).view(np.uint8)[0] ^= 1
-    changed["extra"][name] = flipped
+    changed["extra"] = {**changed["extra"], "es": es.replace(mean=flipped)}
     assert digest(changed) != digest(state)
     # Write the changed state under the old digest: what a flipped byte on disk amounts to.
     import orbax.checkpoint as ocp
@@ -110,7 +109,7 @@ def test_a_flipped_byte_in_the_state_is_damage_before_any_work(states, tmp_path)
     mgr = ocp.CheckpointManager((tmp_path / "checkpoints").resolve(),
                                 item_names=("state", "meta", "loop", "digest"))
     mgr.save(7, args=ocp.args.Composite(
-        state=ocp.args.StandardSave(changed), meta=ocp.args.JsonSave(META),
+        state=ocp.args.StandardSave(changed), meta=ocp.args.JsonSave(ckpt.meta),
         digest=ocp.args.JsonSave({"sha256": digest(state)})))
     mgr.wait_until_finished()
     mgr.close()

@@ -221,9 +221,8 @@ def test_cmaes_continues_from_a_start_pose():
     u = np.asarray(from_genome(g1.population, box))
     u0 = np.asarray(from_genome(jnp.asarray(start), box))
     assert np.max(np.abs(u - u0)) < 0.2  # 0.02 of each range: a tight cloud around it
-    # The distribution's mean (one of evosax's state leaves) starts at the start pose.
-    assert any(np.shape(v) == u0.shape and np.allclose(np.asarray(v), u0, atol=1e-6)
-               for v in g1.extra.values())
+    # The distribution's mean (evosax's own CMA-ES state, as it is) starts at the start pose.
+    np.testing.assert_allclose(np.asarray(g1.extra["es"].mean), u0, atol=1e-6)
     far = make_search(analytic_fitness, _cfg("cmaes", symmetric=True), DELTA)
     u_random = np.asarray(from_genome(far.init(jax.random.PRNGKey(0)).population, box))
     assert np.max(np.abs(u_random - u0)) > 0.4
@@ -261,8 +260,7 @@ def test_cmaes_mix_fresh_random_poses_and_the_jump():
         lucky = m - mix + int(np.argmax(score[m - mix:]))
         jump = score[lucky] > max(float(before.best_score), score[:m - mix].max())
         u = np.asarray(from_genome(state.population[lucky], box))
-        at_lucky = any(np.shape(v) == u.shape and np.allclose(np.asarray(v), u, atol=1e-6)
-                       for v in state.extra.values())
+        at_lucky = np.allclose(np.asarray(state.extra["es"].mean), u, atol=1e-6)
         assert at_lucky == jump
         jumps, stays = jumps + jump, stays + (not jump)
     assert jumps and stays
