@@ -100,8 +100,8 @@ class _Kinematics:
         self.scene = scene_lib.build_scene(None)
         m = self.scene.mj_model
         self.m, self.d = m, mujoco.MjData(m)
-        self.foot = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "LFoot")
-        self.heel = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "heel_L")
+        self.foot = m.body("LFoot").id
+        self.heel = m.geom("heel_L").id
 
     def stand(self, joints) -> np.ndarray:
         """qpos with ``joints``, the soles flat on the floor, the ankles at x = 0."""
@@ -225,8 +225,7 @@ class Static:
         self.duration = cfg.duration_s
         self.head_min = cfg.head_min_m
         self.ids = scene.ids
-        geom = functools.partial(mujoco.mj_name2id, m, mujoco.mjtObj.mjOBJ_GEOM)
-        soles = {geom(g) for g in SOLE_GEOMS}
+        soles = {m.geom(g).id for g in SOLE_GEOMS}
         self.non_sole = np.array([g for g in scene.ids.robot_geoms if g not in soles], np.int32)
         self.nu_robot = len(nao.ACTUATED_JOINTS)
         self.nu = m.nu

@@ -114,7 +114,7 @@ class MJXLadder:
         self.base_fields = {k: getattr(self.roll_model, k) for k in variation_lib.VARIED_FIELDS}
         if self.impl == "warp":
             c = scene.c_model
-            sensor = mujoco.mj_name2id(c, mujoco.mjtObj.mjOBJ_SENSOR, "seat_force")
+            sensor = c.sensor("seat_force").id
             self.seat_force = slice(int(c.sensor_adr[sensor]), int(c.sensor_adr[sensor]) + 3)
         layout = scene.ids.variation
         self.layout = layout

@@ -171,32 +171,31 @@ class Scene:
 
 
 def _ids(m: mujoco.MjModel, obj: str | None) -> SceneIds:
-    geom_id = functools.partial(mujoco.mj_name2id, m, mujoco.mjtObj.mjOBJ_GEOM)
-    self_pairs = np.array([(geom_id(a), geom_id(b)) for a, b in nao.self_check_pairs()],
-                          np.int32)
+    """The ids the engines read, by MuJoCo's named accessors (``m.geom(name).id``: a name
+    the model lacks is a KeyError naming it, never a silent -1)."""
+    def geom(name):
+        return m.geom(name).id
 
     def jid(name):
-        return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
+        return m.joint(name).id
 
+    self_pairs = np.array([(geom(a), geom(b)) for a, b in nao.self_check_pairs()], np.int32)
     joint_ids = [jid(n) for n in nao.JOINT_NAMES]
-    if min(joint_ids) < 0:
-        raise RuntimeError("model lacks a NAO joint")
     base = jid("base")
     actuator_joint = np.array([nao.JOINT_NAMES.index(
-        mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, m.actuator_trnid[a, 0]))
+        m.joint(int(m.actuator_trnid[a, 0])).name)
         for a in range(len(nao.ACTUATED_JOINTS))], dtype=np.int32)
     drive = {"box": "box_drive", "ball": "ball_push"}.get(obj)
-    obj_act = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, drive) if drive else -1
+    obj_act = m.actuator(drive).id if drive else -1
     obj_joint = {"ball": "ball_free", "box": "box_slide"}.get(obj)
     obj_jid = jid(obj_joint) if obj_joint else -1
-    geom = functools.partial(mujoco.mj_name2id, m, mujoco.mjtObj.mjOBJ_GEOM)
     return SceneIds(
         base_qpos=int(m.jnt_qposadr[base]), base_dof=int(m.jnt_dofadr[base]),
         joint_qpos=np.array([m.jnt_qposadr[j] for j in joint_ids], dtype=np.int32),
         joint_dof=np.array([m.jnt_dofadr[j] for j in joint_ids], dtype=np.int32),
         actuator_joint=actuator_joint,
         object_actuator=int(obj_act),
-        torso_body=mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, nao.ROOT_BODY),
+        torso_body=m.body(nao.ROOT_BODY).id,
         object_body=int(m.jnt_bodyid[obj_jid]) if obj_jid >= 0 else -1,
         object_qpos=int(m.jnt_qposadr[obj_jid]) if obj_jid >= 0 else -1,
         object_dof=int(m.jnt_dofadr[obj_jid]) if obj_jid >= 0 else -1,
@@ -204,8 +203,7 @@ def _ids(m: mujoco.MjModel, obj: str | None) -> SceneIds:
         floor_geom=geom("floor"),
         robot_geoms=np.array([geom(g) for g in nao.collision_geoms()], dtype=np.int32),
         seat_geoms=np.array([geom(g) for g in nao.SEAT_GEOMS], dtype=np.int32),
-        sites={name: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, name)
-               for name in nao.sites()},
+        sites={name: m.site(name).id for name in nao.sites()},
         self_pairs=self_pairs,
         self_allowance_m=_zero_pose_overlap(m, self_pairs),
         variation=_variation_layout(m, obj),
@@ -225,10 +223,10 @@ def _zero_pose_overlap(m: mujoco.MjModel, pairs: np.ndarray) -> np.ndarray:
 
 
 def _variation_layout(m: mujoco.MjModel, obj: str | None) -> variation_lib.VariationLayout:
-    floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+    floor = m.geom("floor").id
     pair_geoms = np.stack([m.pair_geom1, m.pair_geom2], axis=1)
     with_floor = np.any(pair_geoms == floor, axis=1)
-    torso = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, nao.ROOT_BODY)
+    torso = m.body(nao.ROOT_BODY).id
     robot = np.array([b for b in range(m.nbody) if b == torso or m.body_rootid[b] == torso],
                      np.int32)
     body = {"box": "box", "ball": "ball"}.get(obj)
@@ -236,7 +234,7 @@ def _variation_layout(m: mujoco.MjModel, obj: str | None) -> variation_lib.Varia
         floor_pairs=np.flatnonzero(with_floor).astype(np.int32),
         object_pairs=np.flatnonzero(~with_floor).astype(np.int32),
         robot_bodies=robot, servos=np.arange(len(nao.ACTUATED_JOINTS), dtype=np.int32),
-        object_body=mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, body) if body else -1)
+        object_body=m.body(body).id if body else -1)
 
 
 def build_scene(obj: str | None, height_cm: float = 15.0, *,
