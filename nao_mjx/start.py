@@ -11,6 +11,10 @@ import numpy as np
 
 from nao_mjx.record import Callbacks, Record, rank, reached
 
+# Seat heights closer than this are one [cm]: the atlas keeps discovered heights to 4
+# decimals, so an entry at the run's own height is never carried.
+SAME_SEAT_CM = 1e-4
+
 
 class Start(NamedTuple):
     """A pose a run begins from (step 0)."""
@@ -42,7 +46,7 @@ def carry(scene, starts, seat_height_cm: float) -> tuple[Start, ...]:
 
     carried = []
     for s in starts:
-        if s.seat_height_cm is None or abs(s.seat_height_cm - seat_height_cm) < 1e-4:
+        if s.seat_height_cm is None or abs(s.seat_height_cm - seat_height_cm) < SAME_SEAT_CM:
             carried.append(s)
             continue
         genome = transfer.to_height(scene, s.genome, (seat_height_cm - s.seat_height_cm) / 100)
