@@ -223,7 +223,7 @@ def _finish(args, spec: RunSpec, scene, found, outcome, timings: dict, names, n_
     verified pose, re-tested apart from the protocol where it holds F = 1)."""
     import jax
 
-    from nao_mjx import independent, outputs, sharding
+    from nao_mjx import independent, loop, outputs, sharding
     from nao_mjx import results as results_lib
 
     if outcome.reason == "stopped":
@@ -240,7 +240,7 @@ def _finish(args, spec: RunSpec, scene, found, outcome, timings: dict, names, n_
         spec.config, timings, wall_s=sum(timings.values()), device=names[0],
         engine_detail=names[1], device_count=n_devices, process_count=jax.process_count(),
         resumed=bool(args.resume),
-        started_from=outcome.record.start or (spec.starts[0].source if spec.starts else None))
+        started_from=getattr(loop.search_start(outcome.record, spec.starts), "source", None))
     # A verified F = 1 re-tested apart from the protocol (a harsher test, ~2 s); None below.
     result["independent_check"] = independent.vouch(
         args.object, spec.height_cm, result["best_pose"],
