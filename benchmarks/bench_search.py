@@ -75,7 +75,7 @@ def run_one(job: dict) -> dict:
         from nao_mjx import discover
 
         seat_cm = discover.discover_c(scene, cfg.discovery)[0].height_cm
-        starts = loop.carry(scene, atlas.starts_for(job["object"], job["height"]), seat_cm)
+        starts = atlas.starts_for(job["object"], job["height"])
     elif job.get("start"):
         with open(job["start"]) as f:
             starts = loop.as_starts(results_lib.genome_of_pose_table(json.load(f)["best_pose"]))
@@ -89,17 +89,16 @@ def run_one(job: dict) -> dict:
         state_evals[0] = int(row["evaluations"])
 
     hooks = loop.Callbacks(on_generation=on_generation, on_check=on_check)
-    record, setup = loop.Record(), None
-    if starts:  # step 0, before anything is built, as the CLI: the starts checked
-        check = loop.make_check(scene, cfg, job["seed"], seat_cm, nthread=job.get("nthread"))
-        record = loop.check_starts(starts, check, cfg, callbacks=hooks)
-    if loop.reached(record, cfg):
+    setup = None  # step 0, before anything is built, as the CLI: the starts carried, checked
+    check = loop.make_check(scene, cfg, job["seed"], seat_cm, nthread=job.get("nthread"))
+    zero = loop.step_zero(scene, starts, cfg, check, seat_cm, callbacks=hooks)
+    record = zero.record or loop.Record()
+    if zero.held:
         out = loop.Outcome(None, record, "verified")
     else:
-        chosen = loop.search_start(record, starts)
         setup = loop.prepare(scene, cfg, seed=job["seed"], engine=job["engine"],
                              seat_height_cm=seat_cm, nthread=job.get("nthread"),
-                             start=None if chosen is None else chosen.genome)
+                             start=zero.genome)
         state = setup.search.init(jax.random.PRNGKey(job["seed"]))
         state_evals[0] = int(state.evaluations)
         budget = 60.0 * cfg.ga.time_budget_min if cfg.ga.time_budget_min > 0 else None

@@ -178,21 +178,19 @@ def _pipeline(args, spec, scene, mesh, n_devices, primary, checkpointer, interru
     if found is None:
         return EXIT_FAILED
     t_found = time.perf_counter()
-    record, setup = None, None  # step 0, before G1: the starting poses are checked first
-    starts = loop.carry(scene, spec.starts, found.height_cm)
-    if not args.resume:  # (a resumed run's checkpoint has those checks)
-        check = loop.make_check(scene, spec.config, spec.seed, found.height_cm)
-        record = progress.check_starts(spec, starts, check, args.object, console)
-    chosen = loop.search_start(record, starts)
-    spec = spec._replace(starts=starts)  # carried: the result names the one it began from
+    setup = None  # step 0, before G1: the starting poses are carried and checked first
+    check = loop.make_check(scene, spec.config, spec.seed, found.height_cm)
+    zero = progress.step_zero(spec, scene, found.height_cm, check, args.object, console,
+                              run_checks=not args.resume)  # (a resumed run's checkpoint has them)
+    record = zero.record
+    spec = spec._replace(starts=zero.starts)  # carried: the result names the one it began from
     t_checked = time.perf_counter()
-    outcome = (loop.Outcome(None, record, "verified")  # it holds: no search needed
-               if record is not None and loop.reached(record, spec.config) else None)
+    outcome = loop.Outcome(None, record, "verified") if zero.held else None
     try:
         if outcome is None:
             setup = loop.prepare(scene, spec.config, seed=spec.seed, engine=spec.engine,
                                  seat_height_cm=found.height_cm, mesh=mesh,
-                                 start=None if chosen is None else chosen.genome)
+                                 start=zero.genome)
             state, restored = _first_state(args, spec, setup, checkpointer, console)
             record = record or restored
             first_seconds = None if args.resume else time.perf_counter() - t_checked

@@ -46,8 +46,8 @@ from nao_mjx.ga import GAState, Search, reject_best, stats_row
 # The loop's public names defined beside it (``loop.Record``, ``loop.check_starts``, ...):
 from nao_mjx.record import (Callbacks, Record, levels_of, rank, reached,  # noqa: F401
                             world_scores)
-from nao_mjx.start import (Start, as_starts, carry, check_start,  # noqa: F401
-                           check_starts, search_start)
+from nao_mjx.start import (Start, StepZero, as_starts, carry, check_start,  # noqa: F401
+                           check_starts, search_start, step_zero)
 from nao_mjx.types import HISTORY_COLUMNS
 
 # verified: the target held everywhere; target: the search's best reached it (with the checks
@@ -279,18 +279,13 @@ def run(scene, config=None, *, seed: int = 0, engine: str = "auto",
     config = Config() if config is None else config
     if time_budget_s is None and config.ga.time_budget_min > 0:
         time_budget_s = 60.0 * config.ga.time_budget_min
-    starts = as_starts(start)
-    if seat_height_cm is not None:
-        starts = carry(scene, starts, seat_height_cm)
-    record = Record()
-    if starts and config.verify.confirm_target:  # step 0, before anything is built
-        record = check_starts(starts, make_check(scene, config, seed, seat_height_cm), config,
-                              callbacks=callbacks)
-        if reached(record, config):
-            return Outcome(None, record, "verified")
-    chosen = search_start(record, starts)
+    zero = step_zero(scene, start, config, make_check(scene, config, seed, seat_height_cm),
+                     seat_height_cm, callbacks=callbacks)  # before anything is built
+    record = zero.record or Record()
+    if zero.held:
+        return Outcome(None, record, "verified")
     setup = prepare(scene, config, seed=seed, engine=engine, seat_height_cm=seat_height_cm,
-                    start=None if chosen is None else chosen.genome)
+                    start=zero.genome)
     try:
         state = setup.search.init(jax.random.PRNGKey(seed))
         return run_loop(setup.search, state, setup.check, config, record=record,

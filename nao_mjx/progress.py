@@ -1,6 +1,6 @@
 """What a user sees and does while a run goes: the run's first lines (``header``), the
 per-generation progress (``Progress``), the lines of each check (``CheckLines``; the starting
-poses', before G1: ``check_starts``), the checkpoints (``LoopCallbacks``, the CLI's side of
+poses', before G1: ``step_zero``), the checkpoints (``LoopCallbacks``, the CLI's side of
 ``loop.run_loop``), and Ctrl-C / SIGTERM (``Signals``)."""
 
 from __future__ import annotations
@@ -216,21 +216,20 @@ def discover(spec, scene, console, engine: str):
     return found
 
 
-def check_starts(spec, starts, check, obj: str, console):
-    """Step 0 of a continued run (``loop.check_starts`` of ``starts``, carried to the run's
-    height, with ``check``: ``loop.make_check``), before the fitness is built and G1 drawn,
-    with its lines: each starting pose checked. The ``loop.Record`` of those checks, or None
-    (no start, or checks off)."""
-    from nao_mjx import loop
+def step_zero(spec, scene, seat_height_cm: float, check, obj: str, console, *,
+              run_checks: bool = True):
+    """Step 0 of a run (``start.step_zero`` of ``spec.starts``, carried to the discovered
+    ``seat_height_cm``, with ``check``: ``loop.make_check``), before the fitness is built and
+    G1 drawn, with its lines: each starting pose checked. Returns the ``start.StepZero``."""
+    from nao_mjx import start
 
-    if not starts or not spec.config.verify.confirm_target:
-        return None
     lines = CheckLines(spec, obj, console)
-    record = loop.check_starts(starts, check, spec.config, callbacks=lines.callbacks())
-    if loop.reached(record, spec.config):
+    zero = start.step_zero(scene, spec.starts, spec.config, check, seat_height_cm,
+                           callbacks=lines.callbacks(), run_checks=run_checks)
+    if zero.held:
         console.print("the starting pose holds every level: no search needed",
                       highlight=False)
-    return record
+    return zero
 
 
 def run_loop(spec, setup, state, record, checkpointer, console, interrupt_after,

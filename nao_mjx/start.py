@@ -1,7 +1,8 @@
 """Step 0 of a run: the poses it begins from (``Start``: an atlas entry, a ``--start``
 result), carried to the run's seat height (``carry``: ``transfer.to_height``) and checked
 first, in order, before the search draws anything (``check_starts``); the search goes on
-from the best checked of them (``search_start``)."""
+from the best checked of them (``search_start``). ``step_zero`` is that sequence, the one
+every caller runs (``loop.run``, the CLI, ``bench_search``)."""
 
 from __future__ import annotations
 
@@ -102,6 +103,36 @@ def check_starts(starts, check, cfg, *, callbacks: Callbacks | None = None) -> R
             break
     chosen = search_start(record, starts)
     return record._replace(start=None if chosen is None else chosen.source)
+
+
+class StepZero(NamedTuple):
+    """What step 0 leaves the run (``step_zero``)."""
+
+    starts: tuple  # the run's starts (``Start``), carried to its seat height
+    record: Record | None  # the checks of them; None: none ran (no start, checks off, resumed)
+    chosen: Start | None  # the start the search goes on from (``search_start``)
+    held: bool  # a start held every level: the run is done, no search needed
+
+    @property
+    def genome(self):
+        """The chosen start's pose f32[22] rad, or None (the search draws its own G1)."""
+        return None if self.chosen is None else self.chosen.genome
+
+
+def step_zero(scene, starts, cfg, check, seat_height_cm: float | None = None, *,
+              callbacks: Callbacks | None = None, run_checks: bool = True) -> StepZero:
+    """Step 0: ``starts`` (``as_starts``) carried to ``seat_height_cm`` [cm] (``carry``;
+    None: as they are), checked in order with ``check`` (``loop.make_check``; unless
+    ``run_checks`` is off, as on resume, whose checkpoint holds them, or
+    ``cfg.verify.confirm_target`` is), and the start the search goes on from."""
+    starts = as_starts(starts)
+    if seat_height_cm is not None:
+        starts = carry(scene, starts, seat_height_cm)
+    record = None
+    if run_checks and starts and cfg.verify.confirm_target:
+        record = check_starts(starts, check, cfg, callbacks=callbacks)
+    return StepZero(starts, record, search_start(record, starts),
+                    record is not None and reached(record, cfg))
 
 
 def search_start(record: Record | None, starts) -> Start | None:

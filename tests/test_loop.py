@@ -316,3 +316,28 @@ def test_verified_fitness_is_what_every_checked_world_reaches(box_scene):
     assert line == ("holds levels 0–1 (shakes up to 0.8 cm) in the nominal world and 2/2 "
                     "held-out worlds; after level 2 (shakes up to 1.6 cm), left still for "
                     "10 s, it does not stay seated in 1 of 3 worlds (off the seat)"), line
+
+
+def test_step_zero_checks_the_starts_and_names_the_one_the_search_goes_on_from():
+    """``step_zero``: the sequence every caller runs (``loop.run``, the CLI, the search
+    benchmark): the starts checked in order, ``held`` where one holds every level, and the
+    chosen start's pose for the search; on resume (``run_checks=False``) nothing is checked.
+    Starts of no known seat height are taken as they are (no scene is needed to carry them)."""
+    cfg = _cfg()
+    a = loop.Start(np.zeros(22, np.float32), "pose a")
+    b = loop.Start(np.full(22, -0.1, np.float32), "pose b")
+    check = fake_check(lambda claimed, k: 2 if k == 0 else 4)  # neither holds: b holds more
+    zero = loop.step_zero(None, (a, b), cfg, check, 15.0)
+    assert not zero.held and zero.record.checks == 2 and zero.chosen is b
+    assert zero.starts == (a, b) and zero.genome is b.genome
+    assert zero.record.start == "pose b"  # a resumed run names it too
+    check = fake_check(lambda claimed, k: LEVELS)
+    zero = loop.step_zero(None, (a, b), cfg, check, 15.0)
+    assert zero.held and zero.record.checks == 1 and zero.chosen is a
+    zero = loop.step_zero(None, (a, b), cfg, check, 15.0, run_checks=False)
+    assert zero.record is None and not zero.held and zero.chosen is a and check.asked == [(1.0, 0)]
+    zero = loop.step_zero(None, None, cfg, check)
+    assert zero == loop.StepZero((), None, None, False) and zero.genome is None
+    off = dataclasses.replace(cfg, verify=dataclasses.replace(cfg.verify, confirm_target=False))
+    assert loop.step_zero(None, (a,), off, check).record is None  # checks off: none
+    assert check.asked == [(1.0, 0)]
