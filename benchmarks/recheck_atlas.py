@@ -16,7 +16,8 @@ computed) and, with ``--annotate``, rewrites each entry with what holds now
 One row per entry; exit 1 when an entry does not reproduce its stated level or an F = 1 entry
 fails the independent check.
 
-  python benchmarks/recheck_atlas.py [--atlas PATH] [--objects box ball] [--csv rows.csv]
+  python benchmarks/recheck_atlas.py [--atlas PATH] [--objects box ball] [--unchecked]
+      [--csv rows.csv]
 """
 
 from __future__ import annotations
@@ -44,6 +45,8 @@ def main(argv=None) -> int:
     ap.add_argument("--fresh-worlds", type=int, default=None,
                     help="held-out worlds of the fresh check (default: the atlas's "
                          "verify.num_worlds): more worlds estimate how often a pose fails")
+    ap.add_argument("--unchecked", action="store_true",
+                    help="only the entries with no third check yet (new ones)")
     ap.add_argument("--csv", default=None)
     ap.add_argument("--annotate", action="store_true",
                     help="write each entry's independent check and third check into the atlas")
@@ -60,7 +63,7 @@ def main(argv=None) -> int:
                  config_lib.merge(cfg, {"verify": {"num_worlds": args.fresh_worlds}}))
     rows, bad = [], 0
     for e in sorted(data["entries"], key=lambda e: (e["object"], e["height_cm"])):
-        if e["object"] not in args.objects:
+        if e["object"] not in args.objects or (args.unchecked and "third_check_worlds" in e):
             continue
         t0 = time.perf_counter()
         scene = scene_lib.build_scene(e["object"], e["height_cm"], physics=cfg.physics,

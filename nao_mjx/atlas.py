@@ -2,8 +2,10 @@
 
 ``python -m nao_mjx.atlas --objects box ball --heights 12:20 [--step 1] --out DIR`` runs, for
 each object and height in order, what ``evolve`` runs after its height discovery
-(``loop.run``), continued from the verified pose of the height before it where there is one
-(continuation: a neighbouring height's pose is a short search away), and records each entry:
+(``loop.run``), continued from its ``neighbours``' poses where there are any (the nearest
+entries below and above within ``REACH_CM``, carried to its height: what ``evolve --init
+atlas`` starts from; a neighbouring height's pose is a short search away), and records each
+entry:
 the pose (NAOqi joint names), what it holds in its MuJoCo C check (``verified_fitness`` and
 levels over the nominal and held-out worlds), for an F = 1 entry the verdict of the
 independent check (``nao_mjx.independent``: a harsher test written apart from the protocol;
@@ -16,7 +18,7 @@ stopped (``--resume``).
 
 ``lookup(object, height_cm)`` answers from the atlas shipped in ``nao_mjx/data/atlas.json``:
 the entry at that height, or, between entries, a pose found by a short search started from the
-nearest entry and checked before it is returned: never an unchecked interpolation.
+neighbours' poses and checked before it is returned: never an unchecked interpolation.
 """
 
 from __future__ import annotations
@@ -66,7 +68,6 @@ def build_entry(obj: str, height_cm: float, config, *, seed: int, engine: str = 
     from nao_mjx import discover as discover_lib
     from nao_mjx import loop
     from nao_mjx import scene as scene_lib
-    from nao_mjx import start as start_lib
 
     scene = scene_lib.build_scene(obj, height_cm, physics=config.physics, config=config.scene)
     t0 = time.perf_counter()
@@ -76,11 +77,8 @@ def build_entry(obj: str, height_cm: float, config, *, seed: int, engine: str = 
     entry = entry_of(scene, config, outcome, seed, engine, time.perf_counter() - t0,
                      found.height_cm)
     entry["discovered_height_cm"] = round(found.height_cm, 4)
-    # The start the search went on from (or that held): the record names it, carried.
-    named = outcome.record.start or ""
-    starts = start_lib.as_starts(start)
-    began = next((s for s in starts if named.startswith(s.source)), None)
-    entry["started_from_cm"] = None if began is None else began.height_cm
+    # The start the search went on from (or that held), by the height it was found for.
+    entry["started_from_cm"] = None if outcome.start is None else outcome.start.height_cm
     entry["independent_check"] = independent_verdict(entry)
     return entry
 
@@ -96,22 +94,34 @@ def as_start(entry: dict):
                       float(entry["height_cm"]))
 
 
+def usable(entries: list[dict]) -> list[dict]:
+    """The entries a run may begin from: holding at least level 1 everywhere and not seen to
+    fall in the independent check (``benchmarks/recheck_atlas.py``)."""
+    return [e for e in entries if e["verified_fitness"] > 0
+            and not str(e.get("independent_check") or "").startswith("fell")]
+
+
+def neighbours(entries: list[dict], obj: str, height_cm: float,
+               reach_cm: float = REACH_CM) -> list[dict]:
+    """Of ``usable(entries)``, the nearest entry of ``obj`` below ``height_cm`` and the nearest
+    above, each within ``reach_cm`` and not at that height, nearer first (the lower at a tie)."""
+    ok = [e for e in usable(entries) if abs(e["height_cm"] - height_cm) > SAME_HEIGHT_CM]
+    below = nearest([e for e in ok if e["height_cm"] < height_cm], obj, height_cm, reach_cm)
+    above = nearest([e for e in ok if e["height_cm"] > height_cm], obj, height_cm, reach_cm)
+    found = [e for e in (below, above) if e is not None]
+    return sorted(found, key=lambda e: (abs(e["height_cm"] - height_cm), e["height_cm"]))
+
+
 def starts_for(obj: str, height_cm: float, path=SHIPPED, reach_cm: float = REACH_CM) -> list:
     """The atlas entries to begin a run for ``obj`` at ``height_cm`` from, as ``start.Start`` values
     in the order step 0 checks them: the entry at that height alone where there is one, else
-    the nearest below and the nearest above within ``reach_cm`` (nearer first, the lower at a
-    tie). Only entries that hold at least level 1 everywhere and were not seen to fall in the
-    independent check (``benchmarks/recheck_atlas.py``) are offered."""
-    usable = [e for e in load_atlas(path) if e["verified_fitness"] > 0
-              and not str(e.get("independent_check") or "").startswith("fell")]
-    here = nearest(usable, obj, height_cm, SAME_HEIGHT_CM)
+    its ``neighbours`` (the nearest below and above within ``reach_cm``). Only ``usable``
+    entries are offered."""
+    entries = load_atlas(path)
+    here = nearest(usable(entries), obj, height_cm, SAME_HEIGHT_CM)
     if here is not None:
         return [as_start(here)]
-    below = nearest([e for e in usable if e["height_cm"] < height_cm], obj, height_cm, reach_cm)
-    above = nearest([e for e in usable if e["height_cm"] > height_cm], obj, height_cm, reach_cm)
-    found = [e for e in (below, above) if e is not None]
-    found.sort(key=lambda e: (abs(e["height_cm"] - height_cm), e["height_cm"]))
-    return [as_start(e) for e in found]
+    return [as_start(e) for e in neighbours(entries, obj, height_cm, reach_cm)]
 
 
 class AtlasError(LookupError):
@@ -121,7 +131,7 @@ class AtlasError(LookupError):
 def lookup(obj: str, height_cm: float, *, path=SHIPPED, config=None, seed: int = 0,
            engine: str = "c") -> dict:
     """The atlas entry of ``obj`` at ``height_cm``; between entries, a new entry found by a
-    search started from the nearest entry's pose (``config``: the cpu preset by default) and
+    search started from its ``neighbours``' poses (``config``: the cpu preset by default) and
     checked in MuJoCo C like every entry: what it holds is its ``verified_fitness``, never an
     interpolation of its neighbours'. Raises ``AtlasError`` when the atlas has no entry of
     ``obj``."""
@@ -173,7 +183,7 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--time-budget", type=float, default=None, help="minutes per search")
     ap.add_argument("--engine", default="c", choices=("c", "mjx"))
     ap.add_argument("--no-continuation", action="store_true",
-                    help="every entry from random poses (no start from the height before)")
+                    help="every entry from random poses (no start from the neighbouring entries)")
     ap.add_argument("--no-grid", action="store_true", help="skip atlas_grid.png")
     ap.add_argument("--out", default="runs/atlas")
     ap.add_argument("--resume", action="store_true", help="keep the entries already in --out")
@@ -206,17 +216,19 @@ def _settings(args):
     return heights, cfg, out
 
 
-def _search_entry(args, cfg, obj: str, h: float, previous: dict | None, kept: dict | None):
-    """Up to ``--tries`` searches for one entry (from the height before first, then random
-    poses and back: a start that holds little can trap the search where fresh poses would
-    not); the best of them and ``kept`` (the entry there before, or None)."""
+def _search_entry(args, cfg, obj: str, h: float, entries: list[dict], kept: dict | None):
+    """Up to ``--tries`` searches for one entry (from its ``neighbours`` among ``entries`` first,
+    as ``evolve --init atlas`` starts, then random poses and back: a start that holds little
+    can trap the search where fresh poses would not); the best of them and ``kept`` (the entry
+    there before, or None)."""
     continued = None
-    if previous is not None and not args.no_continuation:
-        continued = as_start(previous)
+    if not args.no_continuation:
+        continued = [as_start(e) for e in neighbours(entries, obj, h)] or None
     for t in range(args.tries):
         start = continued if t % 2 == 0 else None
         print(f"atlas: {obj} {h:g} cm, search {t + 1}/{args.tries}"
-              + (f" from the {start.height_cm:g} cm pose" if start else "") + "...",
+              + (" from the " + " and ".join(f"{s.height_cm:g}" for s in start) + " cm poses"
+                 if start else "") + "...",
               file=sys.stderr, flush=True)
         e = build_entry(obj, h, cfg, seed=args.seed + t, engine=args.engine, start=start)
         if better(kept, e):
@@ -235,17 +247,14 @@ def _build(args, heights, cfg, out: Path, entries: list[dict], meta: dict) -> li
     """Every object and height in order, the atlas's files written after each entry; an
     entry already there is kept unless ``--improve-below`` asks for a better one."""
     for obj in args.objects:
-        previous = None
         for h in heights:
             done = nearest(entries, obj, h, SAME_HEIGHT_CM)
             fell = str(done and done.get("independent_check") or "").startswith("fell")
             if done is not None and (args.improve_below is None or (
                     done["verified_fitness"] >= args.improve_below and not fell)):
-                previous = done
                 continue
-            kept = _search_entry(args, cfg, obj, h, previous, done)
+            kept = _search_entry(args, cfg, obj, h, entries, done)
             entries = [e for e in entries if e is not done] + [kept]
-            previous = kept
             write_atlas(out, entries, meta)
             plot_atlas(entries, out / "atlas.png")
     return entries

@@ -61,6 +61,9 @@ class Outcome(NamedTuple):
     state: GAState | None
     record: Record  # the checks; ``record.best`` is the result
     reason: str  # STOP_REASONS
+    # The start (``Start``, carried) that held at step 0 or that the search went on from;
+    # None without one. ``run`` sets it; ``run_loop`` knows no starts.
+    start: Start | None = None
 
     @property
     def evaluations(self) -> int:
@@ -283,13 +286,14 @@ def run(scene, config=None, *, seed: int = 0, engine: str = "auto",
                      seat_height_cm, callbacks=callbacks)  # before anything is built
     record = zero.record or Record()
     if zero.held:
-        return Outcome(None, record, "verified")
+        return Outcome(None, record, "verified", zero.chosen)
     setup = prepare(scene, config, seed=seed, engine=engine, seat_height_cm=seat_height_cm,
                     start=zero.genome)
     try:
         state = setup.search.init(jax.random.PRNGKey(seed))
         return run_loop(setup.search, state, setup.check, config, record=record,
-                        time_budget_s=time_budget_s, callbacks=callbacks)
+                        time_budget_s=time_budget_s, callbacks=callbacks
+                        )._replace(start=zero.chosen)
     finally:
         if setup.fitness.host is not None:
             setup.fitness.host.close()

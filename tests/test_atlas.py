@@ -10,6 +10,7 @@ import pytest
 from nao_mjx import atlas, atlas_entry, atlas_files
 from nao_mjx import config as config_lib
 from nao_mjx import genome as genome_lib
+from nao_mjx import rundir
 
 TINY = Path(__file__).resolve().parent / "data" / "tiny.toml"
 
@@ -62,13 +63,31 @@ def test_a_tiny_atlas_is_built_resumed_and_drawn(tmp_path, capsys):
     for e in entries:
         assert 0.0 <= e["verified_fitness"] <= 1.0 and e["holds"].startswith("holds")
         assert set(e["pose"]) >= set(genome_lib.GENE_NAMES) and e["symmetric"]
-    assert entries[0]["started_from_cm"] is None and entries[1]["started_from_cm"] == 14.0
+    # Continued from a neighbour that holds something (as ``--init atlas`` starts a run).
+    usable = entries[0]["verified_fitness"] > 0
+    assert entries[0]["started_from_cm"] is None
+    assert entries[1]["started_from_cm"] == (14.0 if usable else None)
     assert (out / "atlas.csv").read_text().startswith("object,height_cm,verified_fitness")
     assert (out / "atlas.png").read_bytes()[:4] == b"\x89PNG"
     assert atlas.main(args) == 2  # an atlas is there: --resume or another --out
     assert "pass --resume" in capsys.readouterr().err
     assert atlas.main(args + ["--resume"]) == 0  # nothing left to do: the same entries
     assert json.loads((out / atlas.ATLAS_FILE).read_text())["entries"] == entries
+    # A height between two entries starts from both (the shipped box 14 and 15 cm entries),
+    # the nearer first (the lower at a tie), and the entry names the one its search went on
+    # from.
+    two = tmp_path / "two"
+    two.mkdir()
+    atlas_files.write_atlas(two, [_shipped("box", 14.0), _shipped("box", 15.0)],
+                            {"tool": "nao_mjx.atlas"})
+    (two / rundir.MARKER).write_text("{}\n")
+    capsys.readouterr()
+    assert atlas.main(["--objects", "box", "--heights", "14.5:14.5", "--config", str(TINY),
+                       "--out", str(two), "--no-grid", "--resume"]) == 0
+    assert "search 1/1 from the 14 and 15 cm poses" in capsys.readouterr().err
+    entries = json.loads((two / atlas.ATLAS_FILE).read_text())["entries"]
+    assert [e["height_cm"] for e in entries] == [14.0, 14.5, 15.0]
+    assert entries[1]["started_from_cm"] in (14.0, 15.0)
 
 
 def test_bad_atlas_arguments_are_one_line(tmp_path, capsys):
@@ -125,21 +144,25 @@ def test_a_shipped_entry_holds_what_it_states_in_mujoco_c(obj, height_cm):
                - e["verified_fitness"]) < 1e-6
 
 
-def test_starts_for_offers_the_entry_there_or_the_neighbours_either_side():
+def test_starts_for_offers_the_entry_there_or_the_neighbours_either_side(tmp_path):
     """At an entry's height only that entry; between entries the nearest below and above
     (nearer first, the lower at a tie), as ``loop.Start`` values at their discovered heights;
-    nothing beyond reach, and never an entry seen to fall."""
-    here = atlas.starts_for("box", 15.0)
+    nothing beyond reach, and never an entry seen to fall. (Over the shipped entries at whole
+    centimetres, so the heights asked are between entries whatever else the atlas holds.)"""
+    whole = tmp_path / "atlas.json"
+    whole.write_text(json.dumps({"entries": [e for e in atlas.load_atlas()
+                                             if float(e["height_cm"]).is_integer()]}))
+    here = atlas.starts_for("box", 15.0, whole)
     assert [s.height_cm for s in here] == [15.0]
     assert here[0].seat_height_cm == _shipped("box", 15.0)["discovered_height_cm"]
     assert here[0].source.startswith("atlas: box 15 cm (verified F ")
     assert np.array_equal(here[0].genome, atlas.start_pose(_shipped("box", 15.0)))
-    assert [s.height_cm for s in atlas.starts_for("ball", 15.4)] == [15.0, 16.0]
-    assert [s.height_cm for s in atlas.starts_for("ball", 15.6)] == [16.0, 15.0]
-    assert [s.height_cm for s in atlas.starts_for("box", 13.5)] == [13.0, 14.0]
+    assert [s.height_cm for s in atlas.starts_for("ball", 15.4, whole)] == [15.0, 16.0]
+    assert [s.height_cm for s in atlas.starts_for("ball", 15.6, whole)] == [16.0, 15.0]
+    assert [s.height_cm for s in atlas.starts_for("box", 13.5, whole)] == [13.0, 14.0]
     # Ball 18-20 hold nothing: the ball 19 cm run has no start within reach but 17 cm's.
-    assert [s.height_cm for s in atlas.starts_for("ball", 19.0)] == [17.0]
-    assert atlas.starts_for("ball", 20.0 + atlas.REACH_CM + 0.5) == []
+    assert [s.height_cm for s in atlas.starts_for("ball", 19.0, whole)] == [17.0]
+    assert atlas.starts_for("ball", 20.0 + atlas.REACH_CM + 0.5, whole) == []
     for e in atlas.load_atlas():  # never one seen to fall outside the project's protocol
         if str(e.get("independent_check") or "").startswith("fell"):
             offered = atlas.starts_for(e["object"], e["height_cm"])

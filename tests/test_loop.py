@@ -202,10 +202,12 @@ def test_run_checks_the_start_before_drawing_g1_and_runs_no_search_where_it_hold
         out = loop.run(scene, cfg, seed=0, start=np.zeros(22, np.float32))
         assert out.reason == "verified" and out.state is None and out.evaluations == 0
         assert drawn == [] and built == [] and check.asked == [(1.0, 0)]  # nothing built
+        assert out.start.source == "the given pose"  # the start that held
         check, make_check = fake_check_factory(lambda claimed, k: min(claimed, 3))
         mp.setattr(loop, "make_check", make_check)
         out = loop.run(scene, _cfg(generations=2), seed=0, start=np.zeros(22, np.float32))
         assert out.state is not None and out.generations == 2 and drawn
+        assert out.start.source == "the given pose"  # the start the search went on from
         assert check.asked[0] == (1.0, 0)
 
 
