@@ -4,6 +4,39 @@ a user needs when the result holds less than the target or an independent check 
 
 from __future__ import annotations
 
+def _renderer(scene, cfg, best, picture, seat_height_cm: float):
+    """``render(path)``: the best pose's picture (the check's last state, ``picture`` qpos,
+    where it has one; else the pose seated)."""
+    def render(path):
+        import numpy as np
+
+        from nao_mjx import discover as discover_lib
+        from nao_mjx import verification
+        from nao_mjx.render import render_png
+
+        if picture is None:
+            qpos, ctrl = verification.seated_state(scene, cfg, best, seat_height_cm,
+                                                   settle=False)
+        else:
+            qpos, ctrl = np.asarray(picture), None
+        render_png(scene, qpos, path, camera=discover_lib.side_camera(), width=640,
+                   height=480, ctrl=ctrl)
+    return render
+
+
+def _filmer(spec, scene, cfg, best, record, seat_height_cm: float, console):
+    """``film(mp4, gif)``: the check of the result filmed (its worlds, level by level)."""
+    def film(mp4, gif):
+        from nao_mjx import verification, video
+
+        console.print("filming the check of the result (best_pose.mp4, best_pose.gif)...",
+                      highlight=False)
+        key = verification.verification_key(spec.seed, record.best["verification"]["check"])
+        trace = video.record(scene, cfg, best, key, 0, seat_height_cm=seat_height_cm)
+        video.write_video(scene, trace, mp4, gif=gif)
+    return film
+
+
 def write_outputs(spec, scene, found, state, record, result: dict, console,
                   no_video: bool = False) -> bool:
     """The run's files (all or nothing) and the summary table: the result is the best
@@ -12,7 +45,6 @@ def write_outputs(spec, scene, found, state, record, result: dict, console,
     from rich.console import Console
 
     from nao_mjx import config as config_lib
-    from nao_mjx import verification
     from nao_mjx import results as results_lib
     from nao_mjx import summary
     from nao_mjx.types import HISTORY_COLUMNS
@@ -23,26 +55,8 @@ def write_outputs(spec, scene, found, state, record, result: dict, console,
                                                  cfg.fitness.head_pitch_rad))
     picture = record.best["verification"]["picture_qpos"]
 
-    def render(path):
-        from nao_mjx import discover as discover_lib
-        from nao_mjx.render import render_png
-
-        if picture is None:
-            qpos, ctrl = verification.seated_state(scene, cfg, best, found.height_cm, settle=False)
-        else:
-            qpos, ctrl = np.asarray(picture), None
-        render_png(scene, qpos, path, camera=discover_lib.side_camera(), width=640,
-                   height=480, ctrl=ctrl)
-
-    def film(mp4, gif):
-        from nao_mjx import video
-
-        console.print("filming the check of the result (best_pose.mp4, best_pose.gif)...",
-                      highlight=False)
-        key = verification.verification_key(spec.seed, record.best["verification"]["check"])
-        trace = video.record(scene, cfg, best, key, 0, seat_height_cm=found.height_cm)
-        video.write_video(scene, trace, mp4, gif=gif)
-
+    render = _renderer(scene, cfg, best, picture, found.height_cm)
+    film = _filmer(spec, scene, cfg, best, record, found.height_cm, console)
     rows = results_lib.history_rows(np.asarray(record.history, np.float64).reshape(
         -1, len(HISTORY_COLUMNS)))
     try:

@@ -233,6 +233,16 @@ def versions() -> dict:
             "mujoco": mujoco.__version__, "python": sys.version.split()[0]}
 
 
+def _search_counts(state) -> dict:
+    """The search's counts in ``result.json``: None and 0 where no search ran (the starting
+    pose held at step 0)."""
+    none = state is None
+    return {"search_best_fitness": None if none else float(state.best_fitness),
+            "generations": 0 if none else int(state.generation),
+            "evaluations": 0 if none else int(state.evaluations),
+            "placement_checks": 0 if none else int(state.placement_checks)}
+
+
 def run_result(spec: dict, obj: str, found, state, record, reason: str, config,
                timings: dict, *, wall_s: float, device: str, engine_detail: str,
                device_count: int, process_count: int, resumed: bool,
@@ -269,17 +279,13 @@ def run_result(spec: dict, obj: str, found, state, record, reason: str, config,
         # Checked poses that held less than they claimed (the search kept them at what held).
         "rejected_by_verification": record.rejected,
         "best_pose": pose_table(joints),
-        # None, 0, 0 where no search ran (the starting pose held at step 0).
-        "search_best_fitness": None if state is None else float(state.best_fitness),
-        "generations": 0 if state is None else int(state.generation),
+        **_search_counts(state),
         "config_generations": config.ga.generations,
         "time_budget_min": config.ga.time_budget_min,
-        "evaluations": 0 if state is None else int(state.evaluations),
         "reached_target": bool(verification["verified_fitness"]
                                >= config.ga.target_fitness - 1e-6),
         "seed": spec["seed"], "preset": spec["preset"], "strategy": config.ga.strategy,
         "engine": spec["engine"], "engine_detail": engine_detail,
-        "placement_checks": 0 if state is None else int(state.placement_checks),
         "worlds_per_pose": config.variation.num_worlds,
         "steps_per_world": protocol.make_schedule(config.physics.timestep_s,
                                                   config.fitness).total_steps,
