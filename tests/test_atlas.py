@@ -109,10 +109,14 @@ def _shipped(obj, height_cm):
 
 
 def test_the_shipped_atlas_covers_box_and_ball_over_12_to_20_cm():
+    """Every centimetre 12-20 for both objects, and every half centimetre between where a
+    neighbour holds something to start from (box 12.5-19.5, ball 12.5-17.5)."""
     data = json.loads(atlas.SHIPPED.read_text())
     entries = data["entries"]
-    assert sorted((e["object"], e["height_cm"]) for e in entries) == sorted(
-        (obj, float(h)) for obj in ("box", "ball") for h in range(12, 21))
+    whole = [(obj, float(h)) for obj in ("box", "ball") for h in range(12, 21)]
+    half = ([("box", h + 0.5) for h in range(12, 20)]
+            + [("ball", h + 0.5) for h in range(12, 18)])
+    assert sorted((e["object"], e["height_cm"]) for e in entries) == sorted(whole + half)
     for e in entries:
         assert e["holds"].startswith("holds") and 0.0 <= e["verified_fitness"] <= 1.0
         assert abs(e["verified_fitness"] - max(0.0, (e["verified_levels"] - 1) / 5)) < 1e-6
@@ -122,7 +126,7 @@ def test_the_shipped_atlas_covers_box_and_ball_over_12_to_20_cm():
         assert e["naoqi"] == atlas_files.naoqi_of(e) and len(e["naoqi"]["names"]) == 23
 
 
-@pytest.mark.parametrize("obj,height_cm", [("box", 15.0), ("ball", 15.0)])
+@pytest.mark.parametrize("obj,height_cm", [("box", 15.0), ("ball", 15.0), ("box", 12.5)])
 def test_a_shipped_entry_holds_what_it_states_in_mujoco_c(obj, height_cm):
     """The entry's two checks, re-run in MuJoCo C with the atlas's settings (its run's check:
     the worlds of its seed and check number; its second check): the level it states."""
