@@ -29,13 +29,13 @@ class Start(NamedTuple):
 
 
 def as_starts(start) -> tuple[Start, ...]:
-    """``start`` as a tuple of ``Start``: None (none), one pose f32[22], one ``Start`` or a
-    sequence of them."""
+    """``start`` as a tuple of ``Start``: None or an empty sequence (none), one pose f32[22],
+    one ``Start`` or a sequence of them."""
     if start is None:
         return ()
     if isinstance(start, Start):
         return (start,)
-    if isinstance(start, (list, tuple)) and start and isinstance(start[0], Start):
+    if isinstance(start, (list, tuple)) and (not start or isinstance(start[0], Start)):
         return tuple(start)
     return (Start(np.asarray(start, np.float32), "the given pose"),)
 

@@ -532,21 +532,21 @@ def test_the_search_starts_at_the_shipped_atlas_pose(tmp_path):
     and the lines say so."""
     from nao_mjx import atlas
 
-    assert [s.height_cm for s in atlas.starts_for("box", 15.4)] == [15.0, 16.0]
+    assert [s.height_cm for s in atlas.starts_for("box", 15.2)] == [15.0, 15.5]
     out = tmp_path / "atlas"
-    proc = evolve("--object", "box", "--height", "15.4", "--config", TINY, "--out", out,
+    proc = evolve("--object", "box", "--height", "15.2", "--config", TINY, "--out", out,
                   "--init", "atlas")
     assert proc.returncode in (0, BELOW), proc.stderr[-3000:]
-    assert "search from atlas: box 15 cm (verified F 1.0) or atlas: box 16 cm" in proc.stderr
+    assert "search from atlas: box 15 cm (verified F 1.0) or atlas: box 15.5 cm" in proc.stderr
     result = json.loads((out / "result.json").read_text())
     assert result["started_from"].startswith(("atlas: box 15 cm (verified F ",
-                                              "atlas: box 16 cm (verified F "))
+                                              "atlas: box 15.5 cm (verified F "))
     assert "legs carried from " in result["started_from"]
     assert result["started_from"].endswith(f"to {result['discovered_height_cm']:.2f} cm")
     # Step 0: both starting poses are checked before G1 is drawn (TINY's target, 1.1, is
     # never held: the search then runs).
     checked = [proc.stderr.index(f"checking the starting pose (atlas: box {h} cm")
-               for h in (15, 16)]
+               for h in (15, 15.5)]
     assert checked[0] < checked[1]
     assert "generation 1" not in proc.stderr[:checked[1]] and "generation 1" in proc.stderr
     assert result["checks"] >= 2

@@ -169,7 +169,7 @@ def test_starts_are_checked_in_order_until_one_holds_and_the_best_is_kept():
     assert loop.search_start(record, (a, b)) is b
     assert loop.search_start(loop.Record(), (a, b)) is a  # unchecked: the first
     assert loop.search_start(record, ()) is None
-    assert loop.as_starts(None) == () and loop.as_starts(a) == (a,)
+    assert loop.as_starts(None) == () == loop.as_starts(()) and loop.as_starts(a) == (a,)
     assert loop.as_starts(np.zeros(22))[0].seat_height_cm is None  # a bare pose: as it is
 
 
@@ -338,8 +338,9 @@ def test_step_zero_checks_the_starts_and_names_the_one_the_search_goes_on_from()
     assert zero.held and zero.record.checks == 1 and zero.chosen is a
     zero = loop.step_zero(None, (a, b), cfg, check, 15.0, run_checks=False)
     assert zero.record is None and not zero.held and zero.chosen is a and check.asked == [(1.0, 0)]
-    zero = loop.step_zero(None, None, cfg, check)
-    assert zero == loop.StepZero((), None, None, False) and zero.genome is None
+    for none in (None, (), []):  # no start (``--init random``): nothing checked
+        zero = loop.step_zero(None, none, cfg, check, 15.0)
+        assert zero == loop.StepZero((), None, None, False) and zero.genome is None
     off = dataclasses.replace(cfg, verify=dataclasses.replace(cfg.verify, confirm_target=False))
     assert loop.step_zero(None, (a,), off, check).record is None  # checks off: none
     assert check.asked == [(1.0, 0)]
