@@ -1,6 +1,6 @@
 """The independent check: a pose re-tested in plain MuJoCo with none of the protocol's code.
 
-The fitness, its verification and this module share only the robot-and-object model (the MJCF
+The fitness, its verification and this module share only the robot-and-object model (the model
 of ``nao_mjx.scene``, checked against the reference sheet). Placement, shakes and checks here
 are written afresh and on purpose differently (none of ``nao_mjx.protocol`` is used): the
 robot is lowered until nothing touches, dropped onto the seat and left 2 s to land; the box is
@@ -101,31 +101,25 @@ class World:
         self.d = mujoco.MjData(self.m)
         m = self.m
 
-        def name(kind, n):
-            return mujoco.mj_name2id(m, kind, n)
-
-        self.torso = name(mujoco.mjtObj.mjOBJ_BODY, "Torso")
-        self.object = name(mujoco.mjtObj.mjOBJ_BODY, obj)
-        self.hips = name(mujoco.mjtObj.mjOBJ_SITE, "hips")
-        self.head = name(mujoco.mjtObj.mjOBJ_SITE, "head")
+        self.torso = m.body("Torso").id
+        self.object = m.body(obj).id
+        self.hips, self.head = m.site("hips").id, m.site("head").id
         self.robot_body = m.body_rootid == self.torso
         self.robot_geom = self.robot_body[m.geom_bodyid]
         self.object_geom = m.geom_bodyid == self.object
         self.mass = float(m.body_mass[self.robot_body].sum())
-        base = m.jnt_qposadr[name(mujoco.mjtObj.mjOBJ_JOINT, "base")]
-        self.base, self.base_dof = base, m.jnt_dofadr[name(mujoco.mjtObj.mjOBJ_JOINT, "base")]
+        self.base, self.base_dof = m.joint("base").qposadr[0], m.joint("base").dofadr[0]
         self.size = m.geom_size[np.flatnonzero(self.object_geom)[0]]
         self.drive = m.nu - 1  # the object's actuator (box: lateral servo; unused for the ball)
 
     def pose(self, joints: dict) -> None:
         """Joint angles (rad, by joint name) into qpos and the servo targets."""
         m, d = self.m, self.d
+        servos = {m.actuator(a).name for a in range(m.nu)}
         for joint, q in joints.items():
-            j = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, joint)
-            d.qpos[m.jnt_qposadr[j]] = q
-            a = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, joint)
-            if a >= 0:
-                d.ctrl[a] = q
+            d.qpos[m.joint(joint).qposadr[0]] = q
+            if joint in servos:  # the slaved RHipYawPitch has none
+                d.ctrl[m.actuator(joint).id] = q
 
     def touching(self) -> bool:
         mujoco.mj_forward(self.m, self.d)

@@ -95,7 +95,7 @@ class CEngine:
         self.kv_over_kp = scene.object_kv_over_kp
         self.is_robot = np.zeros(m.ngeom, bool)
         self.is_robot[self.ids.robot_geoms] = True
-        names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_SENSOR, i) for i in range(m.nsensor)]
+        names = [m.sensor(i).name for i in range(m.nsensor)]
         adr = {n: int(m.sensor_adr[i]) for i, n in enumerate(names)}
         self.sensor = {n: slice(adr[n], adr[n] + 3) for n in ("head", "hips", "torso_z",
                                                               "object", "seat_force")}

@@ -1,6 +1,7 @@
-"""NAO H25 facts -> MJCF: names, kinematic tree, inertia, servos and collision primitives.
+"""NAO H25 facts -> the robot in a ``mujoco.MjSpec``: names, kinematic tree, inertia, servos and
+collision primitives.
 
-Host side only (numpy + strings). Every number that is a reference figure is read from
+Host side only (numpy and `mujoco.MjSpec`). Every number that is a reference figure is read from
 ``nao_mjx/data/nao_h25.json`` (a copy of the team's reference sheet, which cites the Aldebaran
 V6 documentation and URDF). Every number written in this module is a modelling choice and is
 listed, with its reason, in NOTES.md ("Robot model").
@@ -16,6 +17,7 @@ import functools
 import json
 from importlib import resources
 
+import mujoco
 import numpy as np
 
 FACTS_FILE = "nao_h25.json"
@@ -255,11 +257,23 @@ def sites() -> dict[str, tuple[str, tuple[float, float, float]]]:
 
 
 # ---------------------------------------------------------------------------------------------
-# MJCF writer
+# The robot in a mujoco.MjSpec
 # ---------------------------------------------------------------------------------------------
 
-def _fmt(values) -> str:
-    return " ".join(f"{float(v):.9g}" for v in values)
+def spec_number(value) -> float:
+    """``value`` at 9 significant digits: the precision every model number has had since the
+    model was first written as MJCF text, kept so that results (and the shipped atlas) stay
+    bit-identical; the reference figures have at most 6 digits, so only derived numbers (kp,
+    kv, half-heights) move, by under 1e-9 relative."""
+    return float(f"{float(value):.9g}")
+
+
+def _numbers(values) -> list[float]:
+    return [spec_number(v) for v in values]
+
+
+def _rgba(text: str) -> list[float]:
+    return [float(c) for c in text.split()]
 
 
 def _tree() -> dict[str, list[tuple[str, tuple[float, float, float]]]]:
@@ -283,89 +297,86 @@ def _body_of_joint() -> dict[str, str]:
     return out
 
 
-def _inertial_xml(solid: str) -> str:
+def _set_inertial(body, solid: str) -> None:
+    """Mass, CoM and the about-CoM inertia tensor of ``solid`` as published (the compiler
+    diagonalises it, as for MJCF's ``fullinertia``)."""
     m = load_facts()["masses"][solid]
     inertia = np.asarray(m["inertia_kgm2"], dtype=float)
-    full = (inertia[0, 0], inertia[1, 1], inertia[2, 2], inertia[0, 1], inertia[0, 2],
-            inertia[1, 2])
-    return (f'<inertial pos="{_fmt(m["com_m"])}" mass="{m["mass_kg"]:.9g}" '
-            f'fullinertia="{_fmt(full)}"/>')
+    body.explicitinertial = True
+    body.mass = spec_number(m["mass_kg"])
+    body.ipos = _numbers(m["com_m"])
+    body.fullinertia = _numbers((inertia[0, 0], inertia[1, 1], inertia[2, 2], inertia[0, 1],
+                                 inertia[0, 2], inertia[1, 2]))
 
 
-def _geom_xml(p: Prim) -> str:
-    attrs = [f'name="{p.name}"', f'type="{p.type}"', f'size="{_fmt(p.size)}"',
-             f'rgba="{p.rgba}"']
+def _add_geom(body, p: Prim) -> None:
+    g = body.add_geom(name=p.name, type=getattr(mujoco.mjtGeom, f"mjGEOM_{p.type.upper()}"),
+                      rgba=_rgba(p.rgba), group=0 if p.collide else 1,
+                      # All collisions come from explicit pairs (scene_spec): none implicit.
+                      contype=0, conaffinity=0)
+    size = np.zeros(3)
+    size[:len(p.size)] = _numbers(p.size)
+    g.size = size
     if p.fromto is not None:
-        attrs.append(f'fromto="{_fmt(p.fromto)}"')
-    else:
-        attrs.append(f'pos="{_fmt(p.pos)}"')
-        if p.type == "capsule":  # a capsule given by pos + half-length lies along y
-            attrs.append('zaxis="0 1 0"')
-    # All collisions come from explicit <pair>s (scene.py): no implicit or self contacts.
-    attrs.append('contype="0" conaffinity="0"')
-    attrs.append('group="0"' if p.collide else 'group="1"')
-    return f"<geom {' '.join(attrs)}/>"
+        g.fromto = _numbers(p.fromto)
+        return
+    g.pos = _numbers(p.pos)
+    if p.type == "capsule":  # a capsule given by pos + half-length lies along y
+        g.alt.type = mujoco.mjtOrientation.mjORIENTATION_ZAXIS
+        g.alt.zaxis = [0.0, 1.0, 0.0]
 
 
-def robot_body_xml(base_name: str = "base") -> str:
-    """The robot's kinematic tree as one MJCF <body> (free base named ``base_name``)."""
+def _fill_body(body, solid: str, prims: dict, site_table: dict) -> None:
+    """Inertial, geoms and measurement sites of one solid."""
+    _set_inertial(body, solid)
+    for p in prims.get(solid, []):
+        _add_geom(body, p)
+    for name, pos in site_table.get(solid, []):
+        s = body.add_site(name=name, pos=_numbers(pos), rgba=[1.0, 0.0, 0.0, 0.5], group=4)
+        size = np.array(s.size)
+        size[0] = 0.008
+        s.size = size
+
+
+def add_robot(spec, base_name: str = "base") -> None:
+    """Add the robot to ``spec`` (a ``mujoco.MjSpec`` with ``compiler.degree`` off): its
+    kinematic tree under the world body (free base ``base_name``), the hip coupling and the 23
+    position servos (``servos``), in ``JOINT_NAMES`` and ``ACTUATED_JOINTS`` order."""
     facts = load_facts()
     tree, body_of = _tree(), _body_of_joint()
-    prims_by_body: dict[str, list[Prim]] = {}
+    prims: dict[str, list[Prim]] = {}
     for p in primitives():
-        prims_by_body.setdefault(p.body, []).append(p)
-    site_by_body: dict[str, list] = {}
+        prims.setdefault(p.body, []).append(p)
+    site_table: dict[str, list] = {}
     for name, (body, pos) in sites().items():
-        site_by_body.setdefault(body, []).append((name, pos))
+        site_table.setdefault(body, []).append((name, pos))
 
-    def body_content(solid: str) -> list[str]:
-        lines = [_inertial_xml(solid)]
-        lines += [_geom_xml(p) for p in prims_by_body.get(solid, [])]
-        lines += [f'<site name="{n}" pos="{_fmt(pos)}" size="0.008" rgba="1 0 0 0.5" group="4"/>'
-                  for n, pos in site_by_body.get(solid, [])]
-        return lines
-
-    def subtree(joint: str, offset) -> list[str]:
+    def subtree(parent, joint: str, offset) -> None:
         solid = body_of[joint]
+        body = parent.add_body(name=solid, pos=_numbers(offset))
         lo, hi = joint_limits_rad(joint)
-        axis = facts["joint_axes"][joint]
-        lines = [f'<body name="{solid}" pos="{_fmt(offset)}">',
-                 f'<joint name="{joint}" type="hinge" axis="{_fmt(axis)}" '
-                 f'range="{lo:.9g} {hi:.9g}" armature="{_armature(joint):.9g}" '
-                 f'damping="{JOINT_DAMPING:.9g}"/>']
-        lines += body_content(solid)
+        body.add_joint(name=joint, type=mujoco.mjtJoint.mjJNT_HINGE,
+                       axis=_numbers(facts["joint_axes"][joint]), range=_numbers((lo, hi)),
+                       armature=spec_number(_armature(joint)),
+                       damping=[spec_number(JOINT_DAMPING), 0.0, 0.0])
+        _fill_body(body, solid, prims, site_table)
         for child, child_offset in tree.get(joint, []):
-            lines += subtree(child, child_offset)
-        lines.append("</body>")
-        return lines
+            subtree(body, child, child_offset)
 
-    lines = [f'<body name="{ROOT_BODY}" pos="0 0 0.4">', f'<freejoint name="{base_name}"/>']
-    lines += body_content(ROOT_BODY)
-    # Children of the torso in JOINT_NAMES order (head, left arm, right arm, left leg, right leg)
-    # so that MuJoCo's qpos order equals JOINT_NAMES.
+    torso = spec.worldbody.add_body(name=ROOT_BODY, pos=[0.0, 0.0, 0.4])
+    torso.add_freejoint(name=base_name)
+    _fill_body(torso, ROOT_BODY, prims, site_table)
+    # Children of the torso in JOINT_NAMES order (head, left arm, right arm, left leg, right
+    # leg) so that MuJoCo's qpos order equals JOINT_NAMES.
     roots = dict(tree[ROOT_BODY])
     for first in ("HeadYaw", "LShoulderPitch", "RShoulderPitch", "LHipYawPitch",
                   "RHipYawPitch"):
-        lines += subtree(first, roots[first])
-    lines.append("</body>")
-    return "\n".join(lines)
-
-
-def robot_actuator_xml() -> str:
-    """Position servos (kp, kv, torque clamp) for the 23 actuated joints."""
-    lines = ["<actuator>"]
+        subtree(torso, first, roots[first])
+    # RHipYawPitch = LHipYawPitch (one shared motor on the real robot).
+    spec.add_equality(name="hip_yaw_pitch_coupling", type=mujoco.mjtEq.mjEQ_JOINT,
+                      name1=COUPLED_JOINT, name2=COUPLED_MASTER)
     for s in servos():
-        lines.append(
-            f'<position name="{s.joint}" joint="{s.joint}" kp="{s.kp:.9g}" kv="{s.kv:.9g}" '
-            f'ctrlrange="{s.ctrl_range[0]:.9g} {s.ctrl_range[1]:.9g}" '
-            f'forcerange="{-s.torque_limit:.9g} {s.torque_limit:.9g}"/>')
-    lines.append("</actuator>")
-    return "\n".join(lines)
-
-
-def robot_equality_xml() -> str:
-    """RHipYawPitch = LHipYawPitch (one shared motor on the real robot)."""
-    return ("<equality>"
-            f'<joint name="hip_yaw_pitch_coupling" joint1="{COUPLED_JOINT}" '
-            f'joint2="{COUPLED_MASTER}" polycoef="0 1 0 0 0"/>'
-            "</equality>")
+        a = spec.add_actuator(name=s.joint, target=s.joint, trntype=mujoco.mjtTrn.mjTRN_JOINT,
+                              ctrlrange=_numbers(s.ctrl_range),
+                              forcerange=_numbers((-s.torque_limit, s.torque_limit)))
+        a.set_to_position(kp=spec_number(s.kp), kv=spec_number(s.kv))

@@ -1,9 +1,9 @@
-"""Host side: floor + NAO + object (box or ball) at a height -> compiled MuJoCo model, cached ids.
+"""Host side: floor + NAO + object (box or ball) at a height -> compiled MuJoCo models, cached ids.
 
 The object's top is at ``height_cm`` above the floor and its centre at the world origin. The box
 is a block on a lateral slide joint driven by a shake-table servo; the ball (diameter = height)
 is a free body that can roll, pushed by a force actuator along -x. Every contact is an explicit
-``<pair>``: robot-floor, robot-object and (ball only) object-floor; no self-collision (limbs
+contact pair: robot-floor, robot-object and (ball only) object-floor; no self-collision (limbs
 inside limbs are caught at placement: ``geometry.self_penetration``).
 """
 
@@ -19,7 +19,7 @@ import numpy as np
 from nao_mjx import geometry, nao, runtime
 from nao_mjx import variation as variation_lib
 from nao_mjx.config import PhysicsConfig, SceneConfig
-from nao_mjx.scene_xml import scene_xml
+from nao_mjx.scene_spec import scene_spec
 
 MJX_IMPLS = ("jax", "warp")
 
@@ -112,11 +112,19 @@ class SceneIds:
 
 @dataclasses.dataclass(frozen=True)
 class Scene:
-    """A compiled scene. ``object`` is None for the floor-only scene used in tests."""
+    """A compiled scene. ``object`` is None for the floor-only scene used in tests.
+
+    Its models, one per purpose (the physics of all of them is bit-identical: tested):
+      ``mj_model``: with textures, no sensors: pictures and video, host-side kinematics
+        (placement helpers, discovery), and MJX-JAX (``mjx_model_of("jax")``), which has no
+        contact sensor with subtree matching;
+      ``c_model``: no textures (72 KB: a copy per variation world), with ``C_SENSORS`` and
+        the seat's contact force: MuJoCo C (fitness, checks, the independent check) and
+        MJX-Warp (``mjx_model_of("warp")``).
+    """
 
     object: str | None
     height_cm: float
-    xml: str
     mj_model: mujoco.MjModel
     ids: SceneIds
     physics: PhysicsConfig
@@ -125,6 +133,12 @@ class Scene:
     @property
     def height_m(self) -> float:
         return self.height_cm / 100.0
+
+    def spec(self, *, visual: bool = True, sensors: bool = False) -> mujoco.MjSpec:
+        """A fresh ``mujoco.MjSpec`` of this scene (``scene_spec``): ``mj_model`` by default,
+        ``c_model`` with ``visual=False, sensors=True``; ``.to_xml()`` gives its MJCF."""
+        return scene_spec(self.object, self.height_m, self.physics, self.config,
+                          visual=visual, sensors=sensors)
 
     @property
     def mjx_model(self):
@@ -147,11 +161,9 @@ class Scene:
 
     @functools.cached_property
     def c_model(self) -> mujoco.MjModel:
-        """The same physics without textures (a copy per variation world stays small) and with
-        the ``scene_xml.C_SENSORS`` the MuJoCo C engine reads; ids equal ``ids``."""
-        xml = scene_xml(self.object, self.height_m, self.physics, self.config, visual=False,
-                         sensors=True)
-        m = mujoco.MjModel.from_xml_string(xml)
+        """The same physics without textures and with the ``scene_spec.C_SENSORS`` (class
+        docstring); ids equal ``ids``."""
+        m = self.spec(visual=False, sensors=True).compile()
         assert (m.nbody, m.ngeom, m.nu, m.npair) == (self.mj_model.nbody, self.mj_model.ngeom,
                                                      self.mj_model.nu, self.mj_model.npair)
         return m
@@ -256,9 +268,8 @@ def build_scene(obj: str | None, height_cm: float = 15.0, *,
     if obj is not None:
         check_object(obj)
         height_cm = check_height_cm(height_cm)
-    xml = scene_xml(obj, height_cm / 100.0, physics, config)
-    mj_model = mujoco.MjModel.from_xml_string(xml)
-    return Scene(obj, float(height_cm), xml, mj_model, _ids(mj_model, obj), physics, config)
+    mj_model = scene_spec(obj, height_cm / 100.0, physics, config).compile()
+    return Scene(obj, float(height_cm), mj_model, _ids(mj_model, obj), physics, config)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -1,5 +1,6 @@
 """The house plan's contract (NOTES.md, "House plan"): the package's import graph, lazy
-imports included, has no cycles, and the entry points are imported by nothing else."""
+imports included, has no cycles, the entry points are imported by nothing else, and the
+sizes a reader can take in at once hold (modules, functions, the CLI's orchestration)."""
 
 import ast
 from pathlib import Path
@@ -62,3 +63,30 @@ def test_the_flags_and_a_start_need_no_jax():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True)
     assert out.stdout.strip() == "False"
+
+
+# The house's size limits (issue 27): a module a reader takes in at once, a function that
+# fits on a screen, the CLI's orchestration kept thin.
+MAX_MODULE_LINES, MAX_FUNCTION_LINES, MAX_EVOLVE_LINES = 400, 60, 300
+
+
+def test_modules_and_functions_stay_small():
+    too_long = []
+    for path in sorted(PACKAGE.glob("*.py")):
+        text = path.read_text()
+        lines = len(text.splitlines())
+        limit = MAX_EVOLVE_LINES if path.stem == "evolve" else MAX_MODULE_LINES
+        if lines > limit:
+            too_long.append(f"{path.name}: {lines} lines (limit {limit})")
+        for node in ast.walk(ast.parse(text)):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                length = node.end_lineno - node.lineno + 1
+                if length > MAX_FUNCTION_LINES:
+                    too_long.append(f"{path.name}:{node.lineno} {node.name}: {length} lines")
+    assert not too_long, too_long
+
+
+def test_every_module_says_what_it_is_for():
+    missing = [p.name for p in PACKAGE.glob("*.py")
+               if p.stem != "__init__" and not ast.get_docstring(ast.parse(p.read_text()))]
+    assert not missing, missing

@@ -10,16 +10,16 @@ FACTS = nao.load_facts()
 
 
 def _body(m, name):
-    return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, name)
+    return m.body(name).id
 
 
 def _joint(m, name):
-    return mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
+    return m.joint(name).id
 
 
 def test_whole_robot_mass_matches_reference(box_scene):
     m = box_scene.mj_model
-    robot = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, nao.ROOT_BODY)
+    robot = m.body(nao.ROOT_BODY).id
     assert m.body_subtreemass[robot] == pytest.approx(FACTS["whole_robot_mass_kg"]
                                                       ["sum_of_V6_urdf_solids_kg"], abs=1e-6)
 
@@ -79,10 +79,10 @@ def test_servos_match_motor_limits(box_scene):
     m = box_scene.mj_model
     assert m.nu == len(nao.ACTUATED_JOINTS) + 1 == 24  # 23 robot servos + the shake table
     table = box_scene.ids.object_actuator
-    assert mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, table) == "box_drive"
+    assert m.actuator(table).name == "box_drive"
     motors = FACTS["motors"]["per_joint"]
     for a in range(len(nao.ACTUATED_JOINTS)):
-        joint = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, m.actuator_trnid[a, 0])
+        joint = m.joint(int(m.actuator_trnid[a, 0])).name
         effort = motors[joint]["naoqi_urdf_max_torque_Nm"]
         np.testing.assert_allclose(m.actuator_forcerange[a], [-effort, effort])
         assert m.actuator_gainprm[a, 0] == pytest.approx(effort / nao.SERVO_SATURATION_RAD)

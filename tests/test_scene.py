@@ -8,7 +8,7 @@ import pytest
 from mujoco import mjx
 
 from nao_mjx import scene as scene_lib
-from nao_mjx import scene_xml
+from nao_mjx import scene_spec
 from nao_mjx.config import SceneConfig
 from nao_mjx.fitness import world_map_fn
 
@@ -108,5 +108,29 @@ def test_c_model_has_the_same_physics(name, request):
         for _ in range(200):
             mujoco.mj_step(m, d)
     np.testing.assert_array_equal(da.qpos, db.qpos)
-    names = [mujoco.mj_id2name(b, mujoco.mjtObj.mjOBJ_SENSOR, i) for i in range(b.nsensor)]
-    assert names == [s[0] for s in scene_xml.C_SENSORS] + [scene_xml.SEAT_FORCE_SENSOR]
+    names = [b.sensor(i).name for i in range(b.nsensor)]
+    assert names == [s[0] for s in scene_spec.C_SENSORS] + [scene_spec.SEAT_FORCE_SENSOR]
+
+
+@pytest.mark.parametrize("name", ["box_scene", "ball_scene"])
+def test_spec_exports_the_same_model(name, request):
+    """The scene's MJCF export (``Scene.spec().to_xml()``, for MuJoCo's viewer or another tool)
+    compiles to the model the engines run, array for array, to the 6 significant digits
+    MuJoCo's MJCF writer prints (the export is for looking at, not for the runs)."""
+    scene = request.getfixturevalue(name)
+    for visual, sensors, model in ((True, False, scene.mj_model),
+                                   (False, True, scene.c_model)):
+        again = mujoco.MjModel.from_xml_string(scene.spec(visual=visual,
+                                                          sensors=sensors).to_xml())
+        for field in ("body_mass", "body_inertia", "body_ipos", "body_iquat", "body_pos",
+                      "jnt_axis", "jnt_range", "dof_armature", "dof_damping", "geom_size",
+                      "geom_pos", "geom_quat", "actuator_gainprm", "actuator_biasprm",
+                      "actuator_forcerange", "actuator_ctrlrange", "actuator_gear",
+                      "pair_friction", "pair_geom1", "pair_geom2", "eq_data", "sensor_type",
+                      "sensor_intprm", "opt.timestep"):
+            a, b = model, again
+            for part in field.split("."):
+                a, b = getattr(a, part), getattr(b, part)
+            np.testing.assert_allclose(a, b, rtol=1e-4, atol=1e-6, err_msg=field)
+        assert (again.nbody, again.ngeom, again.nu, again.npair, again.nsensor, again.ntex) == (
+            model.nbody, model.ngeom, model.nu, model.npair, model.nsensor, model.ntex)
