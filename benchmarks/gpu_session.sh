@@ -16,6 +16,10 @@
 #   cases    python -m nao_mjx.evolve for each of CASES (default "ball:15 box:15 ball:12 box:12")
 #            REPEAT times each (default 2: the second with warm caches), EVOLVE_EXTRA added;
 #            one summary row per run in cases.txt (wall, verified F, generations, stop)
+#   atlas    python -m nao_mjx.atlas --objects ATLAS_OBJECTS --heights ATLAS_HEIGHTS (default
+#            box ball, 12:20, --step 1, --tries 2, ATLAS_EXTRA: --preset gpu --engine mjx) into /tmp/atlas-gpu, stopped (SIGINT, it
+#            resumes) after ATLAS_LIMIT s (default 540); a later call on the warm machine
+#            resumes it; atlas.json/.csv and the log come back
 #   search   bench_search.py with SEARCH_ARGS on the host's cores (MuJoCo C, --jobs seeds at
 #            a time, JAX on the CPU as on a laptop: the GPU stays free): the many-seed search
 #            benchmark; its JSON-lines log comes back (search$SEARCH_TAG.jsonl)
@@ -107,6 +111,16 @@ print(f"{case} run {i}: {float(wall):.1f} s process wall, run {r['wall_time_s']}
 PY
              done
            done ;;
+    atlas) o=/tmp/atlas-gpu; resume=""; [ -f "$o/atlas.json" ] && resume=--resume
+           t0=$(date +%s.%N)
+           timeout -s INT ${ATLAS_LIMIT:-540} python3 -m nao_mjx.atlas \
+             --objects ${ATLAS_OBJECTS:-box ball} --heights ${ATLAS_HEIGHTS:-12:20} --step 1 \
+             --tries ${ATLAS_TRIES:-2} ${ATLAS_EXTRA:---preset gpu --engine mjx} --no-grid \
+             --out "$o" $resume 2>&1 \
+             | grep -v -i 'import warp' | tee -a "$OUT/atlas.log"
+           echo "atlas call: $(python3 -c "import sys; print(round(float(sys.argv[2]) - \
+             float(sys.argv[1]), 1))" "$t0" "$(date +%s.%N)") s wall" | tee -a "$OUT/atlas.log"
+           cp "$o/atlas.json" "$o/atlas.csv" "$OUT/" 2>/dev/null ;;
     search) logged search${SEARCH_TAG:-}.log env JAX_PLATFORMS=cpu python3 \
               benchmarks/bench_search.py ${SEARCH_ARGS:---seeds 8} \
               --log "$OUT/search${SEARCH_TAG:-}.jsonl" ;;
