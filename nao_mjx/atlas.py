@@ -3,9 +3,9 @@
 ``python -m nao_mjx.atlas --objects box ball --heights 12:20 [--step 1] --out DIR`` runs, for
 each object and height in order, what ``evolve`` runs after its height discovery
 (``loop.run``), continued from its ``neighbours``' poses where there are any (the nearest
-entries below and above within ``REACH_CM``, carried to its height: what ``evolve --init
-atlas`` starts from; a neighbouring height's pose is a short search away), and records each
-entry:
+entries below and above within ``REACH_CM``, then the next pair, carried to its height: what
+``evolve --init atlas`` starts from; a neighbouring height's pose is a short search away), and
+records each entry:
 the pose (NAOqi joint names), what it holds in its MuJoCo C check (``verified_fitness`` and
 levels over the nominal and held-out worlds), for an F = 1 entry the verdict of the
 independent check (``nao_mjx.independent``: a harsher test written apart from the protocol;
@@ -41,6 +41,10 @@ SAME_HEIGHT_CM = 0.05
 # The farthest an entry's pose is taken as a search's start (``evolve --init atlas``) [cm]:
 # neighbouring heights' poses are a short search apart; farther ones are not known to help.
 REACH_CM = 2.0
+# How many entries a side step 0 may begin from between entries: the nearest below and above
+# first; where both fail on a run's worlds the next pair is a few seconds' check more (a
+# neighbouring pose that fails in some worlds often holds a little farther on).
+RINGS = 2
 
 
 def nearest(entries: list[dict], obj: str, height_cm: float, max_cm: float = math.inf):
@@ -101,27 +105,57 @@ def usable(entries: list[dict]) -> list[dict]:
             and not str(e.get("independent_check") or "").startswith("fell")]
 
 
-def neighbours(entries: list[dict], obj: str, height_cm: float,
-               reach_cm: float = REACH_CM) -> list[dict]:
-    """Of ``usable(entries)``, the nearest entry of ``obj`` below ``height_cm`` and the nearest
-    above, each within ``reach_cm`` and not at that height, nearer first (the lower at a tie)."""
-    ok = [e for e in usable(entries) if abs(e["height_cm"] - height_cm) > SAME_HEIGHT_CM]
-    below = nearest([e for e in ok if e["height_cm"] < height_cm], obj, height_cm, reach_cm)
-    above = nearest([e for e in ok if e["height_cm"] > height_cm], obj, height_cm, reach_cm)
-    found = [e for e in (below, above) if e is not None]
-    return sorted(found, key=lambda e: (abs(e["height_cm"] - height_cm), e["height_cm"]))
+def neighbours(entries: list[dict], obj: str, height_cm: float, reach_cm: float = REACH_CM,
+               rings: int = RINGS) -> list[dict]:
+    """Of ``usable(entries)`` of ``obj`` within ``reach_cm`` of ``height_cm`` and not at it, the
+    nearest below and the nearest above (ring 1, nearer first, the lower at a tie), then the
+    next below and above (ring 2, the same order), ... up to ``rings``."""
+    ok = [e for e in usable(entries) if e["object"] == obj
+          and SAME_HEIGHT_CM < abs(e["height_cm"] - height_cm) <= reach_cm + 1e-9]
+
+    def distance(e):
+        return abs(e["height_cm"] - height_cm), e["height_cm"]
+
+    below = sorted((e for e in ok if e["height_cm"] < height_cm), key=distance)
+    above = sorted((e for e in ok if e["height_cm"] > height_cm), key=distance)
+    found = []
+    for ring in range(rings):
+        found += sorted([side[ring] for side in (below, above) if ring < len(side)],
+                        key=distance)
+    return found
 
 
-def starts_for(obj: str, height_cm: float, path=SHIPPED, reach_cm: float = REACH_CM) -> list:
+def starts_for(obj: str, height_cm: float, path=SHIPPED, reach_cm: float = REACH_CM,
+               rings: int = RINGS) -> list:
     """The atlas entries to begin a run for ``obj`` at ``height_cm`` from, as ``start.Start`` values
     in the order step 0 checks them: the entry at that height alone where there is one, else
-    its ``neighbours`` (the nearest below and above within ``reach_cm``). Only ``usable``
-    entries are offered."""
+    its ``neighbours`` (within ``reach_cm``: the nearest below and above, then the next pair).
+    Only ``usable`` entries are offered."""
     entries = load_atlas(path)
     here = nearest(usable(entries), obj, height_cm, SAME_HEIGHT_CM)
     if here is not None:
         return [as_start(here)]
-    return [as_start(e) for e in neighbours(entries, obj, height_cm, reach_cm)]
+    return [as_start(e) for e in neighbours(entries, obj, height_cm, reach_cm, rings)]
+
+
+def outlook(obj: str, height_cm: float, path=SHIPPED, target: float = 1.0) -> str | None:
+    """In words, where the atlas's own searches held less than ``target`` at ``height_cm``:
+    the entry there, or else the nearest below and above (within ``REACH_CM``) when every one
+    of them holds less; None where one holds the target or none is near."""
+    entries = [e for e in load_atlas(path) if e["object"] == obj]
+    here = nearest(entries, obj, height_cm, SAME_HEIGHT_CM)
+    around = [here] if here is not None else [
+        e for e in (nearest([e for e in entries if e["height_cm"] < height_cm], obj, height_cm,
+                            REACH_CM),
+                    nearest([e for e in entries if e["height_cm"] > height_cm], obj, height_cm,
+                            REACH_CM)) if e is not None]
+    if not around or any(e["verified_fitness"] >= target - 1e-6 for e in around):
+        return None
+    what = " and ".join(f"{e['height_cm']:g}" for e in around)
+    held = " and ".join(f"{e['verified_fitness']:.1f}" for e in around)
+    return (f"the atlas's {obj} entr{'y' if len(around) == 1 else 'ies'} at {what} cm "
+            f"hold{'s' if len(around) == 1 else ''} F {held}: its searches found no pose that "
+            f"holds F = {target:g} there, so this run may end without one")
 
 
 class AtlasError(LookupError):

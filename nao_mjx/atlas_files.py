@@ -59,7 +59,7 @@ def plot_atlas(entries: list[dict], path: Path) -> None:
             ax.plot([e["height_cm"] for e in rows], [e["verified_fitness"] for e in rows],
                     style, label=obj)
     ax.set_xlabel("object height [cm]")
-    ax.set_ylabel("verified F (held in all 17 worlds)")
+    ax.set_ylabel("verified F (both checks)")
     ax.set_ylim(-0.05, 1.05)
     ax.grid(alpha=0.3)
     ax.legend(loc="lower left")
@@ -68,9 +68,27 @@ def plot_atlas(entries: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
-def picture_grid(entries: list[dict], path: Path, config, size=(240, 180)) -> None:
+# Pictures a row of the grid: an atlas at every quarter centimetre stays a page wide.
+GRID_COLUMNS = 9
+
+
+def _grid_places(entries: list[dict], columns: int) -> dict[int, tuple[int, int]]:
+    """index into ``entries`` -> (row, column): each object's entries in height order, from a
+    new row, ``columns`` to a row."""
+    places, row = {}, 0
+    for obj in sorted({e["object"] for e in entries}):
+        mine = sorted((i for i, e in enumerate(entries) if e["object"] == obj),
+                      key=lambda i: entries[i]["height_cm"])
+        for k, i in enumerate(mine):
+            places[i] = (row + k // columns, k % columns)
+        row += -(-len(mine) // columns)
+    return places
+
+
+def picture_grid(entries: list[dict], path: Path, config, size=(240, 180),
+                 columns: int = GRID_COLUMNS) -> None:
     """One picture per entry (the pose at the end of its check's strongest level, nominal
-    world; re-simulated), objects in rows, heights in columns."""
+    world; re-simulated): each object's entries in height order, ``columns`` a row."""
     from PIL import Image, ImageDraw
 
     from nao_mjx import discover as discover_lib
@@ -79,10 +97,11 @@ def picture_grid(entries: list[dict], path: Path, config, size=(240, 180)) -> No
     from nao_mjx import verification
     from nao_mjx.render import render_png
 
-    objects = sorted({e["object"] for e in entries})
-    heights = sorted({e["height_cm"] for e in entries})
-    grid = Image.new("RGB", (size[0] * len(heights), size[1] * len(objects)), "white")
-    for e in entries:
+    places = _grid_places(entries, columns)
+    rows = 1 + max((r for r, _ in places.values()), default=0)
+    grid = Image.new("RGB", (size[0] * min(columns, max(len(entries), 1)), size[1] * rows),
+                     "white")
+    for i, e in enumerate(entries):
         scene = scene_lib.build_scene(e["object"], e["height_cm"], physics=config.physics,
                                       config=config.scene)
         genome = results_lib.genome_of_pose_table(e["pose"])
@@ -94,7 +113,7 @@ def picture_grid(entries: list[dict], path: Path, config, size=(240, 180)) -> No
         image = Image.open(tile).convert("RGB")
         ImageDraw.Draw(image).text((6, 4), f"{e['object']} {e['height_cm']:g} cm: "
                                            f"F {e['verified_fitness']:.1f}", fill=(0, 0, 0))
-        grid.paste(image, (size[0] * heights.index(e["height_cm"]),
-                           size[1] * objects.index(e["object"])))
+        row, column = places[i]
+        grid.paste(image, (size[0] * column, size[1] * row))
         tile.unlink(missing_ok=True)
     grid.save(path)

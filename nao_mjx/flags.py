@@ -59,9 +59,10 @@ def build_parser(description: str | None = None) -> argparse.ArgumentParser:
                         "neighbouring height's verified pose; the cmaes strategy)")
     p.add_argument("--init", default="atlas", metavar="{atlas,random}",
                    help="where the cmaes search starts: atlas (default): at the shipped "
-                        "atlas's verified pose nearest in height (within "
-                        f"{atlas.REACH_CM:g} cm; random where there is none); random: from "
-                        "random sitting poses")
+                        "atlas's pose for the height, or between entries at its neighbours' "
+                        "(the nearest below and above within "
+                        f"{atlas.REACH_CM:g} cm, then the next pair), each checked first, or "
+                        "random poses where there is none; random: from random sitting poses")
     _add_run_flags(p)
     return p
 

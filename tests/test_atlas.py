@@ -109,14 +109,17 @@ def _shipped(obj, height_cm):
 
 
 def test_the_shipped_atlas_covers_box_and_ball_over_12_to_20_cm():
-    """Every centimetre 12-20 for both objects, and every half centimetre between where a
-    neighbour holds something to start from (box 12.5-19.5, ball 12.5-17.5)."""
+    """Every centimetre 12-20 for both objects, every half centimetre between where a
+    neighbour holds something to start from (box 12.5-19.5, ball 12.5-17.5), and the
+    ball's quarter centimetres where it holds (12.25-17.25)."""
     data = json.loads(atlas.SHIPPED.read_text())
     entries = data["entries"]
     whole = [(obj, float(h)) for obj in ("box", "ball") for h in range(12, 21)]
     half = ([("box", h + 0.5) for h in range(12, 20)]
             + [("ball", h + 0.5) for h in range(12, 18)])
-    assert sorted((e["object"], e["height_cm"]) for e in entries) == sorted(whole + half)
+    quarter = [("ball", h + q) for h in range(12, 18) for q in (0.25, 0.75) if h + q < 17.5]
+    assert sorted((e["object"], e["height_cm"]) for e in entries) == sorted(
+        whole + half + quarter)
     for e in entries:
         assert e["holds"].startswith("holds") and 0.0 <= e["verified_fitness"] <= 1.0
         assert abs(e["verified_fitness"] - max(0.0, (e["verified_levels"] - 1) / 5)) < 1e-6
@@ -126,7 +129,9 @@ def test_the_shipped_atlas_covers_box_and_ball_over_12_to_20_cm():
         assert e["naoqi"] == atlas_files.naoqi_of(e) and len(e["naoqi"]["names"]) == 23
 
 
-@pytest.mark.parametrize("obj,height_cm", [("box", 15.0), ("ball", 15.0), ("box", 12.5)])
+@pytest.mark.parametrize("obj,height_cm", [
+    ("box", 15.0), ("ball", 15.0), ("box", 12.5),
+    pytest.param("ball", 16.25, marks=pytest.mark.slow)])  # a quarter centimetre
 def test_a_shipped_entry_holds_what_it_states_in_mujoco_c(obj, height_cm):
     """The entry's two checks, re-run in MuJoCo C with the atlas's settings (its run's check:
     the worlds of its seed and check number; its second check): the level it states."""
@@ -150,9 +155,10 @@ def test_a_shipped_entry_holds_what_it_states_in_mujoco_c(obj, height_cm):
 
 def test_starts_for_offers_the_entry_there_or_the_neighbours_either_side(tmp_path):
     """At an entry's height only that entry; between entries the nearest below and above
-    (nearer first, the lower at a tie), as ``loop.Start`` values at their discovered heights;
-    nothing beyond reach, and never an entry seen to fall. (Over the shipped entries at whole
-    centimetres, so the heights asked are between entries whatever else the atlas holds.)"""
+    (nearer first, the lower at a tie), then the next pair, as ``loop.Start`` values at their
+    discovered heights; nothing beyond reach, and never an entry seen to fall. (Over the
+    shipped entries at whole centimetres, so the heights asked are between entries whatever
+    else the atlas holds.)"""
     whole = tmp_path / "atlas.json"
     whole.write_text(json.dumps({"entries": [e for e in atlas.load_atlas()
                                              if float(e["height_cm"]).is_integer()]}))
@@ -161,9 +167,10 @@ def test_starts_for_offers_the_entry_there_or_the_neighbours_either_side(tmp_pat
     assert here[0].seat_height_cm == _shipped("box", 15.0)["discovered_height_cm"]
     assert here[0].source.startswith("atlas: box 15 cm (verified F ")
     assert np.array_equal(here[0].genome, atlas.start_pose(_shipped("box", 15.0)))
-    assert [s.height_cm for s in atlas.starts_for("ball", 15.4, whole)] == [15.0, 16.0]
-    assert [s.height_cm for s in atlas.starts_for("ball", 15.6, whole)] == [16.0, 15.0]
-    assert [s.height_cm for s in atlas.starts_for("box", 13.5, whole)] == [13.0, 14.0]
+    assert [s.height_cm for s in atlas.starts_for("ball", 15.4, whole)] == [15, 16, 14, 17]
+    assert [s.height_cm for s in atlas.starts_for("ball", 15.6, whole)] == [16, 15, 17, 14]
+    assert [s.height_cm for s in atlas.starts_for("box", 13.5, whole)] == [13, 14, 12, 15]
+    assert [s.height_cm for s in atlas.starts_for("box", 13.5, whole, rings=1)] == [13, 14]
     # Ball 18-20 hold nothing: the ball 19 cm run has no start within reach but 17 cm's.
     assert [s.height_cm for s in atlas.starts_for("ball", 19.0, whole)] == [17.0]
     assert atlas.starts_for("ball", 20.0 + atlas.REACH_CM + 0.5, whole) == []
@@ -186,3 +193,22 @@ def test_every_f1_entry_is_seated_in_the_independent_check():
         assert atlas.independent_verdict(_shipped(obj, height_cm)) == "seated at rest"
     below = {**_shipped("ball", 18.0)}
     assert below["verified_fitness"] < 1.0 and atlas.independent_verdict(below) is None
+
+
+def test_the_picture_grid_puts_each_object_in_rows_of_its_own_in_height_order():
+    entries = [_entry("box", h) for h in (12.0, 13.0, 12.5)] + [_entry("ball", h)
+                                                               for h in (12.25, 12.0)]
+    places = atlas_files._grid_places(entries, columns=2)
+    assert places == {4: (0, 0), 3: (0, 1),  # ball 12, 12.25
+                      0: (1, 0), 2: (1, 1), 1: (2, 0)}  # box 12, 12.5; 13 on a row of its own
+
+
+def test_outlook_says_where_the_atlas_found_nothing_that_holds():
+    """The CLI's note when a run begins from the atlas where its own searches held less than
+    the target: the entry there, or both neighbours when each holds less; nothing elsewhere."""
+    assert atlas.outlook("ball", 18.0) == (
+        "the atlas's ball entry at 18 cm holds F 0.0: its searches found no pose that holds "
+        "F = 1 there, so this run may end without one")
+    assert "entries at 17.5 and 18 cm hold F 0.0 and 0.0" in atlas.outlook("ball", 17.7)
+    for obj, height_cm in (("ball", 17.3), ("ball", 15.0), ("box", 18.0), ("box", 12.1)):
+        assert atlas.outlook(obj, height_cm) is None

@@ -528,11 +528,11 @@ def test_a_time_budget_stops_cleanly_and_resumes_bit_identically(full_run, tmp_p
 @pytest.mark.slow
 def test_the_search_starts_at_the_shipped_atlas_pose(tmp_path):
     """``--init atlas`` (the default): a height between entries begins at its neighbours'
-    poses, their legs carried to the discovered height, each checked at step 0; result.json
-    and the lines say so."""
+    poses (the nearest below and above, then the next pair), their legs carried to the
+    discovered height, each checked at step 0; result.json and the lines say so."""
     from nao_mjx import atlas
 
-    assert [s.height_cm for s in atlas.starts_for("box", 15.2)] == [15.0, 15.5]
+    assert [s.height_cm for s in atlas.starts_for("box", 15.2)] == [15.0, 15.5, 14.5, 16.0]
     out = tmp_path / "atlas"
     proc = evolve("--object", "box", "--height", "15.2", "--config", TINY, "--out", out,
                   "--init", "atlas")
@@ -543,13 +543,13 @@ def test_the_search_starts_at_the_shipped_atlas_pose(tmp_path):
                                               "atlas: box 15.5 cm (verified F "))
     assert "legs carried from " in result["started_from"]
     assert result["started_from"].endswith(f"to {result['discovered_height_cm']:.2f} cm")
-    # Step 0: both starting poses are checked before G1 is drawn (TINY's target, 1.1, is
-    # never held: the search then runs).
+    # Step 0: the four starting poses are checked in that order before G1 is drawn (TINY's
+    # target, 1.1, is never held: the search then runs).
     checked = [proc.stderr.index(f"checking the starting pose (atlas: box {h} cm")
-               for h in (15, 15.5)]
-    assert checked[0] < checked[1]
-    assert "generation 1" not in proc.stderr[:checked[1]] and "generation 1" in proc.stderr
-    assert result["checks"] >= 2
+               for h in (15, 15.5, 14.5, 16)]
+    assert checked == sorted(checked)
+    assert "generation 1" not in proc.stderr[:checked[-1]] and "generation 1" in proc.stderr
+    assert result["checks"] >= 4
     assert result["generations"] == 3 and not result["reached_target"]
 
 
