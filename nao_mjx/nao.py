@@ -263,8 +263,8 @@ def sites() -> dict[str, tuple[str, tuple[float, float, float]]]:
 def spec_number(value) -> float:
     """``value`` at 9 significant digits: the precision every model number has had since the
     model was first written as MJCF text, kept so that results (and the shipped atlas) stay
-    bit-identical; the reference figures have at most 6 digits, so only derived numbers (kp,
-    kv, half-heights) move, by under 1e-9 relative."""
+    bit-identical; the reference figures the model uses have at most 7 digits, so only
+    derived numbers (kp, kv, half-heights) move, by under 1e-9 relative."""
     return float(f"{float(value):.9g}")
 
 
