@@ -264,7 +264,7 @@ def spec_number(value) -> float:
     """``value`` at 9 significant digits: the precision every model number has had since the
     model was first written as MJCF text, kept so that results (and the shipped atlas) stay
     bit-identical; the reference figures the model uses have at most 7 digits, so only
-    derived numbers (kp, kv, half-heights) move, by under 1e-9 relative."""
+    derived numbers (kp, kv, half-heights) move, by at most 5e-9 relative."""
     return float(f"{float(value):.9g}")
 
 
