@@ -105,23 +105,27 @@ def usable(entries: list[dict]) -> list[dict]:
             and not str(e.get("independent_check") or "").startswith("fell")]
 
 
+def _sides(entries: list[dict], obj: str, height_cm: float,
+           reach_cm: float) -> tuple[list[dict], list[dict]]:
+    """(below, above): the entries of ``obj`` within ``reach_cm`` of ``height_cm`` and not at
+    it, on each side, nearest first."""
+    near = [e for e in entries if e["object"] == obj
+            and SAME_HEIGHT_CM < abs(e["height_cm"] - height_cm) <= reach_cm + 1e-9]
+    near.sort(key=lambda e: abs(e["height_cm"] - height_cm))
+    return ([e for e in near if e["height_cm"] < height_cm],
+            [e for e in near if e["height_cm"] > height_cm])
+
+
 def neighbours(entries: list[dict], obj: str, height_cm: float, reach_cm: float = REACH_CM,
                rings: int = RINGS) -> list[dict]:
     """Of ``usable(entries)`` of ``obj`` within ``reach_cm`` of ``height_cm`` and not at it, the
     nearest below and the nearest above (ring 1, nearer first, the lower at a tie), then the
     next below and above (ring 2, the same order), ... up to ``rings``."""
-    ok = [e for e in usable(entries) if e["object"] == obj
-          and SAME_HEIGHT_CM < abs(e["height_cm"] - height_cm) <= reach_cm + 1e-9]
-
-    def distance(e):
-        return abs(e["height_cm"] - height_cm), e["height_cm"]
-
-    below = sorted((e for e in ok if e["height_cm"] < height_cm), key=distance)
-    above = sorted((e for e in ok if e["height_cm"] > height_cm), key=distance)
+    sides = _sides(usable(entries), obj, height_cm, reach_cm)
     found = []
     for ring in range(rings):
-        found += sorted([side[ring] for side in (below, above) if ring < len(side)],
-                        key=distance)
+        found += sorted([side[ring] for side in sides if ring < len(side)],
+                        key=lambda e: (abs(e["height_cm"] - height_cm), e["height_cm"]))
     return found
 
 
@@ -142,13 +146,10 @@ def outlook(obj: str, height_cm: float, path=SHIPPED, target: float = 1.0) -> st
     """In words, where the atlas's own searches held less than ``target`` at ``height_cm``:
     the entry there, or else the nearest below and above (within ``REACH_CM``) when every one
     of them holds less; None where one holds the target or none is near."""
-    entries = [e for e in load_atlas(path) if e["object"] == obj]
+    entries = load_atlas(path)
     here = nearest(entries, obj, height_cm, SAME_HEIGHT_CM)
     around = [here] if here is not None else [
-        e for e in (nearest([e for e in entries if e["height_cm"] < height_cm], obj, height_cm,
-                            REACH_CM),
-                    nearest([e for e in entries if e["height_cm"] > height_cm], obj, height_cm,
-                            REACH_CM)) if e is not None]
+        side[0] for side in _sides(entries, obj, height_cm, REACH_CM) if side]
     if not around or any(e["verified_fitness"] >= target - 1e-6 for e in around):
         return None
     what = " and ".join(f"{e['height_cm']:g}" for e in around)
