@@ -9,7 +9,10 @@ records each entry:
 the pose (NAOqi joint names), what it holds in its MuJoCo C check (``verified_fitness`` and
 levels over the nominal and held-out worlds), for an F = 1 entry the verdict of the
 independent check (``nao_mjx.independent``: a harsher test written apart from the protocol;
-``--tries`` go on until an F = 1 entry is also seated there), its margins, the sustained servo
+``--tries`` go on until an F = 1 entry is also seated there and holds in every single world
+of its world shares, 49 at its height and 49 each with its pose carried 0.125 cm down and up:
+a start that fails a world in 25 fails a run's check of 17 worlds about half the time), its
+margins, the sustained servo
 load at rest (each servo's torque holding the pose after the final hold, over its limit: what
 heats a real NAO's servos), the evaluations, seed, engine and versions. It writes ``atlas.json``,
 ``atlas.csv``, ``atlas.png`` (the verified level against the height, per object) and
@@ -31,7 +34,8 @@ import time
 from pathlib import Path
 
 
-from nao_mjx.atlas_entry import better, entry_of, independent_verdict, settled, start_pose
+from nao_mjx.atlas_entry import (better, entry_of, independent_verdict, settled, share_of,
+                                 side_shares, start_pose, with_share)
 from nao_mjx.atlas_files import ATLAS_FILE, picture_grid, plot_atlas, write_atlas
 
 # The atlas that ships with the package (nao_mjx/data/atlas.json).
@@ -66,9 +70,10 @@ def load_atlas(path=SHIPPED) -> list[dict]:
 
 
 def build_entry(obj: str, height_cm: float, config, *, seed: int, engine: str = "c",
-                start=None, callbacks=None) -> dict:
+                start=None, callbacks=None, shares: bool = True) -> dict:
     """Discover the height, search (from ``start``: ``start.Start`` values, carried to the
-    discovered height, checked first) and record the entry."""
+    discovered height, checked first) and record the entry; with ``shares`` its world
+    shares too (own and ``side_shares``: about a minute of MuJoCo C on 2 cores)."""
     from nao_mjx import discover as discover_lib
     from nao_mjx import loop
     from nao_mjx import scene as scene_lib
@@ -83,6 +88,9 @@ def build_entry(obj: str, height_cm: float, config, *, seed: int, engine: str = 
     entry["discovered_height_cm"] = round(found.height_cm, 4)
     # The start the search went on from (or that held), by the height it was found for.
     entry["started_from_cm"] = None if outcome.start is None else outcome.start.height_cm
+    if shares:
+        entry = with_share(entry, config)
+        entry["side_shares"] = side_shares(entry, config)
     entry["independent_check"] = independent_verdict(entry)
     return entry
 
@@ -119,14 +127,32 @@ def _sides(entries: list[dict], obj: str, height_cm: float,
 def neighbours(entries: list[dict], obj: str, height_cm: float, reach_cm: float = REACH_CM,
                rings: int = RINGS) -> list[dict]:
     """Of ``usable(entries)`` of ``obj`` within ``reach_cm`` of ``height_cm`` and not at it, the
-    nearest below and the nearest above (ring 1, nearer first, the lower at a tie), then the
-    next below and above (ring 2, the same order), ... up to ``rings``."""
+    nearest below and the nearest above (ring 1, nearer first; at a tie the one that holds
+    more worlds carried this way, else the lower: ``_facing_order``), then the next below and
+    above (ring 2, the same order), ... up to ``rings``."""
     sides = _sides(usable(entries), obj, height_cm, reach_cm)
     found = []
     for ring in range(rings):
-        found += sorted([side[ring] for side in sides if ring < len(side)],
-                        key=lambda e: (abs(e["height_cm"] - height_cm), e["height_cm"]))
+        found += _facing_order([side[ring] for side in sides if ring < len(side)], height_cm)
     return found
+
+
+# Two starts whose distances differ by less than this are equally near [cm].
+TIE_CM = 0.01
+
+
+def _facing_order(pair: list[dict], height_cm: float) -> list[dict]:
+    """One ring's entries (at most one below, one above) in the order step 0 checks them:
+    the nearer first; equally near (``TIE_CM``), the one whose pose holds more worlds carried
+    towards ``height_cm`` (its ``side_shares``, where both are measured), else the lower."""
+    pair = sorted(pair, key=lambda e: (abs(e["height_cm"] - height_cm), e["height_cm"]))
+    if len(pair) == 2 and abs(abs(pair[0]["height_cm"] - height_cm)
+                              - abs(pair[1]["height_cm"] - height_cm)) < TIE_CM:
+        facing = [share_of(e, "above" if e["height_cm"] < height_cm else "below")
+                  for e in pair]
+        if None not in facing and facing[1] > facing[0] + 1e-9:
+            pair.reverse()
+    return pair
 
 
 def starts_for(obj: str, height_cm: float, path=SHIPPED, reach_cm: float = REACH_CM,
@@ -183,7 +209,9 @@ def lookup(obj: str, height_cm: float, *, path=SHIPPED, config=None, seed: int =
         raise AtlasError(f"the atlas {path} has no {obj} entry")
     starts = starts_for(obj, height_cm, path) or [as_start(nearest(entries, obj, height_cm))]
     config = config_lib.load_preset("cpu") if config is None else config
-    return build_entry(obj, height_cm, config, seed=seed, engine=engine, start=starts)
+    # Its world shares are not measured: a minute more, and they only order an atlas.
+    return build_entry(obj, height_cm, config, seed=seed, engine=engine, start=starts,
+                       shares=False)
 
 
 def _heights(text: str, step: float) -> list[float]:
@@ -206,15 +234,18 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--config", default=None, help="TOML over the preset")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--tries", type=int, default=1,
-                    help="searches per entry until one verifies at F = 1 and is seated in "
-                         "the independent check (seeds seed, seed+1, ...; from the height "
-                         "before, then from random poses and back in turn); the best is kept "
-                         "(more levels held, then seated in the independent check, then the "
-                         "lower servo load, then symmetric)")
+                    help="searches per entry until one verifies at F = 1, is seated in the "
+                         "independent check and holds in every world of its world shares "
+                         "(seeds seed, seed+1, ...; from the neighbouring entries, then from "
+                         "random poses and back in turn); the best is kept (more levels held, "
+                         "then seated in the independent check, then the larger world shares, "
+                         "then the lower servo load, then symmetric)")
     ap.add_argument("--improve-below", type=float, default=None, metavar="F",
                     help="with --resume: search again for the entries that hold less than F, "
-                         "or that benchmarks/recheck_atlas.py --annotate saw fall in the "
-                         "independent check (keeping the better of the old and the new)")
+                         "that benchmarks/recheck_atlas.py --annotate saw fall in the "
+                         "independent check, or that hold F = 1 but not in every world of "
+                         "their world shares (measured first where missing); the better of "
+                         "the old and the new is kept")
     ap.add_argument("--time-budget", type=float, default=None, help="minutes per search")
     ap.add_argument("--engine", default="c", choices=("c", "mjx"))
     ap.add_argument("--no-continuation", action="store_true",
@@ -278,15 +309,34 @@ def _search_entry(args, cfg, obj: str, h: float, entries: list[dict], kept: dict
     return kept
 
 
+def _improvable(entry: dict, below: float) -> bool:
+    """Does ``--improve-below below`` search again for ``entry``: it holds less than
+    ``below``, was seen to fall in the independent check, or holds F = 1 but not in every
+    world of its world shares (``atlas_entry.band_share``)."""
+    if entry["verified_fitness"] < below - 1e-6:
+        return True
+    at_top = entry["verified_fitness"] >= 1.0 - 1e-6
+    return str(entry.get("independent_check") or "").startswith("fell") or (
+        at_top and not settled(entry))
+
+
 def _build(args, heights, cfg, out: Path, entries: list[dict], meta: dict) -> list[dict]:
     """Every object and height in order, the atlas's files written after each entry; an
-    entry already there is kept unless ``--improve-below`` asks for a better one."""
+    entry already there is kept unless ``--improve-below`` asks for a better one (its
+    world shares, own and ``side_shares``, measured first where it has none, and kept in the
+    atlas)."""
     for obj in args.objects:
         for h in heights:
             done = nearest(entries, obj, h, SAME_HEIGHT_CM)
-            fell = str(done and done.get("independent_check") or "").startswith("fell")
-            if done is not None and (args.improve_below is None or (
-                    done["verified_fitness"] >= args.improve_below and not fell)):
+            if done is not None and args.improve_below is not None and not (
+                    "worlds_holding" in done and "side_shares" in done):
+                measured = with_share(done, cfg)
+                measured.setdefault("side_shares", side_shares(measured, cfg))
+                entries = [measured if e is done else e for e in entries]
+                done = measured
+                write_atlas(out, entries, meta)
+            if done is not None and (args.improve_below is None
+                                     or not _improvable(done, args.improve_below)):
                 continue
             kept = _search_entry(args, cfg, obj, h, entries, done)
             entries = [e for e in entries if e is not done] + [kept]

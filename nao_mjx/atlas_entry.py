@@ -1,8 +1,9 @@
 """One atlas entry: built from a finished search (``entry_of``), held to two MuJoCo C checks
 (its run's and ``second_check``: ``recorded_checks``, ``combine_checks``; ``reverify`` under a
 stricter protocol), the servo load that holds it at rest (``servo_load``), the independent
-check's verdict (``independent_verdict``), its pose (``start_pose``), and the order of two
-entries for one height (``better``, ``settled``). The atlas of entries: ``nao_mjx.atlas``."""
+check's verdict (``independent_verdict``), the share of single held-out worlds it holds in
+(``world_share``), its pose (``start_pose``), and the order of two entries for one height
+(``better``, ``settled``). The atlas of entries: ``nao_mjx.atlas``."""
 
 from __future__ import annotations
 
@@ -12,6 +13,15 @@ import numpy as np
 
 # The check number of an entry's second check (``second_check``): beyond any run's checks.
 SECOND_CHECK = 1 << 20
+# The check number of an entry's world share (``world_share``): beyond the second check, and
+# apart from ``benchmarks/recheck_atlas.py``'s fresh worlds, which stay a test no choice of
+# entry has seen.
+SHARE_CHECK = 1 << 21
+# Held-out worlds of ``world_share``, besides the nominal one. A run's check is the nominal
+# world and 16 more, each to hold every level: a start holding a share p of single worlds
+# passes it about p ** 17 of the time (0.96 ** 17 = 0.5, 0.99 ** 17 = 0.84), so step 0 between
+# entries needs p near 1, and 48 worlds tell 0.96 from 1 (2 fail where 0.96 holds).
+SHARE_WORLDS = 48
 
 
 def servo_load(scene, genome, qpos) -> dict:
@@ -48,6 +58,92 @@ def second_check(scene, config, genome, fitness: float, seed: int,
     return verification.verify(scene, config, genome, fitness,
                                verification.verification_key(seed, SECOND_CHECK),
                                seat_height_cm=seat_height_cm)
+
+
+def world_share(scene, config, genome, fitness: float, seed: int,
+                seat_height_cm: float) -> list[int]:
+    """[k, n]: of the nominal world and ``SHARE_WORLDS`` held-out worlds (check number
+    ``SHARE_CHECK`` of the run's verification stream), the k worlds in which ``genome``, each
+    world on its own, holds ``fitness`` (its F in that world's run: at F = 1 every level and the
+    final hold). What ``better`` prefers among entries of one level: a pose that fails some
+    worlds of the variation ranges fails a run's check now and then."""
+    from nao_mjx import config as config_lib
+    from nao_mjx import verification
+
+    wide = config_lib.merge(config, {"verify": {"num_worlds": SHARE_WORLDS}})
+    v = verification.verify(scene, wide, genome, fitness,
+                            verification.verification_key(seed, SHARE_CHECK),
+                            seat_height_cm=seat_height_cm)
+    worlds = [v["nominal"]["fitness"]] + v["held_out_fitness"]
+    return [int(sum(f >= fitness - verification.TOLERANCE for f in worlds)), len(worlds)]
+
+
+def with_share(entry: dict, config) -> dict:
+    """``entry`` with its ``world_share`` (``worlds_holding``), measured where it has none and
+    it holds a level (an entry at F = 0 holds nothing to share: None)."""
+    if "worlds_holding" in entry:
+        return entry
+    share = None
+    if entry["verified_levels"] > 0:
+        from nao_mjx import scene as scene_lib
+
+        scene = scene_lib.build_scene(entry["object"], entry["height_cm"],
+                                      physics=config.physics, config=config.scene)
+        share = world_share(scene, config, start_pose(entry), entry["verified_fitness"],
+                            entry["seed"], entry["discovered_height_cm"])
+    return {**entry, "worlds_holding": share}
+
+
+def share_of(entry: dict, side: str | None = None) -> float | None:
+    """The fraction of ``world_share``'s worlds an entry holds in at its own height, or with
+    ``side`` ("below", "above") its pose carried ``SIDE_CM`` that way (``side_shares``):
+    None where not measured."""
+    k_n = entry.get("worlds_holding") if side is None else (
+        entry.get("side_shares") or {}).get(side)
+    return None if not k_n else k_n[0] / k_n[1]
+
+
+def band_share(entry: dict) -> float | None:
+    """The fraction of worlds an entry holds in over its own height and its measured
+    ``side_shares`` pooled (what a start for the heights around it is worth; None: its own
+    share not measured)."""
+    parts = [entry.get("worlds_holding")] + list((entry.get("side_shares") or {}).values())
+    if not parts[0]:
+        return None
+    parts = [p for p in parts if p]
+    return sum(k for k, _ in parts) / sum(n for _, n in parts)
+
+
+# How far an entry's ``side_shares`` carry its pose from its height [cm]: half the ball's
+# quarter-centimetre spacing, the farthest a ball height is from its nearest entry. A pose
+# that holds every world at its own height can still fail carried an eighth of a centimetre
+# on (one carried on from a neighbour's height sits near the edge of what it holds).
+SIDE_CM = 0.125
+
+
+def side_shares(entry: dict, config) -> dict:
+    """{"below": [k, n], "above": [k, n]}: the ``world_share`` of the entry's pose carried
+    ``SIDE_CM`` below and above its height (the seat discovered there, as a run discovers it;
+    ``start.carry``); None for a side outside the accepted heights or an entry that holds no
+    level. What step 0 orders two equally near starts by (``atlas.neighbours``)."""
+    from nao_mjx import discover, start
+    from nao_mjx import scene as scene_lib
+
+    shares = {}
+    for side, sign in (("below", -1.0), ("above", 1.0)):
+        h = round(entry["height_cm"] + sign * SIDE_CM, 4)
+        lo, hi = scene_lib.HEIGHT_RANGE_CM
+        if entry["verified_levels"] <= 0 or not lo <= h <= hi:
+            shares[side] = None
+            continue
+        scene = scene_lib.build_scene(entry["object"], h, physics=config.physics,
+                                      config=config.scene)
+        seat = discover.discover_c(scene, config.discovery)[0].height_cm
+        pose = start.Start(start_pose(entry), "", float(entry["discovered_height_cm"]))
+        carried = start.carry(scene, [pose], seat)[0].genome
+        shares[side] = world_share(scene, config, carried, entry["verified_fitness"],
+                                   entry["seed"], seat)
+    return shares
 
 
 def combine_checks(entry: dict, first: dict, second: dict, obj: str, fitness_cfg) -> dict:
@@ -132,8 +228,10 @@ def reverify(entry: dict, config) -> dict:
 
 def better(a: dict | None, b: dict) -> bool:
     """Is entry ``b`` better than ``a``: more levels held everywhere, then (the same level)
-    not seen to fall in the independent check, then the lower sustained servo load, then
-    symmetric."""
+    not seen to fall in the independent check, then (where both are measured) the larger
+    share of single worlds holding that level at its height and carried ``SIDE_CM`` either
+    way (``band_share``: a pose that holds in every world is a surer claim and a surer start
+    for the heights around it), then the lower sustained servo load, then symmetric."""
     if a is None:
         return True
     if b["verified_levels"] != a["verified_levels"]:
@@ -141,6 +239,9 @@ def better(a: dict | None, b: dict) -> bool:
     fell_a, fell_b = (str(e.get("independent_check") or "").startswith("fell") for e in (a, b))
     if fell_a != fell_b:  # one seen to fall outside the project's protocol
         return fell_a
+    sa, sb = band_share(a), band_share(b)
+    if sa is not None and sb is not None and abs(sa - sb) > 1e-9:
+        return sb > sa
     la, lb = a["servo_load_max"] or math.inf, b["servo_load_max"] or math.inf
     if abs(la - lb) > 1e-9:
         return lb < la
@@ -164,6 +265,9 @@ def independent_verdict(entry: dict) -> str | None:
 
 
 def settled(entry: dict) -> bool:
-    """An entry no further try can better: F = 1 and seated in the independent check."""
+    """An entry no further try can better: F = 1, seated in the independent check and, where
+    measured, holding in every world of its ``band_share``."""
+    share = band_share(entry)
     return (entry["verified_fitness"] >= 1.0 - 1e-6
-            and not str(entry.get("independent_check") or "").startswith("fell"))
+            and not str(entry.get("independent_check") or "").startswith("fell")
+            and (share is None or share >= 1.0 - 1e-9))

@@ -21,14 +21,16 @@ def write_atlas(out: Path, entries: list[dict], meta: dict) -> None:
     tmp = out / (ATLAS_FILE + ".tmp")
     tmp.write_text(json.dumps({**meta, "entries": entries}, indent=1) + "\n")
     os.replace(tmp, out / ATLAS_FILE)
-    keys = ["object", "height_cm", "verified_fitness", "verified_levels", "search_fitness",
-            "servo_load_max", "symmetric", "margin_nominal", "margin_held_out_min",
-            "evaluations", "checks", "seconds", "started_from_cm", "holds"]
+    keys = ["object", "height_cm", "verified_fitness", "verified_levels", "worlds_holding",
+            "search_fitness", "servo_load_max", "symmetric", "margin_nominal",
+            "margin_held_out_min", "evaluations", "checks", "seconds", "started_from_cm", "holds"]
     tmp = out / "atlas.csv.tmp"
     with open(tmp, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
         w.writeheader()
-        w.writerows(entries)
+        # The world share as "k/n" (single worlds holding the entry's level, of n).
+        w.writerows({**e, "worlds_holding": "/".join(map(str, e.get("worlds_holding") or []))}
+                    for e in entries)
     os.replace(tmp, out / "atlas.csv")
     (out / "naoqi").mkdir(exist_ok=True)  # one naoqi_pose.json a pose, as evolve writes it
     for e in entries:

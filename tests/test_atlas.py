@@ -15,10 +15,11 @@ from nao_mjx import rundir
 TINY = Path(__file__).resolve().parent / "data" / "tiny.toml"
 
 
-def _entry(obj="box", h=15.0, levels=6, load=0.5, symmetric=True):
-    return {"object": obj, "height_cm": h, "verified_levels": levels,
-            "verified_fitness": max(0.0, (levels - 1) / 5), "servo_load_max": load,
-            "symmetric": symmetric}
+def _entry(obj="box", h=15.0, levels=6, load=0.5, symmetric=True, share=None):
+    e = {"object": obj, "height_cm": h, "verified_levels": levels,
+         "verified_fitness": max(0.0, (levels - 1) / 5), "servo_load_max": load,
+         "symmetric": symmetric}
+    return e if share is None else {**e, "worlds_holding": share}
 
 
 def test_more_levels_then_lower_servo_load_then_symmetry():
@@ -30,6 +31,47 @@ def test_more_levels_then_lower_servo_load_then_symmetry():
     assert not atlas.better(_entry(), _entry())
     fell = {**_entry(load=0.1), "independent_check": "fell at level 0"}
     assert atlas.better(fell, _entry(load=0.9)) and not atlas.better(_entry(load=0.9), fell)
+
+
+def test_the_larger_world_share_comes_before_servo_load_and_settles_an_entry():
+    every, most = [49, 49], [47, 49]
+    assert atlas.better(_entry(load=0.1, share=most), _entry(load=0.9, share=every))
+    assert not atlas.better(_entry(load=0.9, share=every), _entry(load=0.1, share=most))
+    # More levels still come first; an unmeasured share leaves the servo load to decide.
+    assert atlas.better(_entry(levels=5, share=every), _entry(levels=6, share=[1, 49]))
+    assert atlas.better(_entry(load=0.6), _entry(load=0.4, share=most))
+    assert atlas.settled(_entry(share=every)) and not atlas.settled(_entry(share=most))
+    # The share is pooled over the entry's height and its pose carried either way.
+    edge = {**_entry(load=0.1, share=every), "side_shares": {"below": [40, 49], "above": every}}
+    wide = {**_entry(load=0.9, share=every), "side_shares": {"below": every, "above": None}}
+    assert atlas_entry.band_share(edge) == (49 + 40 + 49) / 147
+    assert atlas.better(edge, wide) and not atlas.better(wide, edge)
+    assert atlas.settled(wide) and not atlas.settled(edge)
+    assert not atlas.settled(_entry(levels=5, share=every))
+    # --improve-below searches again for an F = 1 entry short of every world, not for one
+    # that holds them all, and for one below the level asked for.
+    assert atlas._improvable(_entry(share=most), 1.0)
+    assert not atlas._improvable(_entry(share=every), 1.0)
+    assert atlas._improvable(_entry(levels=5, share=every), 1.0)
+    assert not atlas._improvable(_entry(levels=5), 0.8)
+    # An entry that holds no level has no share to measure (nothing is run).
+    nothing = {**_entry(levels=0), "seed": 0, "discovered_height_cm": 15.0}
+    assert atlas_entry.with_share(nothing, config_lib.Config())["worlds_holding"] is None
+
+
+@pytest.mark.slow
+def test_world_share_of_a_shipped_entry_that_held_every_fresh_world():
+    """The box 15 cm entry held all 101 worlds of its third check: it holds every world of
+    its share too, the nominal one first (49 = 1 + SHARE_WORLDS)."""
+    from nao_mjx import scene as scene_lib
+
+    e = _shipped("box", 15.0)
+    data = json.loads(atlas.SHIPPED.read_text())
+    cfg = config_lib.from_dict(config_lib.Config, data["config"])
+    scene = scene_lib.build_scene("box", 15.0, physics=cfg.physics, config=cfg.scene)
+    share = atlas_entry.world_share(scene, cfg, atlas.start_pose(e), 1.0, e["seed"],
+                                    e["discovered_height_cm"])
+    assert share == [1 + atlas_entry.SHARE_WORLDS] * 2
 
 
 def test_nearest_entry_of_the_object():
@@ -160,8 +202,10 @@ def test_starts_for_offers_the_entry_there_or_the_neighbours_either_side(tmp_pat
     shipped entries at whole centimetres, so the heights asked are between entries whatever
     else the atlas holds.)"""
     whole = tmp_path / "atlas.json"
-    whole.write_text(json.dumps({"entries": [e for e in atlas.load_atlas()
-                                             if float(e["height_cm"]).is_integer()]}))
+    # Without their side shares: the order at a tie is then the lower first.
+    whole.write_text(json.dumps({"entries": [
+        {k: v for k, v in e.items() if k != "side_shares"} for e in atlas.load_atlas()
+        if float(e["height_cm"]).is_integer()]}))
     here = atlas.starts_for("box", 15.0, whole)
     assert [s.height_cm for s in here] == [15.0]
     assert here[0].seat_height_cm == _shipped("box", 15.0)["discovered_height_cm"]
@@ -181,6 +225,43 @@ def test_starts_for_offers_the_entry_there_or_the_neighbours_either_side(tmp_pat
     assert atlas.lookup("box", 15.0) == _shipped("box", 15.0)  # an entry: no search
 
 
+def test_equally_near_starts_go_by_the_worlds_they_hold_carried_that_way():
+    """At a tie in distance the start whose pose, carried towards the height, holds more of
+    its side share's worlds is checked first; nearer still comes first, and without both
+    shares the lower goes first."""
+    def at(h, below=None, above=None):
+        return {**_entry("ball", h), "independent_check": "seated at rest",
+                "side_shares": {"below": below, "above": above}}
+
+    weak_up, strong_down = at(13.25, above=[40, 49]), at(13.5, below=[49, 49])
+    order = atlas.neighbours([weak_up, strong_down], "ball", 13.375)
+    assert [e["height_cm"] for e in order] == [13.5, 13.25]
+    order = atlas.neighbours([at(13.25, above=[49, 49]), strong_down], "ball", 13.375)
+    assert [e["height_cm"] for e in order] == [13.25, 13.5]  # the same: the lower
+    order = atlas.neighbours([weak_up, strong_down], "ball", 13.3)
+    assert [e["height_cm"] for e in order] == [13.25, 13.5]  # nearer first
+    order = atlas.neighbours([weak_up, at(13.5)], "ball", 13.375)
+    assert [e["height_cm"] for e in order] == [13.25, 13.5]  # one unmeasured: the lower
+    # The next ring is ordered the same way.
+    order = atlas.neighbours([weak_up, strong_down, at(13.0, above=[1, 49]),
+                              at(13.75, below=[2, 49])], "ball", 13.375)
+    assert [e["height_cm"] for e in order] == [13.5, 13.25, 13.75, 13.0]
+
+
+@pytest.mark.slow
+def test_side_shares_carry_the_pose_an_eighth_of_a_centimetre_each_way():
+    """The ball 12 cm entry has no side below the accepted heights; above, its pose carried
+    to 12.125 cm is checked on 49 worlds, and what the shipped entry records comes out again
+    (MuJoCo C is deterministic: the discovery, the carry and the worlds are the same)."""
+    data = json.loads(atlas.SHIPPED.read_text())
+    cfg = config_lib.from_dict(config_lib.Config, data["config"])
+    entry = _shipped("ball", 12.0)
+    shares = atlas_entry.side_shares(entry, cfg)
+    assert shares["below"] is None
+    assert shares["above"][1] == 1 + atlas_entry.SHARE_WORLDS
+    assert shares == entry["side_shares"]
+
+
 def test_every_f1_entry_is_seated_in_the_independent_check():
     """The shipped F = 1 entries state "seated at rest" in the protocol-free check, and two of
     them (the box entry that fell at landing before the atlas required it, and the highest
@@ -188,7 +269,9 @@ def test_every_f1_entry_is_seated_in_the_independent_check():
     f1 = [e for e in atlas.load_atlas() if e["verified_fitness"] >= 1.0 - 1e-6]
     assert len(f1) >= 14
     assert all(e["independent_check"] == "seated at rest" for e in f1)
-    assert all(atlas.settled(e) for e in f1)
+    # Each states its world share: in how many of 49 single worlds it holds F = 1.
+    assert all(e["worlds_holding"][1] == 1 + atlas_entry.SHARE_WORLDS
+               and 0 < e["worlds_holding"][0] <= e["worlds_holding"][1] for e in f1)
     for obj, height_cm in (("box", 18.0), ("ball", 16.0)):
         assert atlas.independent_verdict(_shipped(obj, height_cm)) == "seated at rest"
     below = {**_shipped("ball", 18.0)}
