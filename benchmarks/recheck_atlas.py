@@ -90,9 +90,7 @@ def main(argv=None) -> int:
         e["third_check_fitness"] = fresh["verified_fitness"]
         # Worlds where the stated level holds, each on its own (its F in the first run: at
         # F = 1 that includes the minute's hold).
-        worlds_f = [fresh["nominal"]["fitness"]] + fresh["held_out_fitness"]
-        e["third_check_worlds"] = [int(sum(f >= stated - 1e-6 for f in worlds_f)),
-                                   len(worlds_f)]
+        e["third_check_worlds"] = atlas_entry.holding(fresh, stated)
         if args.reverify:  # what holds now (its own independent verdict: None below F = 1)
             e.update(new, third_check_fitness=fresh["verified_fitness"],
                      third_check_worlds=e["third_check_worlds"])

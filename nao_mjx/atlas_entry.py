@@ -74,6 +74,14 @@ def world_share(scene, config, genome, fitness: float, seed: int,
     v = verification.verify(scene, wide, genome, fitness,
                             verification.verification_key(seed, SHARE_CHECK),
                             seat_height_cm=seat_height_cm)
+    return holding(v, fitness)
+
+
+def holding(v: dict, fitness: float) -> list[int]:
+    """[k, n]: of a check's worlds (``verification.verify``'s report ``v``: the nominal and
+    the held-out ones), the k in which ``fitness`` holds, each world on its own."""
+    from nao_mjx import verification
+
     worlds = [v["nominal"]["fitness"]] + v["held_out_fitness"]
     return [int(sum(f >= fitness - verification.TOLERANCE for f in worlds)), len(worlds)]
 
