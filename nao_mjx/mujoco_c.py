@@ -206,7 +206,7 @@ class CEngine:
                  schedule: Schedule | None = None, *, required: int | None = None,
                  early_exit: bool | None = None, record_level_qpos: bool = False,
                  world_detail: bool = False, placement_only: bool = False,
-                 trace_every: int | None = None):
+                 trace_every: int | None = None, stop_at_first_failure: bool = False):
         """F and metrics of ``genomes [pop, 22]`` over their variation worlds.
 
         Args:
@@ -226,15 +226,20 @@ class CEngine:
             (calibration and diagnostics).
           trace_every: add ``trace_qpos [T, nq]`` and ``trace_step i32[T]``: the first pose's
             first world at placement and after every ``trace_every``-th step (videos).
+          stop_at_first_failure: stop every world once any fails (a check's verdict: the
+            first failure decides what all worlds hold). A world stopped inside a level has
+            that level ``NOT_REACHED``: it reports the levels it finished, no failure.
         Returns:
           (fitness ``f32[pop]``, metrics dict), as ``nao_mjx.fitness.METRIC_DOC``.
         """
         with self._lock:
             return self._evaluate(genomes, variation, params, schedule, required, early_exit,
-                                  record_level_qpos, world_detail, placement_only, trace_every)
+                                  record_level_qpos, world_detail, placement_only, trace_every,
+                                  stop_at_first_failure)
 
     def _evaluate(self, genomes, variation, params, schedule, required, early_exit,
-                  record_level_qpos, world_detail, placement_only, trace_every):
+                  record_level_qpos, world_detail, placement_only, trace_every,
+                  stop_at_first_failure=False):
         schedule = schedule or self.schedule
         early_exit = self.early_exit if early_exit is None else early_exit
         p = _as_f64(params)
@@ -274,9 +279,12 @@ class CEngine:
                 worlds += [(i, k, pl) for k, pl in enumerate(placements)]
 
         trace = [] if trace_every else None
-        if worlds and not placement_only:
+        # A pose that may not roll out (unplaceable in a world, invalid, ...) has failed
+        # before the ladder: with stop_at_first_failure nothing rolls out.
+        stopped = stop_at_first_failure and len(worlds) < pop * num_worlds
+        if worlds and not placement_only and not stopped:
             self._ladder(worlds, variation, p, schedule, required, early_exit, code, step,
-                         measures, level_qpos, trace, trace_every)
+                         measures, level_qpos, trace, trace_every, stop_at_first_failure)
         fitness, metrics = scoring.score(
             invalid, sitting, np.nan_to_num(self_pen, nan=np.inf), placed,
             np.nan_to_num(shift, nan=0.0), np.nan_to_num(pen, nan=0.0), code, step, measures,
@@ -332,9 +340,10 @@ class CEngine:
         return c, np.argmax(c != protocol.OK, axis=1)
 
     def _ladder(self, worlds, variation, p, schedule, required, early_exit, code, step,
-                measures, level_qpos, trace=None, trace_every=None):
+                measures, level_qpos, trace=None, trace_every=None, stop_at_first_failure=False):
         """Roll the placed ``worlds`` through the schedule, filling the per-level arrays (and
-        ``trace`` with the first world's qpos every ``trace_every`` steps)."""
+        ``trace`` with the first world's qpos every ``trace_every`` steps); with
+        ``stop_at_first_failure`` every world stops after the chunk where one first fails."""
         m, n = self.model, len(worlds)
         pose = np.array([w[0] for w in worlds])
         world = np.array([w[1] for w in worlds])
@@ -384,6 +393,11 @@ class CEngine:
                     if level_qpos is not None:
                         level_qpos[pose[j], world[j], level] = states[r, -1, 1:1 + m.nq]
             failed |= level_fail
+            if stop_at_first_failure and failed.any():
+                if not ends:  # the others stopped inside this level: not reached, not passed
+                    cut = alive & ~failed
+                    code[pose[cut], world[cut], level] = protocol.NOT_REACHED
+                break
             if early_exit:
                 alive &= ~failed
                 if ends or level_fail.any():

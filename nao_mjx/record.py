@@ -78,8 +78,8 @@ def levels_of(survived) -> int:
 
 
 def world_scores(verification: dict, num_levels: int, ga_cfg):
-    """(F, score, levels) ``[1 + held-out]`` of a verification's worlds, nominal first, in
-    the search's own ranking (``ga.score_fn``)."""
+    """(F, score, levels) ``[worlds]`` of a verification's finished worlds (every world where
+    it ran to the end), nominal first, in the search's own ranking (``ga.score_fn``)."""
     v = verification
     fitness = np.array([v["nominal"]["fitness"]] + v["held_out_fitness"], np.float32)
     levels = np.array([v["nominal"]["levels_passed"]] + v["held_out_levels_passed"])
@@ -103,7 +103,12 @@ def world_scores(verification: dict, num_levels: int, ga_cfg):
     from nao_mjx.ga import score_fn
 
     rank = score_fn(ga_cfg.strategy, ga_cfg.objective, ga_cfg.robust_margin)
-    return fitness, np.asarray(rank(fitness, metrics)), levels
+    score = np.asarray(rank(fitness, metrics))
+    # A check stopped at its first failure (``verification.verify``) leaves the other worlds
+    # unfinished: they say nothing of how far they would have gone, so only the finished ones
+    # (the failing ones among them) are scored.
+    done = np.asarray(v.get("world_finished", [True] * len(fitness)), bool)
+    return fitness[done], score[done], levels[done]
 
 
 def rank(candidate: dict, num_levels: int, ga_cfg) -> tuple:

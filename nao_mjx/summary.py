@@ -39,18 +39,21 @@ def holds_line(v: dict, obj: str, fitness_cfg) -> str:
                 f"{v['held_out_worlds']}/{v['held_out_worlds']} held-out worlds")
     if n == num_levels:
         return text + f", seated at rest after a {v['final_hold_s']:g} s final hold"
+    done = v.get("world_finished", [True] * worlds)
+    # A check stopped at its first failure (``verification.verify``) counts the failures it saw.
+    stopped = ("; the check stopped at the first failure" if v.get("stopped_early") else "")
     crept = v.get("still_failures")
     if crept:  # the next level was survived, but the robot did not stay seated still after it
         why = ", ".join(f"{r}" + (f" x{k}" if k > 1 else "")
                         for r, k in Counter(crept).most_common())
         return (text + f"; after level {n} ({_drive_words(obj, n, fitness_cfg)}), left still "
                 f"for {v['still_after_s']:g} s, it does not stay seated in {len(crept)} of "
-                f"{worlds} worlds ({why})")
-    failing = Counter(r for lv, r in zip(levels, reasons) if lv == n)
+                f"{worlds} worlds ({why}){stopped}")
+    failing = Counter(r for lv, r, d in zip(levels, reasons, done) if lv == n and d)
     count = sum(failing.values())
     why = ", ".join(f"{r}" + (f" x{k}" if k > 1 else "") for r, k in failing.most_common())
     return (text + f"; level {n} ({_drive_words(obj, n, fitness_cfg)}) fails in {count} of "
-            f"{worlds} worlds ({why})")
+            f"{worlds} worlds ({why}){stopped}")
 
 
 def verified_short(best: dict | None) -> str:

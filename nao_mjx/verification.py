@@ -51,7 +51,8 @@ def verification_worlds(scene: Scene, config, key) -> Variation:
 
 
 def still_levels(engine: CEngine, genomes, worlds: Variation, params, schedule,
-                 levels: int) -> tuple[int, int, list[str] | None]:
+                 levels: int, stop_at_first_failure: bool = False
+                 ) -> tuple[int, int, list[str] | None]:
     """The most levels n <= ``levels`` that every world survives and then sits through the
     rest of the ladder with the drive off (levels n.. at amplitude 0) and its final hold.
 
@@ -66,20 +67,28 @@ def still_levels(engine: CEngine, genomes, worlds: Variation, params, schedule,
     runs, failed = 0, None
     while 0 < levels < len(amps):
         quiet = params._replace(amplitudes=np.where(np.arange(len(amps)) < levels, amps, 0.0))
-        fitness, metrics = engine.evaluate(genomes, worlds, quiet, schedule, required=1)
+        fitness, metrics = engine.evaluate(genomes, worlds, quiet, schedule, required=1,
+                                           stop_at_first_failure=stop_at_first_failure)
         runs += 1
         if np.all(fitness >= 1.0 - 1e-6):
             break
-        failed = [protocol.FAIL_NAMES[int(c)]
-                  for c, f in zip(metrics["fail_code"], fitness) if f < 1.0 - 1e-6]
+        failed = [protocol.FAIL_NAMES[int(c)] for c, f in zip(metrics["fail_code"], fitness)
+                  if f < 1.0 - 1e-6 and int(c) != protocol.OK]  # not those stopped unfailed
         levels -= 1
     return levels, runs, failed
 
 
 def verify(scene: Scene, config, genome, reported_fitness: float, key,
-           seat_height_cm: float | None = None, nthread: int | None = None) -> dict:
+           seat_height_cm: float | None = None, nthread: int | None = None,
+           stop_at_first_failure: bool = False) -> dict:
     """Re-run one pose in plain MuJoCo on the nominal world and on held-out variation worlds,
     with a hold of ``config.verify.final_hold_s`` after the strongest level.
+
+    With ``stop_at_first_failure`` every world stops once one fails (in the first run and in
+    each still re-run): the verdict and ``verified_fitness`` are the same (every world passed
+    the levels before the first failure, and the still test re-runs from there), at a
+    fraction of the cost of a failing check, but the per-world report then covers only what
+    ran (``stopped_early``; ``world_finished``): a world share needs the whole report.
 
     Args:
       config: a ``Config`` (fitness, variation ranges, verify).
@@ -103,9 +112,13 @@ def verify(scene: Scene, config, genome, reported_fitness: float, key,
         genomes = np.repeat(np.asarray(genome, np.float64)[None], len(drawn.floor_friction),
                             axis=0)
         fitness, metrics = engine.evaluate(genomes, drawn, params, schedule, required=1,
-                                           record_level_qpos=True)
+                                           record_level_qpos=True,
+                                           stop_at_first_failure=stop_at_first_failure)
+        # In lockstep every world still rolling out at the first failure has passed the levels
+        # before it, so the minimum is the same whether the others were stopped or not.
         pushed = int(np.min(metrics["levels_passed"]))
-        still = still_levels(engine, genomes, drawn, params, schedule, pushed)
+        still = still_levels(engine, genomes, drawn, params, schedule, pushed,
+                             stop_at_first_failure)
         # How long the robot was left still after level n's drive when the claim n + 1 failed.
         still_after_s = (schedule.total_steps - schedule.level_start(still[0])
                          - schedule.n_drive) * schedule.dt
@@ -125,6 +138,8 @@ def verify(scene: Scene, config, genome, reported_fitness: float, key,
         # pose crept off at rest after the pushes it survived).
         "pushed_levels": pushed, "still_reruns": still[1], "still_failures": still[2],
         "still_after_s": None if still[2] is None else round(still_after_s, 3),
+        # Worlds were stopped at the first failure (``stop_at_first_failure``).
+        "stopped_early": bool(stop_at_first_failure and pushed < cfg.num_levels),
         **_worlds_report(fitness, metrics, reported_fitness, cfg.num_levels),
     }
 
@@ -162,8 +177,18 @@ def _worlds_report(fitness, metrics, reported_fitness: float, num_levels: int) -
         "held_out_levels_passed": [int(n) for n in levels[1:]],
         "held_out_first_failure": [protocol.FAIL_NAMES[int(c)]
                                    for c in metrics["fail_code"][1:]],
+        # Each world, nominal first: ran to its end (failed, or held every level); False only
+        # for a world stopped at another's first failure (``stop_at_first_failure``).
+        "world_finished": world_finished(metrics["fail_code"], levels, num_levels).tolist(),
         "picture_qpos": None if picture is None else picture.tolist(),
     }
+
+
+def world_finished(fail_code, levels_passed, num_levels: int) -> np.ndarray:
+    """``bool[worlds]``: the worlds that ran to their end, failing or holding every level; a
+    world stopped at another's first failure has neither a failure nor every level."""
+    return ((np.asarray(fail_code) != protocol.OK)
+            | (np.asarray(levels_passed) >= num_levels))
 
 
 def seated_state(scene: Scene, config, genome, seat_height_cm: float | None = None,

@@ -298,6 +298,7 @@ def test_verified_fitness_is_what_every_checked_world_reaches(box_scene):
     all six levels everywhere (1.0); the weak pose claims 0.8 (its nominal world), survives 3
     levels in every world and stays seated at rest after 2 of them, so it verifies at 0.2."""
     from nao_mjx import genome as genome_lib
+    from nao_mjx import verification
 
     cfg = config_lib.Config()
     cfg = dataclasses.replace(cfg, verify=dataclasses.replace(cfg.verify, num_worlds=2,
@@ -307,8 +308,16 @@ def test_verified_fitness_is_what_every_checked_world_reaches(box_scene):
     assert demo["verified"] and demo["verified_fitness"] == pytest.approx(1.0)
     assert demo["verified_levels"] == LEVELS
     weak = check(genome_lib.genome_from_degrees(WEAK_DEG), 0.8, 0)
+    # The run's check stops at the first failure (the third world, in level 3); checked to
+    # the end the same worlds pass 5, 6 and 3 levels, to the same verdict.
     levels = [weak["nominal"]["levels_passed"]] + weak["held_out_levels_passed"]
-    assert levels == [5, 6, 3] and weak["pushed_levels"] == 3
+    assert levels == [3, 3, 3] and weak["world_finished"] == [False, False, True]
+    assert weak["pushed_levels"] == 3 and weak["stopped_early"]
+    whole = verification.verify(box_scene, cfg, genome_lib.genome_from_degrees(WEAK_DEG), 0.8,
+                                verification.verification_key(0, 0))
+    assert [whole["nominal"]["levels_passed"]] + whole["held_out_levels_passed"] == [5, 6, 3]
+    for name in ("verified_levels", "still_failures", "still_reruns"):
+        assert whole[name] == weak[name], name
     # Every world survived levels 0-2; left still after level 2 (the drive off from level 3
     # on), the third world's robot slides off the seat: the claim falls to 2 levels (0.2).
     assert weak["verified_levels"] == 2 and weak["verified_fitness"] == pytest.approx(0.2)
@@ -317,7 +326,9 @@ def test_verified_fitness_is_what_every_checked_world_reaches(box_scene):
     line = summary.holds_line(weak, "box", cfg.fitness)
     assert line == ("holds levels 0–1 (shakes up to 0.8 cm) in the nominal world and 2/2 "
                     "held-out worlds; after level 2 (shakes up to 1.6 cm), left still for "
-                    "10 s, it does not stay seated in 1 of 3 worlds (off the seat)"), line
+                    "10 s, it does not stay seated in 1 of 3 worlds (off the seat); the check "
+                    "stopped at the first failure"), line
+    assert summary.holds_line(whole, "box", cfg.fitness) == line.split("; the check")[0]
 
 
 def test_step_zero_checks_the_starts_and_names_the_one_the_search_goes_on_from():

@@ -33,13 +33,47 @@ def test_verification_on_held_out_worlds(box_scene):
     assert not claim["verified"] and claim["nominal"]["first_failure"] == "self-penetration"
 
 
+def test_a_check_stopped_at_its_first_failure_reaches_the_same_verdict():
+    """The 17 cm ball entry carried down to 16.83 cm fails level 5 in some of check 1's worlds:
+    stopped at the first failure, the check states the same verified F, the same rank among
+    checked poses and the same words for what holds, and marks the worlds it left unfinished
+    (none of them reported as failing)."""
+    from nao_mjx import atlas, record, start
+    from nao_mjx import scene as scene_lib
+
+    seat = 16.8287
+    scene = scene_lib.build_scene("ball", 16.875)
+    entry = [s for s in atlas.starts_for("ball", 16.875) if s.height_cm == 17.0]
+    genome = start.carry(scene, entry, seat)[0].genome
+    cfg = dataclasses.replace(Config(), verify=dataclasses.replace(Config().verify,
+                                                                   final_hold_s=3.0))
+    key = verification.verification_key(0, 1)
+    full, stopped = (verification.verify(scene, cfg, genome, 1.0, key, seat_height_cm=seat,
+                                         stop_at_first_failure=stop) for stop in (False, True))
+    for name in ("verified", "verified_fitness", "verified_levels", "pushed_levels",
+                 "still_reruns"):
+        assert full[name] == stopped[name], name
+    n = full["verified_levels"]
+    assert 0 < n < 6 and not full["stopped_early"] and all(full["world_finished"])
+    assert stopped["stopped_early"] and 0 < sum(stopped["world_finished"]) < 17
+    assert record.rank({"verification": full}, 6, cfg.ga) == record.rank(
+        {"verification": stopped}, 6, cfg.ga)
+    levels = [stopped["nominal"]["levels_passed"]] + stopped["held_out_levels_passed"]
+    reasons = [stopped["nominal"]["first_failure"]] + stopped["held_out_first_failure"]
+    for done, lv, why in zip(stopped["world_finished"], levels, reasons):
+        assert lv == n and (why != "none") == done  # the unfinished: no failure, level n
+    words = summary.holds_line(stopped, "ball", cfg.fitness)
+    assert words.startswith(summary.holds_line(full, "ball", cfg.fitness).split(";")[0])
+    assert words.endswith("the check stopped at the first failure"), words
+
+
 class _FakeEngine:
     """Every world sits still to the end exactly when at most ``holds`` levels drive."""
 
     def __init__(self, holds: int):
         self.holds, self.calls = holds, 0
 
-    def evaluate(self, genomes, worlds, params, schedule, required):
+    def evaluate(self, genomes, worlds, params, schedule, required, stop_at_first_failure=False):
         self.calls += 1
         driven = int(np.count_nonzero(params.amplitudes[1:]))  # level 0 never drives
         ok = driven + 1 <= self.holds
