@@ -1,6 +1,7 @@
 """The MuJoCo C engine: the fitness protocol in plain MuJoCo (float64) on every host core.
 
-``CEngine``: seated placement and the sequential shake ladder with early exit. The check of a
+``CEngine``: seated placement (``nao_mjx.c_placement``) and the sequential shake ladder with
+early exit. The check of a
 result on held-out worlds is ``nao_mjx.verification``, built on ``CEngine``; discovery's
 plain-MuJoCo twin is ``nao_mjx.discover.discover_c``. The protocol itself is
 ``nao_mjx.protocol``; this module reads MuJoCo's state for it, exactly as ``nao_mjx.rollout``
@@ -20,21 +21,18 @@ from __future__ import annotations
 import copy
 import os
 import threading
-from typing import NamedTuple
 
 import mujoco
 import numpy as np
 from mujoco import rollout as mj_rollout
 
 from nao_mjx import genome as genome_lib
-from nao_mjx import geometry, protocol, scoring
+from nao_mjx import protocol, scoring
 from nao_mjx import variation as variation_lib
+from nao_mjx.c_placement import FULLPHYSICS, CPlacement, as_f64
 from nao_mjx.protocol import ProtocolParams, Schedule
 from nao_mjx.variation import Variation
 from nao_mjx.scene import Scene
-
-FULLPHYSICS = mujoco.mjtState.mjSTATE_FULLPHYSICS
-
 
 def host_threads() -> int:
     """The cores this process may run on."""
@@ -44,17 +42,7 @@ def host_threads() -> int:
         return os.cpu_count() or 1
 
 
-class Placement(NamedTuple):
-    """One placed world (host, float64)."""
-
-    state: np.ndarray  # f64[nstate] FULLPHYSICS state
-    ctrl: np.ndarray  # f64[nu] servo targets (object actuator 0)
-    placed: bool
-    shift_m: float  # how far the robot was moved out of the floor/object
-    penetration_m: float
-
-
-class CEngine:
+class CEngine(CPlacement):
     """The protocol for one scene in plain MuJoCo on ``nthread`` host threads.
 
     Args:
@@ -106,64 +94,6 @@ class CEngine:
         if self._rollout is not None:
             self._rollout.close()
             self._rollout = None
-
-    # -- placement ------------------------------------------------------------------------
-    def _robot_contacts(self, d: mujoco.MjData):
-        """(dist [n], normal [n, 3], robot is geom 1 [n]) of the contacts that touch the
-        robot (copies of MuJoCo's contact list)."""
-        c = d.contact
-        first, second = self.is_robot[c.geom1], self.is_robot[c.geom2]
-        robot = first | second
-        return c.dist[robot], c.frame[robot, :3], first[robot]
-
-    def _penetration(self, d: mujoco.MjData) -> float:
-        dist = self._robot_contacts(d)[0]
-        return max(0.0, -float(dist.min())) if dist.size else 0.0
-
-    def self_penetration(self, genome, params: ProtocolParams) -> float:
-        """``geometry.self_penetration`` of a genome's pose (kinematics only)."""
-        up = self.upright(genome, params)
-        return float(geometry.self_penetration(
-            up.geom_xpos, up.geom_xmat, self.radius, self.half_length, self.ids.self_pairs,
-            self.ids.self_allowance_m))
-
-    def upright(self, genome, params: ProtocolParams) -> geometry.Upright:
-        """A genome's pose, torso upright at the origin, after kinematics (float64)."""
-        m, d, ids, b = self.model, self._scratch, self.ids, self.ids.base_qpos
-        joints = genome_lib.genome_to_joints(np.asarray(genome, np.float64),
-                                             np.asarray(params.head_rad, np.float64))
-        mujoco.mj_resetData(m, d)
-        d.qpos[ids.joint_qpos] = joints
-        d.qpos[b:b + 7] = geometry.UPRIGHT_BASE
-        mujoco.mj_kinematics(m, d)
-        return geometry.Upright(d.qpos.copy(), d.qpos[ids.joint_qpos].copy(),
-                                d.geom_xpos.copy(), d.geom_xmat.reshape(-1, 3, 3).copy(),
-                                d.site_xpos[ids.sites["hips"]].copy())
-
-    def robot_contacts(self, qpos):
-        """``geometry.PlacementEngine.robot_contacts`` (kinematics and collision at qpos)."""
-        m, d = self.model, self._scratch
-        d.qpos[:] = qpos
-        mujoco.mj_kinematics(m, d)
-        mujoco.mj_collision(m, d)
-        return tuple(np.array(x) for x in self._robot_contacts(d))
-
-    def settle(self, qpos, ctrl):
-        """``geometry.PlacementEngine.settle``: forward at qpos; the FULLPHYSICS state."""
-        m, d = self.model, self._scratch
-        d.qpos[:] = qpos
-        d.ctrl[:] = ctrl
-        mujoco.mj_forward(m, d)
-        state = np.empty(self.nstate)
-        mujoco.mj_getState(m, d, state, FULLPHYSICS)
-        return self._penetration(d), state
-
-    def place(self, genome, hips_offset, params: ProtocolParams) -> Placement:
-        """Seated placement of one genome in one world (``geometry.place``)."""
-        p = _as_f64(params)
-        placed, shift, residual, state, ctrl = geometry.place(
-            self, self.upright(genome, p), np.asarray(hips_offset, np.float64), p)
-        return Placement(state, ctrl, bool(placed), float(shift), float(residual))
 
     def _world_model(self, slot: int, variation: Variation) -> mujoco.MjModel:
         while len(self._pool) <= slot:
@@ -242,7 +172,7 @@ class CEngine:
                   stop_at_first_failure=False):
         schedule = schedule or self.schedule
         early_exit = self.early_exit if early_exit is None else early_exit
-        p = _as_f64(params)
+        p = as_f64(params)
         genomes = np.asarray(genomes, np.float64)
         variation = Variation(*(np.asarray(v, np.float64) for v in variation))
         pop, num_worlds = variation.floor_friction.shape[:2]
@@ -264,20 +194,8 @@ class CEngine:
         level_qpos = (np.full((pop, num_worlds, levels, m.nq), np.nan) if record_level_qpos
                       else None)
 
-        worlds = []  # (pose, world, placement)
-        for i in range(pop):
-            if invalid[i]:
-                continue
-            self_pen[i] = self.self_penetration(genomes[i], p)
-            placements = [self.place(genomes[i], variation.hips_offset_m[i, k], p)
-                          for k in range(num_worlds)]
-            for k, pl in enumerate(placements):
-                placed[i, k], shift[i, k], pen[i, k] = pl.placed, pl.shift_m, pl.penetration_m
-            runs = bool(protocol.may_roll_out(np.False_, sitting[i], placed[i].all(), self_pen[i],
-                                              p)) or not early_exit
-            if runs:
-                worlds += [(i, k, pl) for k, pl in enumerate(placements)]
-
+        worlds = self._place_worlds(genomes, variation, p, invalid, sitting, early_exit,
+                                    self_pen, placed, shift, pen)
         trace = [] if trace_every else None
         # A pose that may not roll out (unplaceable in a world, invalid, ...) has failed
         # before the ladder: with stop_at_first_failure nothing rolls out.
@@ -301,6 +219,25 @@ class CEngine:
             metrics.update(world_code=code, world_step=step,
                            **{f"world_{k}": v for k, v in measures.items()})
         return fitness, metrics
+
+    def _place_worlds(self, genomes, variation, p, invalid, sitting, early_exit, self_pen,
+                      placed, shift, pen) -> list:
+        """Place every valid pose in each of its worlds, filling ``self_pen [pop]`` and
+        ``placed``, ``shift``, ``pen [pop, K]``. Returns the worlds that roll out, as (pose,
+        world, ``Placement``): every world of a pose that may (all of them without early exit)."""
+        worlds = []
+        for i in range(len(genomes)):
+            if invalid[i]:
+                continue
+            self_pen[i] = self.self_penetration(genomes[i], p)
+            placements = [self.place(genomes[i], variation.hips_offset_m[i, k], p)
+                          for k in range(placed.shape[1])]
+            for k, pl in enumerate(placements):
+                placed[i, k], shift[i, k], pen[i, k] = pl.placed, pl.shift_m, pl.penetration_m
+            if bool(protocol.may_roll_out(np.False_, sitting[i], placed[i].all(), self_pen[i],
+                                          p)) or not early_exit:
+                worlds += [(i, k, pl) for k, pl in enumerate(placements)]
+        return worlds
 
     def _roll_chunk(self, models, state, ctrl, start: int, stop: int, level: int,
                     schedule: Schedule, p):
@@ -338,6 +275,24 @@ class CEngine:
             old = measures[name][at]
             measures[name][at] = np.where(np.isnan(old), chunk, np.minimum(old, chunk))
         return c, np.argmax(c != protocol.OK, axis=1)
+
+    def _level_end(self, models, run, states, control, reset, p, level, last_step, at,
+                   level_fail, code, step, measures, level_qpos):
+        """A level's end for the worlds ``run`` (their last chunk's ``states``, ``control``,
+        ``reset``): the hold checks (``_hold_end``) into ``measures`` and, where one fails a
+        world that had not yet failed this level, into ``code``/``step``/``level_fail``; the
+        state into ``level_qpos`` where recorded. ``at``: (pose, world) of every world."""
+        pose, world = at
+        for r, j in enumerate(run):
+            hold, share, speed = self._hold_end(models[j], states[r, -1], control[r, -1], p)
+            measures["weight_share"][pose[j], world[j], level] = share
+            measures["rest_speed_m_s"][pose[j], world[j], level] = speed
+            if hold != protocol.OK and not level_fail[j] and not reset[r].any():
+                code[pose[j], world[j], level] = hold
+                step[pose[j], world[j], level] = last_step
+                level_fail[j] = True
+            if level_qpos is not None:
+                level_qpos[pose[j], world[j], level] = states[r, -1, 1:1 + self.model.nq]
 
     def _ladder(self, worlds, variation, p, schedule, required, early_exit, code, step,
                 measures, level_qpos, trace=None, trace_every=None, stop_at_first_failure=False):
@@ -381,17 +336,8 @@ class CEngine:
                 step[pose[j], world[j], level] = start + first[r]
                 level_fail[j] = True
             if ends:
-                for r, j in enumerate(run):
-                    hold, share, speed = self._hold_end(models[j], states[r, -1], control[r, -1],
-                                                        p)
-                    measures["weight_share"][pose[j], world[j], level] = share
-                    measures["rest_speed_m_s"][pose[j], world[j], level] = speed
-                    if hold != protocol.OK and not level_fail[j] and not reset[r].any():
-                        code[pose[j], world[j], level] = hold
-                        step[pose[j], world[j], level] = stop - 1
-                        level_fail[j] = True
-                    if level_qpos is not None:
-                        level_qpos[pose[j], world[j], level] = states[r, -1, 1:1 + m.nq]
+                self._level_end(models, run, states, control, reset, p, level, stop - 1,
+                                (pose, world), level_fail, code, step, measures, level_qpos)
             failed |= level_fail
             if stop_at_first_failure and failed.any():
                 if not ends:  # the others stopped inside this level: not reached, not passed
@@ -404,7 +350,3 @@ class CEngine:
                     # A pose that can no longer pass this level needs none of its worlds.
                     alive &= ~protocol.cannot_pass(failed, pose, code.shape[0],
                                                    code.shape[1], required)[pose]
-
-
-def _as_f64(params: ProtocolParams) -> ProtocolParams:
-    return ProtocolParams(*(np.asarray(v, np.float64) for v in params))

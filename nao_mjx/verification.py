@@ -84,11 +84,11 @@ def verify(scene: Scene, config, genome, reported_fitness: float, key,
     """Re-run one pose in plain MuJoCo on the nominal world and on held-out variation worlds,
     with a hold of ``config.verify.final_hold_s`` after the strongest level.
 
-    With ``stop_at_first_failure`` every world stops once one fails (in the first run and in
-    each still re-run): the verdict and ``verified_fitness`` are the same (every world passed
-    the levels before the first failure, and the still test re-runs from there), at a
-    fraction of the cost of a failing check, but the per-world report then covers only what
-    ran (``stopped_early``; ``world_finished``): a world share needs the whole report.
+    With ``stop_at_first_failure`` every world stops once one fails (first run and still
+    re-runs): the same verdict and ``verified_fitness`` (the worlds roll in lockstep, so all
+    passed the levels before the first failure: the minimum is the same), at a fraction of a
+    failing check's cost, but the per-world report covers only what ran (``stopped_early``,
+    ``world_finished``): a world share needs every world run to its end.
 
     Args:
       config: a ``Config`` (fitness, variation ranges, verify).
@@ -97,9 +97,8 @@ def verify(scene: Scene, config, genome, reported_fitness: float, key,
     Returns:
       A JSON-ready dict: ``verified`` (the nominal world and every held-out world reach the
       reported F and sit still after it: ``still_levels``), the nominal world's F, levels,
-      first failure and whether it sits at rest at the end, the held-out worlds survived, and
-      ``picture_qpos`` (the nominal world's state at the end of its last survived level's
-      hold; None if level 0 fails).
+      first failure and whether it sits at rest at the end, the held-out worlds survived,
+      ``picture_qpos`` (the nominal world's state after its last survived level; or None).
     """
     cfg = config.fitness
     engine = CEngine(scene, cfg, nthread=nthread)
@@ -114,8 +113,6 @@ def verify(scene: Scene, config, genome, reported_fitness: float, key,
         fitness, metrics = engine.evaluate(genomes, drawn, params, schedule, required=1,
                                            record_level_qpos=True,
                                            stop_at_first_failure=stop_at_first_failure)
-        # In lockstep every world still rolling out at the first failure has passed the levels
-        # before it, so the minimum is the same whether the others were stopped or not.
         pushed = int(np.min(metrics["levels_passed"]))
         still = still_levels(engine, genomes, drawn, params, schedule, pushed,
                              stop_at_first_failure)
@@ -138,7 +135,6 @@ def verify(scene: Scene, config, genome, reported_fitness: float, key,
         # pose crept off at rest after the pushes it survived).
         "pushed_levels": pushed, "still_reruns": still[1], "still_failures": still[2],
         "still_after_s": None if still[2] is None else round(still_after_s, 3),
-        # Worlds were stopped at the first failure (``stop_at_first_failure``).
         "stopped_early": bool(stop_at_first_failure and pushed < cfg.num_levels),
         **_worlds_report(fitness, metrics, reported_fitness, cfg.num_levels),
     }
