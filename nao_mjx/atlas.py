@@ -4,20 +4,18 @@
 each object and height in order, what ``evolve`` runs after its height discovery
 (``loop.run``), continued from its ``neighbours``' poses where there are any (the nearest
 entries below and above within ``REACH_CM``, then the next pair, carried to its height: what
-``evolve --init atlas`` starts from; a neighbouring height's pose is a short search away), and
-records each entry:
-the pose (NAOqi joint names), what it holds in its MuJoCo C check (``verified_fitness`` and
-levels over the nominal and held-out worlds), for an F = 1 entry the verdict of the
-independent check (``nao_mjx.independent``: a harsher test written apart from the protocol;
-``--tries`` go on until an F = 1 entry is also seated there and holds in every single world
-of its world shares, 49 at its height and 49 each with its pose carried 0.125 cm down and up:
-a start that fails a world in 25 fails a run's check of 17 worlds about half the time), its
-margins, the sustained servo
-load at rest (each servo's torque holding the pose after the final hold, over its limit: what
-heats a real NAO's servos), the evaluations, seed, engine and versions. It writes ``atlas.json``,
-``atlas.csv``, ``atlas.png`` (the verified level against the height, per object) and
-``atlas_grid.png`` (a picture per entry) after every entry: a stopped atlas resumes where it
-stopped (``--resume``).
+``evolve --init atlas`` starts from), and records each entry: the pose (NAOqi joint names),
+what it holds in its MuJoCo C check (``verified_fitness`` and levels over the nominal and
+held-out worlds), for an F = 1 entry the verdict of the independent check
+(``nao_mjx.independent``: a harsher test written apart from the protocol; ``--tries`` go on
+until an F = 1 entry is also seated there and holds in every single world of its world
+shares, 49 at its height and 49 each with its pose carried 0.125 cm down and up: a start that
+fails a world in 25 fails a run's check of 17 worlds about half the time), its margins, the
+sustained servo load at rest (each servo's torque holding the pose after the final hold, over
+its limit: what heats a real NAO's servos), the evaluations, seed, engine and versions. It
+writes ``atlas.json``, ``atlas.csv``, ``atlas.png`` (the verified level against the height,
+per object) and ``atlas_grid.png`` (a picture per entry) after every entry: a stopped atlas
+resumes where it stopped (``--resume``).
 
 ``lookup(object, height_cm)`` answers from the atlas shipped in ``nao_mjx/data/atlas.json``:
 the entry at that height, or, between entries, a pose found by a short search started from the
@@ -88,6 +86,7 @@ def build_entry(obj: str, height_cm: float, config, *, seed: int, engine: str = 
     entry["discovered_height_cm"] = round(found.height_cm, 4)
     # The start the search went on from (or that held), by the height it was found for.
     entry["started_from_cm"] = None if outcome.start is None else outcome.start.height_cm
+    entry["started_from"] = None if outcome.start is None else outcome.start.source
     if shares:
         entry = with_share(entry, config)
         entry["side_shares"] = side_shares(entry, config)
@@ -250,6 +249,9 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--engine", default="c", choices=("c", "mjx"))
     ap.add_argument("--no-continuation", action="store_true",
                     help="every entry from random poses (no start from the neighbouring entries)")
+    ap.add_argument("--start", nargs="+", default=[], metavar="RESULT.json",
+                    help="poses of earlier runs (evolve's result.json), checked first in the "
+                         "first search of each entry of their object, carried to its height")
     ap.add_argument("--no-grid", action="store_true", help="skip atlas_grid.png")
     ap.add_argument("--out", default="runs/atlas")
     ap.add_argument("--resume", action="store_true", help="keep the entries already in --out")
@@ -257,10 +259,12 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _settings(args):
-    """(heights, config, output folder) of the flags, checked; ValueError (and the config's,
-    the scene's and the run folder's errors) for a user mistake."""
+    """(heights, config, output folder) of the flags, checked, and ``args.given`` set: the
+    ``--start`` results as (object, ``start.Start``); ValueError (and the config's, the
+    scene's and the run folder's errors) for a user mistake."""
     from nao_mjx import config as config_lib
     from nao_mjx import scene as scene_lib
+    from nao_mjx import start as start_lib
 
     heights = _heights(args.heights, args.step)
     for obj in args.objects:
@@ -276,6 +280,7 @@ def _settings(args):
         raise ValueError("--tries must be in 1..64")
     if args.improve_below is not None and not args.resume:
         raise ValueError("--improve-below needs --resume (an atlas to improve)")
+    args.given = [start_lib.from_result(path, args.objects) for path in args.start]
     out = Path(args.out)
     if (out / ATLAS_FILE).exists() and not args.resume:
         raise ValueError(f"{out} holds an atlas: pass --resume to continue it")
@@ -290,11 +295,16 @@ def _search_entry(args, cfg, obj: str, h: float, entries: list[dict], kept: dict
     continued = None
     if not args.no_continuation:
         continued = [as_start(e) for e in neighbours(entries, obj, h)] or None
+    given = [s for o, s in args.given if o == obj]
     for t in range(args.tries):
         start = continued if t % 2 == 0 else None
+        first = given if t == 0 else []
+        words = [s.source for s in first] + (
+            ["the " + " and ".join(f"{s.height_cm:g}" for s in start) + " cm poses"]
+            if start else [])
+        start = (first + (start or [])) or None
         print(f"atlas: {obj} {h:g} cm, search {t + 1}/{args.tries}"
-              + (" from the " + " and ".join(f"{s.height_cm:g}" for s in start) + " cm poses"
-                 if start else "") + "...",
+              + (" from " + " and ".join(words) if words else "") + "...",
               file=sys.stderr, flush=True)
         e = build_entry(obj, h, cfg, seed=args.seed + t, engine=args.engine, start=start)
         if better(kept, e):

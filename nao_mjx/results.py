@@ -47,6 +47,13 @@ def read_pose_file(path) -> np.ndarray:
     """The pose (``f32[22]`` genome) of a ``result.json`` (its ``best_pose``), checked: a small
     regular JSON file, every gene's angle finite and inside its joint limits, HipYawPitch
     coupled. ValueError (one line) otherwise."""
+    return read_start_file(path)[0]
+
+
+def read_start_file(path) -> tuple[np.ndarray, str | None, float | None, float | None]:
+    """(pose ``f32[22]``, object, seat height [cm] it was found at, object height [cm]) of a
+    ``result.json``: ``read_pose_file``'s checked pose and where the run found it (``object``,
+    ``discovered_height_cm``, ``true_height_cm``; None where missing or not a number)."""
     import stat
 
     try:
@@ -72,7 +79,14 @@ def read_pose_file(path) -> np.ndarray:
         raise ValueError(f"{path}: {', '.join(outside[:3])} outside the joint limits")
     if abs(genome[genome_lib.L_HIP_YAW_PITCH] - genome[genome_lib.R_HIP_YAW_PITCH]) > slack:
         raise ValueError(f"{path}: RHipYawPitch differs from LHipYawPitch (one motor)")
-    return genome
+
+    def number(key):
+        v = data.get(key)
+        ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+        return float(v) if ok else None
+
+    obj = data.get("object") if isinstance(data.get("object"), str) else None
+    return genome, obj, number("discovered_height_cm"), number("true_height_cm")
 
 
 def naoqi_pose(joints: np.ndarray, seconds: float = 3.0) -> dict:

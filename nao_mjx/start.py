@@ -40,6 +40,20 @@ def as_starts(start) -> tuple[Start, ...]:
     return (Start(np.asarray(start, np.float32), "the given pose"),)
 
 
+def from_result(path, objects) -> tuple[str, Start]:
+    """(object, ``Start``) of an earlier run's ``result.json`` (its checked pose, at the seat
+    height it was found at); ValueError unless a pose of one of ``objects``."""
+    from nao_mjx import results
+
+    genome, obj, seat_cm, height_cm = results.read_start_file(path)
+    if obj not in objects:
+        raise ValueError(f"--start {path}: a pose for {obj or 'no named object'}, not for "
+                         f"{' or '.join(objects)}")
+    at = height_cm if height_cm is not None else seat_cm
+    return obj, Start(genome, f"{path}" + (f" ({at:g} cm)" if at is not None else ""),
+                      seat_cm, height_cm)
+
+
 def carry(scene, starts, seat_height_cm: float) -> tuple[Start, ...]:
     """``starts`` with their legs re-solved for the run's seat height ``seat_height_cm`` [cm]
     (``transfer.to_height``); a start at that height, or of no known height, is unchanged."""

@@ -75,3 +75,27 @@ def test_all_or_nothing_and_a_failed_picture_is_noted(tmp_path):
     with pytest.raises(OSError):
         results_lib.write_results(out, dict(RESULT), rows, cfg, joints, render=full_disk)
     assert list(out.iterdir()) == []  # nothing half-written, no temporary folder left
+
+
+def test_a_result_names_the_object_and_seat_height_its_pose_was_found_at(tmp_path):
+    """``--start`` (evolve, atlas): the checked pose of a result.json, and where it was found,
+    so that a start from another height is carried to the run's."""
+    from nao_mjx import genome as genome_lib
+    from nao_mjx import start as start_lib
+
+    genome = genome_lib.posture_genome("Crouch")
+    table = results_lib.pose_table(np.asarray(genome_lib.genome_to_joints(genome)))
+    path = tmp_path / "result.json"
+    path.write_text(json.dumps({"object": "ball", "true_height_cm": 17.5,
+                                "discovered_height_cm": 17.4539, "best_pose": table}))
+    pose, obj, seat_cm, height_cm = results_lib.read_start_file(path)
+    np.testing.assert_allclose(pose, genome, atol=1e-6)
+    assert (obj, seat_cm, height_cm) == ("ball", 17.4539, 17.5)
+    np.testing.assert_array_equal(results_lib.read_pose_file(path), pose)
+    obj, start = start_lib.from_result(path, ["box", "ball"])
+    assert obj == "ball" and (start.seat_height_cm, start.height_cm) == (17.4539, 17.5)
+    assert start.source == f"{path} (17.5 cm)"
+    with pytest.raises(ValueError, match="a pose for ball, not for box"):
+        start_lib.from_result(path, ["box"])
+    path.write_text(json.dumps({"best_pose": table, "discovered_height_cm": "17"}))
+    assert results_lib.read_start_file(path)[1:] == (None, None, None)
