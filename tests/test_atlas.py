@@ -123,17 +123,28 @@ def test_a_tiny_atlas_is_built_resumed_and_drawn(tmp_path, capsys):
     atlas_files.write_atlas(two, [_shipped("box", 14.0), _shipped("box", 15.0)],
                             {"tool": "nao_mjx.atlas"})
     (two / rundir.MARKER).write_text("{}\n")
+    # An earlier run's result (--start) is checked first, carried from its seat height.
+    low = _shipped("box", 14.0)
+    result = tmp_path / "result.json"
+    result.write_text(json.dumps({"object": "box", "true_height_cm": 14.0, "best_pose": low["pose"],
+                                  "discovered_height_cm": low["discovered_height_cm"]}))
     capsys.readouterr()
     assert atlas.main(["--objects", "box", "--heights", "14.5:14.5", "--config", str(TINY),
-                       "--out", str(two), "--no-grid", "--resume"]) == 0
-    assert "search 1/1 from the 14 and 15 cm poses" in capsys.readouterr().err
+                       "--out", str(two), "--no-grid", "--resume", "--start", str(result)]) == 0
+    assert (f"search 1/1 from {result} (14 cm) and the 14 and 15 cm poses"
+            in capsys.readouterr().err)
     entries = json.loads((two / atlas.ATLAS_FILE).read_text())["entries"]
     assert [e["height_cm"] for e in entries] == [14.0, 14.5, 15.0]
     assert entries[1]["started_from_cm"] in (14.0, 15.0)
+    assert entries[1]["started_from"].startswith((str(result), "atlas: box 1"))
 
 
 def test_bad_atlas_arguments_are_one_line(tmp_path, capsys):
+    ball = tmp_path / "ball.json"
+    ball.write_text(json.dumps({"object": "ball", "best_pose": _shipped("ball", 15.0)["pose"]}))
     for args, message in ((["--heights", "20:12"], "HIGH >= LOW"),
+                          (["--objects", "box", "--start", str(ball)], "not for box"),
+                          (["--start", str(tmp_path / "none.json")], "cannot read"),
                           (["--heights", "9:12"], "outside the accepted range"),
                           (["--objects", "chair"], "unknown object"),
                           (["--tries", "0"], "--tries"),
@@ -292,6 +303,7 @@ def test_outlook_says_where_the_atlas_found_nothing_that_holds():
     assert atlas.outlook("ball", 18.0) == (
         "the atlas's ball entry at 18 cm holds F 0.0: its searches found no pose that holds "
         "F = 1 there, so this run may end without one")
-    assert "entries at 17.5 and 18 cm hold F 0.0 and 0.0" in atlas.outlook("ball", 17.7)
-    for obj, height_cm in (("ball", 17.3), ("ball", 15.0), ("box", 18.0), ("box", 12.1)):
+    assert "entries at 18 and 19 cm hold F 0.0 and 0.0" in atlas.outlook("ball", 18.5)
+    for obj, height_cm in (("ball", 17.3), ("ball", 17.5), ("ball", 17.7), ("ball", 15.0),
+                           ("box", 18.0), ("box", 12.1)):
         assert atlas.outlook(obj, height_cm) is None
