@@ -55,8 +55,9 @@ def build_parser(description: str | None = None) -> argparse.ArgumentParser:
                    help="minutes for the search (no generation starts that would end past "
                         "it; 0: none; default: the preset's, 2.5 on a CPU)")
     p.add_argument("--start", default=None, metavar="RESULT.json",
-                   help="continue from the pose of an earlier run's result.json (e.g. a "
-                        "neighbouring height's verified pose; the cmaes strategy)")
+                   help="continue from the pose of an earlier run's result.json for the "
+                        "same object (e.g. a neighbouring height's verified pose, its legs "
+                        "carried to this height; checked first; the cmaes strategy)")
     p.add_argument("--init", default="atlas", metavar="{atlas,random}",
                    help="where the cmaes search starts: atlas (default): at the shipped "
                         "atlas's pose for the height, or between entries at its neighbours' "
@@ -186,21 +187,22 @@ def resolve(args, backend: str) -> RunSpec:
 
 def _starts(args, cfg, height_cm: float):
     """The poses the run begins from (``start.Start`` values) and where they came from, in words:
-    ``--start``'s result, the atlas's entries at or around the height (``--init atlas``, the
-    cmaes strategy: ``atlas.starts_for``), or ((), None)."""
-    from nao_mjx import results as results_lib
+    ``--start``'s result (at the seat height it was found at), the atlas's entries at or
+    around the height (``--init atlas``, the cmaes strategy: ``atlas.starts_for``), or
+    ((), None)."""
     from nao_mjx import start as start_lib
 
     if args.init not in ("atlas", "random"):
         raise UsageError(f"--init must be atlas or random, got {args.init!r}")
     if args.start is not None:
-        try:
-            start = results_lib.read_pose_file(args.start)
+        try:  # at the seat height it was found at: step 0 carries it to the run's
+            _, start = start_lib.from_result(args.start, [args.object])
         except ValueError as err:
-            raise UsageError(f"--start: {err}") from None
+            raise UsageError(str(err) if str(err).startswith("--start") else
+                             f"--start: {err}") from None
         if cfg.ga.strategy != "cmaes":
             raise UsageError(f"--start continues CMA-ES: the strategy is {cfg.ga.strategy}")
-        return (start_lib.Start(start, str(args.start)),), str(args.start)
+        return (start,), start.source
     if args.init == "random" or cfg.ga.strategy != "cmaes":
         return (), None  # the other strategies draw their own first generation
     from nao_mjx import atlas

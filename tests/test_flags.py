@@ -1,0 +1,36 @@
+"""The run's flags resolved into a ``RunSpec``: what each flag turns into, and the user's
+mistakes as one-line ``UsageError``s."""
+
+import json
+
+import numpy as np
+import pytest
+
+from nao_mjx import flags
+from nao_mjx import genome as genome_lib
+from nao_mjx import results as results_lib
+
+
+def _spec(*args):
+    return flags.resolve(flags.build_parser().parse_args(list(args)), "cpu")
+
+
+def test_a_start_from_another_height_is_carried_from_the_height_it_was_found_at(tmp_path):
+    """``--start``: the earlier run's pose with the seat height it was found at, so that step 0
+    re-solves its legs for this run's height (``start.carry``), as the atlas's starts are."""
+    genome = genome_lib.posture_genome("Crouch")
+    path = tmp_path / "result.json"
+    path.write_text(json.dumps({
+        "object": "ball", "true_height_cm": 17.5, "discovered_height_cm": 17.4539,
+        "best_pose": results_lib.pose_table(np.asarray(genome_lib.genome_to_joints(genome)))}))
+    spec = _spec("--object", "ball", "--height", "17.75", "--start", str(path))
+    (start,) = spec.starts
+    np.testing.assert_allclose(start.genome, genome, atol=1e-6)
+    assert (start.seat_height_cm, start.height_cm) == (17.4539, 17.5)
+    assert spec.started_from == f"{path} (17.5 cm)"
+    with pytest.raises(flags.UsageError, match=r"^--start .*: a pose for ball, not for box$"):
+        _spec("--object", "box", "--height", "17.75", "--start", str(path))
+    with pytest.raises(flags.UsageError, match="^--start: .*cannot read"):
+        _spec("--object", "ball", "--height", "15", "--start", str(tmp_path / "none.json"))
+    with pytest.raises(flags.UsageError, match="continues CMA-ES"):
+        _spec("--object", "ball", "--height", "15", "--start", str(path), "--strategy", "paper")
