@@ -92,6 +92,8 @@ def main(argv=None) -> int:
         # F = 1 that includes the minute's hold).
         e["third_check_worlds"] = atlas_entry.holding(fresh, stated)
         if args.reverify:  # what holds now (its own independent verdict: None below F = 1)
+            for key in atlas_entry.SHARE_KEYS:  # measured under the old settings
+                e.pop(key, None)
             e.update(new, third_check_fitness=fresh["verified_fitness"],
                      third_check_worlds=e["third_check_worlds"])
         same = abs(own["verified_fitness"] - stated) < 1e-6

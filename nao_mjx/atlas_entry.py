@@ -214,12 +214,21 @@ def entry_of(scene, config, outcome, seed: int, engine: str, seconds: float,
     return recorded_checks(entry, scene, config, genome, v, second)
 
 
+# An entry's world shares (``with_share``, ``side_shares``): measured under the settings the
+# entry was checked with, so a check under others (``reverify``) drops them.
+SHARE_KEYS = ("worlds_holding", "side_shares")
+
+
 def reverify(entry: dict, config) -> dict:
     """``entry`` checked again under ``config`` (its fitness and verification settings: a
     protocol made stricter since the entry was found) on the same held-out worlds as before
-    (its run's check and ``second_check``), with the independent check's verdict again."""
+    (its run's check and ``second_check``), with the independent check's verdict again, and
+    without its world shares (``SHARE_KEYS``: they held under the old settings; ``with_share``
+    and ``side_shares`` measure them again)."""
     from nao_mjx import scene as scene_lib
     from nao_mjx import verification
+
+    entry = {k: v for k, v in entry.items() if k not in SHARE_KEYS}
 
     scene = scene_lib.build_scene(entry["object"], entry["height_cm"], physics=config.physics,
                                   config=config.scene)

@@ -307,3 +307,17 @@ def test_outlook_says_where_the_atlas_found_nothing_that_holds():
     for obj, height_cm in (("ball", 17.3), ("ball", 17.5), ("ball", 17.7), ("ball", 15.0),
                            ("box", 18.0), ("box", 12.1)):
         assert atlas.outlook(obj, height_cm) is None
+
+
+def test_an_entry_checked_again_under_other_settings_drops_its_world_shares():
+    """``reverify`` (``benchmarks/recheck_atlas.py --reverify``): the checks run again under
+    the new settings, and the world shares, measured under the old ones, are dropped rather
+    than kept beside a verdict they were not measured for."""
+    entry = _shipped("box", 12.0)
+    assert all(entry.get(k) for k in atlas_entry.SHARE_KEYS)
+    tiny = config_lib.load_toml(TINY, config_lib.Config())
+    new = atlas_entry.reverify(entry, tiny)
+    assert not any(k in new for k in atlas_entry.SHARE_KEYS)
+    assert 0.0 <= new["verified_fitness"] <= 1.0 and new["pose"] == entry["pose"]
+    # The run's check and the second one, each over the new settings' held-out worlds.
+    assert new["held_out_worlds"] == 2 * tiny.verify.num_worlds != entry["held_out_worlds"]
