@@ -1,7 +1,7 @@
 """Seated placement in plain MuJoCo: the half of ``nao_mjx.mujoco_c.CEngine`` that puts a pose
 on its seat (``geometry.place`` on MuJoCo's kinematics and contacts, float64) before the ladder
-rolls it out. ``CPlacement`` is a mixin: it reads the engine's model, scratch ``MjData``, ids and
-capsule sizes, which ``CEngine.__init__`` sets."""
+rolls it out. ``CPlacement`` holds the scene's model, ids, capsule sizes and a scratch
+``MjData``; ``CEngine`` is one, with the ladder added."""
 
 from __future__ import annotations
 
@@ -28,7 +28,26 @@ class Placement(NamedTuple):
 
 
 class CPlacement:
-    """Placement methods of ``CEngine`` (``geometry.PlacementEngine`` in plain MuJoCo)."""
+    """Seated placement of a box or ball ``Scene`` (``geometry.PlacementEngine`` in plain
+    MuJoCo, on its ``c_model``): the base of ``CEngine``."""
+
+    def __init__(self, scene):
+        self.scene, self.obj, self.ids = scene, scene.object, scene.ids
+        self.model = m = scene.c_model
+        self._scratch = mujoco.MjData(m)
+        self.nstate = mujoco.mj_stateSize(m, FULLPHYSICS)
+        capsule = m.geom_type == mujoco.mjtGeom.mjGEOM_CAPSULE
+        self.radius = m.geom_size[:, 0].copy()  # every geom's [m]; spheres: half length 0
+        self.half_length = np.where(capsule, m.geom_size[:, 1], 0.0)
+        self.seat = self.ids.seat_geoms
+        # geometry.PlacementEngine's sizes (its readers: robot_contacts, settle)
+        self.seat_ids, self.base_qpos, self.nu = self.seat, self.ids.base_qpos, m.nu
+        self.seat_radius = self.radius[self.seat]
+        self.seat_half_length = self.half_length[self.seat]
+        self.actuator_joint = self.ids.actuator_joint
+        self.object_half_xy = m.geom_size[self.ids.object_geom, :2].copy()
+        self.is_robot = np.zeros(m.ngeom, bool)
+        self.is_robot[self.ids.robot_geoms] = True
 
     def _robot_contacts(self, d: mujoco.MjData):
         """(dist [n], normal [n, 3], robot is geom 1 [n]) of the contacts that touch the

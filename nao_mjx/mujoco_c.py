@@ -55,34 +55,19 @@ class CEngine(CPlacement):
     def __init__(self, scene: Scene, cfg, nthread: int | None = None, chunk_steps: int = 50):
         if scene.object not in ("box", "ball"):
             raise ValueError("the fitness needs a box or ball scene")
-        self.scene, self.obj, self.ids = scene, scene.object, scene.ids
-        self.model = scene.c_model
+        super().__init__(scene)  # the placement half: model, ids, sizes, scratch MjData
         m = self.model
         self.schedule = protocol.make_schedule(m.opt.timestep, cfg)
         self.nthread = max(1, int(nthread or host_threads()))
         self.chunk_steps = int(chunk_steps)
         self.datas = [mujoco.MjData(m) for _ in range(self.nthread)]
-        self._scratch = mujoco.MjData(m)
         self._pool: list[mujoco.MjModel] = []
         # One evaluation at a time: the engine's MjData, model copies and rollout threads are
         # shared state, so concurrent calls (several Python threads) wait their turn.
         self._lock = threading.Lock()
         self._rollout = mj_rollout.Rollout(nthread=self.nthread if self.nthread > 1 else 0)
-        self.nstate = mujoco.mj_stateSize(m, FULLPHYSICS)
         self.base_fields = {k: np.array(getattr(m, k)) for k in variation_lib.VARIED_FIELDS}
-        capsule = m.geom_type == mujoco.mjtGeom.mjGEOM_CAPSULE
-        self.radius = m.geom_size[:, 0].copy()
-        self.half_length = np.where(capsule, m.geom_size[:, 1], 0.0)
-        self.seat = self.ids.seat_geoms
-        # geometry.PlacementEngine's sizes (its readers: robot_contacts, settle)
-        self.seat_ids, self.base_qpos, self.nu = self.seat, self.ids.base_qpos, m.nu
-        self.seat_radius = self.radius[self.seat]
-        self.seat_half_length = self.half_length[self.seat]
-        self.actuator_joint = self.ids.actuator_joint
-        self.object_half_xy = m.geom_size[self.ids.object_geom, :2].copy()
         self.kv_over_kp = scene.object_kv_over_kp
-        self.is_robot = np.zeros(m.ngeom, bool)
-        self.is_robot[self.ids.robot_geoms] = True
         names = [m.sensor(i).name for i in range(m.nsensor)]
         adr = {n: int(m.sensor_adr[i]) for i, n in enumerate(names)}
         self.sensor = {n: slice(adr[n], adr[n] + 3) for n in ("head", "hips", "torso_z",
