@@ -74,8 +74,13 @@ def run_one(job: dict) -> dict:
         from nao_mjx import atlas     # height, their legs carried to the discovered height
         from nao_mjx import discover
 
+        from nao_mjx import placement
+
         seat_cm = discover.discover_c(scene, cfg.discovery)[0].height_cm
-        starts = atlas.starts_for(job["object"], job["height"])
+        named = placement.KEY in job["overrides"].get("fitness", {})  # as evolve --config
+        starts = atlas.starts_for(job["object"], job["height"],
+                                  ahead_m=cfg.fitness.seat_offset_x_m if named else None)
+        cfg = placement.as_starts_were(cfg, starts, keep=named)  # set down as they were
     elif job.get("start"):
         with open(job["start"]) as f:
             starts = loop.as_starts(results_lib.genome_of_pose_table(json.load(f)["best_pose"]))

@@ -59,13 +59,15 @@ def main(argv=None) -> int:
     if args.reverify:
         cfg = config_lib.merge(cfg, {"verify": config_lib.to_dict(config_lib.Config())["verify"]})
         data["config"] = config_lib.to_dict(cfg)
-    fresh_cfg = (cfg if args.fresh_worlds is None else
-                 config_lib.merge(cfg, {"verify": {"num_worlds": args.fresh_worlds}}))
+    atlas_cfg = cfg
     rows, bad = [], 0
     for e in sorted(data["entries"], key=lambda e: (e["object"], e["height_cm"])):
         if e["object"] not in args.objects or (args.unchecked and "third_check_worlds" in e):
             continue
         t0 = time.perf_counter()
+        cfg = atlas_entry.config_for(e, atlas_cfg)  # set down where the entry was found
+        fresh_cfg = (cfg if args.fresh_worlds is None else
+                     config_lib.merge(cfg, {"verify": {"num_worlds": args.fresh_worlds}}))
         scene = scene_lib.build_scene(e["object"], e["height_cm"], physics=cfg.physics,
                                       config=cfg.scene)
         genome = atlas.start_pose(e)

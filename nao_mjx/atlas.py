@@ -31,7 +31,7 @@ import sys
 import time
 from pathlib import Path
 
-
+from nao_mjx import placement
 from nao_mjx.atlas_entry import (better, entry_of, independent_verdict, settled, share_of,
                                  side_shares, start_pose, with_share)
 from nao_mjx.atlas_files import ATLAS_FILE, picture_grid, plot_atlas, write_atlas
@@ -95,14 +95,16 @@ def build_entry(obj: str, height_cm: float, config, *, seed: int, engine: str = 
 
 
 def as_start(entry: dict):
-    """An entry as a ``start.Start``: its pose, named, at its discovered seat height."""
+    """An entry as a ``start.Start``: its pose, named, at its seat height and placement."""
     from nao_mjx.start import Start
 
+    ahead = placement.of(entry)
     return Start(start_pose(entry),
-                      f"atlas: {entry['object']} {entry['height_cm']:g} cm (verified F "
-                      f"{entry['verified_fitness']:.1f})",
-                      float(entry.get("discovered_height_cm", entry["height_cm"])),
-                      float(entry["height_cm"]))
+                 f"atlas: {entry['object']} {entry['height_cm']:g} cm (verified F "
+                 f"{entry['verified_fitness']:.1f}"
+                 + (f", {placement.words(entry['object'], ahead)}" if ahead else "") + ")",
+                 float(entry.get("discovered_height_cm", entry["height_cm"])),
+                 float(entry["height_cm"]), ahead)
 
 
 def usable(entries: list[dict]) -> list[dict]:
@@ -155,16 +157,17 @@ def _facing_order(pair: list[dict], height_cm: float) -> list[dict]:
 
 
 def starts_for(obj: str, height_cm: float, path=SHIPPED, reach_cm: float = REACH_CM,
-               rings: int = RINGS) -> list:
+               rings: int = RINGS, ahead_m: float | None = None) -> list:
     """The atlas entries to begin a run for ``obj`` at ``height_cm`` from, as ``start.Start`` values
     in the order step 0 checks them: the entry at that height alone where there is one, else
     its ``neighbours`` (within ``reach_cm``: the nearest below and above, then the next pair).
-    Only ``usable`` entries are offered."""
-    entries = load_atlas(path)
+    Only ``usable`` entries are offered, and of one placement (a run is set down at one):
+    ``ahead_m``, or where None that of the first (``nao_mjx.placement``)."""
+    entries = [e for e in load_atlas(path) if ahead_m is None
+               or abs(placement.of(e) - ahead_m) < 1e-9]
     here = nearest(usable(entries), obj, height_cm, SAME_HEIGHT_CM)
-    if here is not None:
-        return [as_start(here)]
-    return [as_start(e) for e in neighbours(entries, obj, height_cm, reach_cm, rings)]
+    found = [here] if here is not None else neighbours(entries, obj, height_cm, reach_cm, rings)
+    return [as_start(e) for e in found if abs(placement.of(e) - placement.of(found[0])) < 1e-9]
 
 
 def outlook(obj: str, height_cm: float, path=SHIPPED, target: float = 1.0) -> str | None:
@@ -208,6 +211,7 @@ def lookup(obj: str, height_cm: float, *, path=SHIPPED, config=None, seed: int =
         raise AtlasError(f"the atlas {path} has no {obj} entry")
     starts = starts_for(obj, height_cm, path) or [as_start(nearest(entries, obj, height_cm))]
     config = config_lib.load_preset("cpu") if config is None else config
+    config = placement.as_starts_were(config, starts)  # set down where its starts were
     # Its world shares are not measured: a minute more, and they only order an atlas.
     return build_entry(obj, height_cm, config, seed=seed, engine=engine, start=starts,
                        shares=False)
@@ -375,7 +379,8 @@ def main(argv=None) -> int:
     runtime.enable_compilation_cache()
     entries = load_atlas(out / ATLAS_FILE) if args.resume else []
     meta = {"tool": "nao_mjx.atlas", "preset": args.preset or "cpu", "seed": args.seed,
-            "config": config_lib.to_dict(cfg)}
+            # Stated over the centre: each entry records its placement (config_for applies it).
+            "config": config_lib.to_dict(placement.with_placement(cfg, 0.0))}
     try:
         entries = _build(args, heights, cfg, out, entries, meta)
         if not args.no_grid:

@@ -11,6 +11,8 @@ import math
 
 import numpy as np
 
+from nao_mjx import placement
+
 # The check number of an entry's second check (``second_check``): beyond any run's checks.
 SECOND_CHECK = 1 << 20
 # The check number of an entry's world share (``world_share``): beyond the second check, and
@@ -86,11 +88,18 @@ def holding(v: dict, fitness: float) -> list[int]:
     return [int(sum(f >= fitness - verification.TOLERANCE for f in worlds)), len(worlds)]
 
 
+def config_for(entry: dict, config):
+    """``config`` with the entry's placement (where its hips were set down when it was found
+    and checked: ``nao_mjx.placement``): what every later check of the entry runs under."""
+    return placement.with_placement(config, placement.of(entry))
+
+
 def with_share(entry: dict, config) -> dict:
     """``entry`` with its ``world_share`` (``worlds_holding``), measured where it has none and
     it holds a level (an entry at F = 0 holds nothing to share: None)."""
     if "worlds_holding" in entry:
         return entry
+    config = config_for(entry, config)
     share = None
     if entry["verified_levels"] > 0:
         from nao_mjx import scene as scene_lib
@@ -137,6 +146,7 @@ def side_shares(entry: dict, config) -> dict:
     from nao_mjx import discover, start
     from nao_mjx import scene as scene_lib
 
+    config = config_for(entry, config)
     shares = {}
     for side, sign in (("below", -1.0), ("above", 1.0)):
         h = round(entry["height_cm"] + sign * SIDE_CM, 4)
@@ -201,11 +211,13 @@ def entry_of(scene, config, outcome, seed: int, engine: str, seconds: float,
     symmetric = bool(np.allclose(genome_lib.mirror(genome), genome, atol=1e-5))
     entry = {
         "object": scene.object, "height_cm": scene.height_cm,
+        placement.KEY: config.fitness.seat_offset_x_m,  # where it was set down: part of it
         # Filled in by recorded_checks (here for the order of atlas.json's fields).
         "verified_fitness": None, "verified_levels": None, "holds": None,
         "search_fitness": best["fitness"], "held_out_worlds": None, "symmetric": symmetric,
         "pose": results_lib.pose_table(joints),
-        "naoqi": results_lib.naoqi_pose(joints),
+        "naoqi": results_lib.naoqi_pose(joints, placement=placement.words(
+            scene.object, config.fitness.seat_offset_x_m)),
         "evaluations": outcome.evaluations, "checks": outcome.record.checks,
         "stop_reason": outcome.reason, "seconds": round(seconds, 1), "seed": seed,
         "check": v["check"], "engine": engine,
@@ -229,6 +241,7 @@ def reverify(entry: dict, config) -> dict:
     from nao_mjx import verification
 
     entry = {k: v for k, v in entry.items() if k not in SHARE_KEYS}
+    config = config_for(entry, config)
 
     scene = scene_lib.build_scene(entry["object"], entry["height_cm"], physics=config.physics,
                                   config=config.scene)
@@ -278,7 +291,7 @@ def independent_verdict(entry: dict) -> str | None:
     from nao_mjx import independent
 
     return independent.vouch(entry["object"], entry["height_cm"], entry["pose"],
-                             entry["verified_fitness"])
+                             entry["verified_fitness"], placement.of(entry))
 
 
 def settled(entry: dict) -> bool:

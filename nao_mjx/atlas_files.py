@@ -43,8 +43,11 @@ def naoqi_of(entry: dict) -> dict:
     from nao_mjx import nao
     from nao_mjx import results as results_lib
 
+    from nao_mjx import placement
+
     joints = np.array([entry["pose"][name]["rad"] for name in nao.JOINT_NAMES])
-    return results_lib.naoqi_pose(joints)
+    return results_lib.naoqi_pose(
+        joints, placement=placement.words(entry["object"], placement.of(entry)))
 
 
 def plot_atlas(entries: list[dict], path: Path) -> None:
@@ -97,6 +100,7 @@ def picture_grid(entries: list[dict], path: Path, config, size=(240, 180),
     from nao_mjx import results as results_lib
     from nao_mjx import scene as scene_lib
     from nao_mjx import verification
+    from nao_mjx.atlas_entry import config_for
     from nao_mjx.render import render_png
 
     places = _grid_places(entries, columns)
@@ -107,7 +111,7 @@ def picture_grid(entries: list[dict], path: Path, config, size=(240, 180),
         scene = scene_lib.build_scene(e["object"], e["height_cm"], physics=config.physics,
                                       config=config.scene)
         genome = results_lib.genome_of_pose_table(e["pose"])
-        qpos, ctrl = verification.seated_state(scene, config, genome,
+        qpos, ctrl = verification.seated_state(scene, config_for(e, config), genome,
                                                e.get("discovered_height_cm"))
         tile = path.with_suffix(".tile.png")
         render_png(scene, qpos, tile, camera=discover_lib.side_camera(), width=size[0],

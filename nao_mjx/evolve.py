@@ -242,7 +242,7 @@ def _finish(args, spec: RunSpec, scene, found, outcome, timings: dict, names, n_
     # A verified F = 1 re-tested apart from the protocol (a harsher test, ~2 s); None below.
     result["independent_check"] = independent.vouch(
         args.object, spec.height_cm, result["best_pose"],
-        result["verification"]["verified_fitness"])
+        result["verification"]["verified_fitness"], spec.config.fitness.seat_offset_x_m)
     if not outputs.write_outputs(spec, scene, found, state, outcome.record, result, console,
                                  no_video=not args.video):
         return EXIT_FAILED

@@ -62,8 +62,11 @@ def build_parser(description: str | None = None) -> argparse.ArgumentParser:
                    help="where the cmaes search starts: atlas (default): at the shipped "
                         "atlas's pose for the height, or between entries at its neighbours' "
                         "(the nearest below and above within "
-                        f"{atlas.REACH_CM:g} cm, then the next pair), each checked first, or "
-                        "random poses where there is none; random: from random sitting poses")
+                        f"{atlas.REACH_CM:g} cm, then the next pair), each checked first, "
+                        "the robot set down where they were (their hips over the object's "
+                        "centre or ahead of it, unless --config sets fitness.seat_offset_x_m), "
+                        "or random poses where there is none; random: from random sitting "
+                        "poses")
     _add_run_flags(p)
     return p
 
@@ -140,7 +143,7 @@ class RunSpec(NamedTuple):
 def resolve(args, backend: str) -> RunSpec:
     """The ``RunSpec`` of parsed flags on a JAX ``backend`` (cpu, gpu, ...)."""
     from nao_mjx import config as config_lib
-    from nao_mjx import protocol
+    from nao_mjx import placement, protocol
     from nao_mjx import scene as scene_lib
 
     try:
@@ -177,12 +180,27 @@ def resolve(args, backend: str) -> RunSpec:
     except ValueError as err:  # a protocol window of too few steps
         raise UsageError(f"config: {err}") from None
     starts, started_from = _starts(args, cfg, height)
+    cfg = placement.as_starts_were(cfg, starts, keep=_names_placement(args.config))
     out = Path(args.out or f"runs/{args.object}{height:g}cm-{preset}-seed{seed}")
     try:  # orbax and the results' JSON name files in UTF-8: a byte it cannot name is refused
         str(out).encode("utf-8")
     except UnicodeEncodeError:
         raise UsageError(f"--out {ascii(str(out))} is not UTF-8 text") from None
     return RunSpec(cfg, preset, height, seed, out, every, args.engine, starts, started_from)
+
+
+def _names_placement(path) -> bool:
+    """Does the ``--config`` TOML (already read and checked) set where the hips go
+    (``fitness.seat_offset_x_m``)? Then the run keeps it; else it is set down where its
+    starting poses were (``nao_mjx.placement``)."""
+    import tomllib
+
+    from nao_mjx import placement
+
+    if not path:
+        return False
+    with open(path, "rb") as f:
+        return placement.KEY in tomllib.load(f).get("fitness", {})
 
 
 def _starts(args, cfg, height_cm: float):
@@ -208,7 +226,8 @@ def _starts(args, cfg, height_cm: float):
     from nao_mjx import atlas
 
     try:
-        starts = tuple(atlas.starts_for(args.object, height_cm))
+        ahead = cfg.fitness.seat_offset_x_m if _names_placement(args.config) else None
+        starts = tuple(atlas.starts_for(args.object, height_cm, ahead_m=ahead))
     except (OSError, ValueError, KeyError) as err:  # a damaged shipped atlas: say, go on
         print(f"warning: the shipped atlas could not be read ({err}); starting from random "
               "poses", file=sys.stderr)

@@ -3,7 +3,9 @@
 The fitness, its verification and this module share only the robot-and-object model (the model
 of ``nao_mjx.scene``, checked against the reference sheet). Placement, shakes and checks here
 are written afresh and on purpose differently (none of ``nao_mjx.protocol`` is used): the
-robot is lowered until nothing touches, dropped onto the seat and left 2 s to land; the box is
+robot, its hips where the result says (over the object's centre, or ``seat_offset_x_m`` ahead
+of it: ``nao_mjx.placement``), is lowered until nothing touches, dropped onto the seat and left
+2 s to land; the box is
 shaken sideways at 2 Hz for 2 s (0, 1, 2, 3, 4, 5 cm: twice the protocol's drive, a fifth
 above its peak), the ball pushed towards the hips (0-25 N for 0.25 s); after each level 2 s
 still, after the last 60 s (a slow creep off the seat shows within a minute). Every step:
@@ -24,7 +26,7 @@ import json
 import mujoco
 import numpy as np
 
-from nao_mjx import nao
+from nao_mjx import nao, placement
 from nao_mjx.scene import HEIGHT_RANGE_CM, build_scene
 
 DROP_M = 0.005  # clearance the robot is dropped from, above its first contact
@@ -42,8 +44,8 @@ class BadResult(ValueError):
 
 
 def read_result(path: str) -> dict:
-    """The object, height and 24 joint angles of a result.json, checked: never a guess."""
-    import math
+    """The object, height, 24 joint angles and placement (where its hips go) of a
+    result.json, checked: never a guess."""
     import os
     import stat
 
@@ -60,6 +62,14 @@ def read_result(path: str) -> dict:
         result = json.loads(raw.decode("utf-8"))
     except (UnicodeDecodeError, ValueError, RecursionError) as err:
         raise BadResult(f"{path} is not JSON: {type(err).__name__}") from None
+    return read_result_data(result)
+
+
+def read_result_data(result) -> dict:
+    """``read_result`` of a result already parsed (a JSON object): the object, height, 24
+    joint angles and placement, checked."""
+    import math
+
     if not isinstance(result, dict):
         raise BadResult("a result is a JSON object")
     obj, height, pose = result.get("object"), result.get("true_height_cm"), result.get(
@@ -89,7 +99,12 @@ def read_result(path: str) -> dict:
             raise BadResult(f"best_pose.{name}.rad = {q:g} is outside the joint's limits "
                             f"{lo_q:.4f}..{hi_q:.4f}")
         joints[name] = float(q)
-    return {"object": obj, "true_height_cm": float(height), "joints": joints}
+    try:
+        offset = placement.of(result)
+    except ValueError as err:
+        raise BadResult(str(err)) from None
+    return {"object": obj, "true_height_cm": float(height), "joints": joints,
+            placement.KEY: offset}
 
 
 class World:
@@ -128,14 +143,16 @@ class World:
                 return True
         return False
 
-    def place(self) -> None:
-        """Torso upright, hips over the object's centre, lowered from high up to just above
-        the first contact, then dropped."""
+    def place(self, ahead_m: float = 0.0) -> None:
+        """Torso upright, hips over the object's centre (``ahead_m`` ahead of it along the
+        robot's forward axis), lowered from high up to just above the first contact, then
+        dropped."""
         d, b = self.d, self.base
         d.qpos[b + 3:b + 7] = (1.0, 0.0, 0.0, 0.0)
         d.qpos[b + 2] = 1.0
         mujoco.mj_forward(self.m, d)
         d.qpos[b:b + 2] += d.xpos[self.object][:2] - d.site_xpos[self.hips][:2]
+        d.qpos[b] += ahead_m
         while not self.touching():
             d.qpos[b + 2] -= 0.002
         d.qpos[b + 2] += 0.002 + DROP_M
@@ -206,7 +223,7 @@ def check(result: dict) -> list[dict]:
     of the hold the weight share and speed, and whether the robot is still seated."""
     world = World(result["object"], float(result["true_height_cm"]))
     world.pose(result["joints"])
-    world.place()
+    world.place(result.get(placement.KEY, 0.0))  # where the result says
     mujoco.mj_step(world.m, world.d, nstep=round(LAND_S / world.m.opt.timestep))
     rows = []
     levels = len(BOX_CM)
@@ -247,16 +264,19 @@ def verdict(rows: list[dict]) -> str:
     return "seated at rest" if seated_at_rest(rows) else f"fell at level {rows[-1]['level']}"
 
 
-def check_pose(obj: str, height_cm: float, joints: dict) -> str:
-    """``verdict`` of a pose (24 joint angles by name, rad) on ``obj`` at ``height_cm``."""
+def check_pose(obj: str, height_cm: float, joints: dict, ahead_m: float = 0.0) -> str:
+    """``verdict`` of a pose (24 joint angles by name, rad) on ``obj`` at ``height_cm``, its
+    hips set down ``ahead_m`` ahead of the object's centre."""
     return verdict(check({"object": obj, "true_height_cm": float(height_cm),
-                          "joints": dict(joints)}))
+                          "joints": dict(joints), placement.KEY: float(ahead_m)}))
 
 
-def vouch(obj: str, height_cm: float, pose_table: dict, verified_fitness: float) -> str | None:
+def vouch(obj: str, height_cm: float, pose_table: dict, verified_fitness: float,
+          ahead_m: float = 0.0) -> str | None:
     """What the atlas and the CLI record of a checked pose (``pose_table``: joint name ->
-    {"rad": ...}, as result.json's ``best_pose``): the verdict of an F = 1 pose (~2 s of
-    MuJoCo C), None below F = 1 (nothing to vouch for)."""
+    {"rad": ...}, as result.json's ``best_pose``; ``ahead_m``: its placement): the verdict of
+    an F = 1 pose (~2 s of MuJoCo C), None below F = 1 (nothing to vouch for)."""
     if verified_fitness < 1.0 - 1e-6:
         return None
-    return check_pose(obj, height_cm, {name: row["rad"] for name, row in pose_table.items()})
+    return check_pose(obj, height_cm, {name: row["rad"] for name, row in pose_table.items()},
+                      ahead_m)

@@ -50,10 +50,12 @@ def read_pose_file(path) -> np.ndarray:
     return read_start_file(path)[0]
 
 
-def read_start_file(path) -> tuple[np.ndarray, str | None, float | None, float | None]:
-    """(pose ``f32[22]``, object, seat height [cm] it was found at, object height [cm]) of a
-    ``result.json``: ``read_pose_file``'s checked pose and where the run found it (``object``,
-    ``discovered_height_cm``, ``true_height_cm``; None where missing or not a number)."""
+def read_start_file(path) -> tuple[np.ndarray, str | None, float | None, float | None,
+                                   float | None]:
+    """(pose ``f32[22]``, object, seat height [cm] it was found at, object height [cm],
+    placement [m]) of a ``result.json``: ``read_pose_file``'s checked pose and where the run
+    found it (``object``, ``discovered_height_cm``, ``true_height_cm``, ``seat_offset_x_m``;
+    None where missing; ValueError for a placement out of range)."""
     import stat
 
     try:
@@ -85,14 +87,21 @@ def read_start_file(path) -> tuple[np.ndarray, str | None, float | None, float |
         ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
         return float(v) if ok else None
 
+    from nao_mjx import placement
+
     obj = data.get("object") if isinstance(data.get("object"), str) else None
-    return genome, obj, number("discovered_height_cm"), number("true_height_cm")
+    try:
+        ahead = placement.of(data) if placement.KEY in data else None
+    except ValueError as err:
+        raise ValueError(f"{path}: {err}") from None
+    return genome, obj, number("discovered_height_cm"), number("true_height_cm"), ahead
 
 
-def naoqi_pose(joints: np.ndarray, seconds: float = 3.0) -> dict:
-    """Arguments for ``ALMotion.angleInterpolation(names, angleLists, timeLists, True)``."""
+def naoqi_pose(joints: np.ndarray, seconds: float = 3.0, placement: str | None = None) -> dict:
+    """Arguments for ``ALMotion.angleInterpolation(names, angleLists, timeLists, True)``, and
+    where the pose was checked set down (``placement.words``), where given."""
     index = {n: i for i, n in enumerate(nao.JOINT_NAMES)}
-    return {"names": list(NAOQI_JOINTS),
+    return {**({"placement": placement} if placement else {}), "names": list(NAOQI_JOINTS),
             "angleLists": [round(float(joints[index[n]]), 6) for n in NAOQI_JOINTS],
             "timeLists": [seconds] * len(NAOQI_JOINTS), "isAbsolute": True,
             "note": "ALMotion.angleInterpolation(names, angleLists, timeLists, isAbsolute); "
@@ -184,7 +193,8 @@ def write_results(out: Path, result: dict, rows: list[dict], config: dict, joint
             writer.writeheader()
             writer.writerows(rows)
         (tmp / "config.toml").write_text(tomli_w.dumps(config))
-        (tmp / "naoqi_pose.json").write_text(json.dumps(naoqi_pose(joints), indent=2) + "\n")
+        (tmp / "naoqi_pose.json").write_text(
+            json.dumps(naoqi_pose(joints, placement=result.get("placement")), indent=2) + "\n")
         plot_fitness(rows, tmp / "fitness.png",
                      f"{result['object']} {result['true_height_cm']:g} cm, "
                      f"preset {result['preset']}, seed {result['seed']}", checks,
@@ -268,7 +278,7 @@ def run_result(spec: dict, obj: str, found, state, record, reason: str, config,
         ``GAState`` (host numpy; None where no search ran); record: the ``loop.Record``
         (``record.best`` is the result); reason: why it stopped (``loop.STOP_REASONS``).
     """
-    from nao_mjx import protocol
+    from nao_mjx import placement, protocol
 
     best = record.best
     genome = np.asarray(best["genome"], np.float32)
@@ -279,6 +289,9 @@ def run_result(spec: dict, obj: str, found, state, record, reason: str, config,
         "object": obj, "true_height_cm": spec["height_cm"],
         "discovered_height_cm": round(found.height_cm, 4),
         "discovery_error_mm": round(10 * found.error_cm, 3),
+        # Where the robot was set down in every rollout and check (part of the pose).
+        placement.KEY: config.fitness.seat_offset_x_m,
+        "placement": placement.words(obj, config.fitness.seat_offset_x_m),
         # The result: the best pose the MuJoCo C check saw hold (what holds everywhere is
         # verification.verified_fitness); its F in the search's K worlds and levels there.
         "best_fitness": best["fitness"],

@@ -26,6 +26,9 @@ class Start(NamedTuple):
     # to the run's; None: it is taken as it is (a ``--start`` result, a bare pose).
     seat_height_cm: float | None = None
     height_cm: float | None = None  # the object height it was found for, where known
+    # Where its hips were set down [m ahead of the object's centre] (``nao_mjx.placement``):
+    # a run begun from it is set down there too; None: not known (the run's own placement).
+    seat_offset_x_m: float | None = None
 
 
 def as_starts(start) -> tuple[Start, ...]:
@@ -45,13 +48,13 @@ def from_result(path, objects) -> tuple[str, Start]:
     height it was found at); ValueError unless a pose of one of ``objects``."""
     from nao_mjx import results
 
-    genome, obj, seat_cm, height_cm = results.read_start_file(path)
+    genome, obj, seat_cm, height_cm, ahead = results.read_start_file(path)
     if obj not in objects:
         raise ValueError(f"--start {path}: a pose for {obj or 'no named object'}, not for "
                          f"{' or '.join(objects)}")
     at = height_cm if height_cm is not None else seat_cm
     return obj, Start(genome, f"{path}" + (f" ({at:g} cm)" if at is not None else ""),
-                      seat_cm, height_cm)
+                      seat_cm, height_cm, ahead)
 
 
 def carry(scene, starts, seat_height_cm: float) -> tuple[Start, ...]:

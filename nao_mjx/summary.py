@@ -82,6 +82,8 @@ def summary_table(result: dict, names: list[str], out: Path):
     levels = "".join("✓" if s else "✗" for s in result["levels_survived"])
     table.add_row("discovered height", f"{result['discovered_height_cm']:.2f} cm "
                                        f"(error {result['discovery_error_mm']:+.2f} mm)")
+    if result.get("placement"):
+        table.add_row("placement", result["placement"])
     table.add_row("result", f"verified F = {v['verified_fitness']:.1f}: {result['holds']}")
     if result.get("independent_check"):
         from nao_mjx import independent

@@ -98,6 +98,10 @@ def test_end_to_end_writes_every_output_consistently(full_run):
         assert q["deg"] == pytest.approx(np.rad2deg(q["rad"]), abs=1e-3)
     naoqi = json.loads((out / "naoqi_pose.json").read_text())
     assert len(naoqi["names"]) == len(naoqi["angleLists"]) == len(naoqi["timeLists"]) == 23
+    # Where it was set down (nao_mjx.placement): in the result, its NAOqi file and the summary.
+    assert result["seat_offset_x_m"] == 0.0 and naoqi["placement"] == result["placement"]
+    assert result["placement"] == "hips over the box's top face's centre"
+    assert "placement" in proc.stdout
     assert "RHipYawPitch" not in naoqi["names"]
     for name, angle in zip(naoqi["names"], naoqi["angleLists"]):
         assert angle == pytest.approx(pose[name]["rad"])

@@ -1,6 +1,8 @@
 """independent.py: the protocol-free re-check as the atlas and the CLI call it (the script's
 command line is tested in test_benchmarks.py)."""
 
+import numpy as np
+
 from nao_mjx import atlas, independent, nao
 
 
@@ -35,3 +37,24 @@ def test_an_f1_result_is_vouched_for_and_nothing_below():
     assert independent.vouch("box", 15.0, box15["pose"], 1.0) == "seated at rest"
     assert independent.vouch("box", 15.0, box15["pose"], 0.8) is None
     assert atlas.independent_verdict(box15) == "seated at rest"
+
+
+def test_the_robot_is_set_down_where_the_result_says():
+    """A result's placement (``seat_offset_x_m``) is part of its instructions: the hips go
+    that far ahead of the object's centre before the robot is lowered; a bad one is refused."""
+    import pytest
+
+    ball15 = next(e for e in atlas.load_atlas() if e["object"] == "ball"
+                  and e["height_cm"] == 15.0)
+    for ahead in (0.0, 0.02):
+        world = independent.World("ball", 15.0)
+        world.pose(_joints(ball15))
+        world.place(ahead)
+        hips = world.d.site_xpos[world.hips][:2] - world.d.xpos[world.object][:2]
+        np.testing.assert_allclose(hips, [ahead, 0.0], atol=1e-9)
+    result = {"object": "ball", "true_height_cm": 15.0, "best_pose": ball15["pose"]}
+    assert independent.read_result_data(result)["seat_offset_x_m"] == 0.0
+    assert independent.read_result_data({**result, "seat_offset_x_m": 0.03})[
+        "seat_offset_x_m"] == 0.03
+    with pytest.raises(independent.BadResult, match="seat_offset_x_m"):
+        independent.read_result_data({**result, "seat_offset_x_m": "far"})

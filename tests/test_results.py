@@ -88,9 +88,9 @@ def test_a_result_names_the_object_and_seat_height_its_pose_was_found_at(tmp_pat
     path = tmp_path / "result.json"
     path.write_text(json.dumps({"object": "ball", "true_height_cm": 17.5,
                                 "discovered_height_cm": 17.4539, "best_pose": table}))
-    pose, obj, seat_cm, height_cm = results_lib.read_start_file(path)
+    pose, obj, seat_cm, height_cm, ahead = results_lib.read_start_file(path)
     np.testing.assert_allclose(pose, genome, atol=1e-6)
-    assert (obj, seat_cm, height_cm) == ("ball", 17.4539, 17.5)
+    assert (obj, seat_cm, height_cm, ahead) == ("ball", 17.4539, 17.5, None)
     np.testing.assert_array_equal(results_lib.read_pose_file(path), pose)
     obj, start = start_lib.from_result(path, ["box", "ball"])
     assert obj == "ball" and (start.seat_height_cm, start.height_cm) == (17.4539, 17.5)
@@ -98,4 +98,4 @@ def test_a_result_names_the_object_and_seat_height_its_pose_was_found_at(tmp_pat
     with pytest.raises(ValueError, match="a pose for ball, not for box"):
         start_lib.from_result(path, ["box"])
     path.write_text(json.dumps({"best_pose": table, "discovered_height_cm": "17"}))
-    assert results_lib.read_start_file(path)[1:] == (None, None, None)
+    assert results_lib.read_start_file(path)[1:] == (None, None, None, None)
