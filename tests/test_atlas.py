@@ -171,8 +171,9 @@ def test_the_shipped_atlas_covers_box_and_ball_over_12_to_20_cm():
     half = ([("box", h + 0.5) for h in range(12, 20)]
             + [("ball", h + 0.5) for h in range(12, 18)])
     quarter = [("ball", h + q) for h in range(12, 18) for q in (0.25, 0.75) if h + q < 17.5]
+    eighth = [("ball", 17.625), ("ball", 17.75), ("ball", 17.875)]  # set down 3 cm ahead
     assert sorted((e["object"], e["height_cm"]) for e in entries) == sorted(
-        whole + half + quarter)
+        whole + half + quarter + eighth)
     for e in entries:
         assert e["holds"].startswith("holds") and 0.0 <= e["verified_fitness"] <= 1.0
         assert abs(e["verified_fitness"] - max(0.0, (e["verified_levels"] - 1) / 5)) < 1e-6
@@ -184,16 +185,18 @@ def test_the_shipped_atlas_covers_box_and_ball_over_12_to_20_cm():
 
 @pytest.mark.parametrize("obj,height_cm", [
     ("box", 15.0), ("ball", 15.0), ("box", 12.5),
-    pytest.param("ball", 16.25, marks=pytest.mark.slow)])  # a quarter centimetre
+    pytest.param("ball", 16.25, marks=pytest.mark.slow),  # a quarter centimetre
+    pytest.param("ball", 18.0, marks=pytest.mark.slow)])  # set down 3 cm ahead of the top
 def test_a_shipped_entry_holds_what_it_states_in_mujoco_c(obj, height_cm):
-    """The entry's two checks, re-run in MuJoCo C with the atlas's settings (its run's check:
-    the worlds of its seed and check number; its second check): the level it states."""
+    """The entry's two checks, re-run in MuJoCo C with the atlas's settings and the entry's
+    placement (its run's check: the worlds of its seed and check number; its second check):
+    the level it states."""
     from nao_mjx import verification
     from nao_mjx import scene as scene_lib
 
     data = json.loads(atlas.SHIPPED.read_text())
-    cfg = config_lib.from_dict(config_lib.Config, data["config"])
     e = _shipped(obj, height_cm)
+    cfg = atlas_entry.config_for(e, config_lib.from_dict(config_lib.Config, data["config"]))
     scene = scene_lib.build_scene(obj, height_cm, physics=cfg.physics, config=cfg.scene)
     v = verification.verify(scene, cfg, atlas.start_pose(e), e["search_fitness"],
                             verification.verification_key(e["seed"], e["check"]),
@@ -226,8 +229,9 @@ def test_starts_for_offers_the_entry_there_or_the_neighbours_either_side(tmp_pat
     assert [s.height_cm for s in atlas.starts_for("ball", 15.6, whole)] == [16, 15, 17, 14]
     assert [s.height_cm for s in atlas.starts_for("box", 13.5, whole)] == [13, 14, 12, 15]
     assert [s.height_cm for s in atlas.starts_for("box", 13.5, whole, rings=1)] == [13, 14]
-    # Ball 18-20 hold nothing: the ball 19 cm run has no start within reach but 17 cm's.
-    assert [s.height_cm for s in atlas.starts_for("ball", 19.0, whole)] == [17.0]
+    # Ball 19 and 20 cm hold nothing: the ball 19 cm run starts from 18 cm's alone (17 cm's
+    # pose was found over the ball's top, 18 cm's 3 cm ahead of it: one placement a run).
+    assert [s.height_cm for s in atlas.starts_for("ball", 19.0, whole)] == [18.0]
     assert atlas.starts_for("ball", 20.0 + atlas.REACH_CM + 0.5, whole) == []
     for e in atlas.load_atlas():  # never one seen to fall outside the project's protocol
         if str(e.get("independent_check") or "").startswith("fell"):
@@ -285,7 +289,7 @@ def test_every_f1_entry_is_seated_in_the_independent_check():
                and 0 < e["worlds_holding"][0] <= e["worlds_holding"][1] for e in f1)
     for obj, height_cm in (("box", 18.0), ("ball", 16.0)):
         assert atlas.independent_verdict(_shipped(obj, height_cm)) == "seated at rest"
-    below = {**_shipped("ball", 18.0)}
+    below = {**_shipped("ball", 19.0)}
     assert below["verified_fitness"] < 1.0 and atlas.independent_verdict(below) is None
 
 
@@ -300,12 +304,12 @@ def test_the_picture_grid_puts_each_object_in_rows_of_its_own_in_height_order():
 def test_outlook_says_where_the_atlas_found_nothing_that_holds():
     """The CLI's note when a run begins from the atlas where its own searches held less than
     the target: the entry there, or both neighbours when each holds less; nothing elsewhere."""
-    assert atlas.outlook("ball", 18.0) == (
-        "the atlas's ball entry at 18 cm holds F 0.0: its searches found no pose that holds "
+    assert atlas.outlook("ball", 19.0) == (
+        "the atlas's ball entry at 19 cm holds F 0.0: its searches found no pose that holds "
         "F = 1 there, so this run may end without one")
-    assert "entries at 18 and 19 cm hold F 0.0 and 0.0" in atlas.outlook("ball", 18.5)
-    for obj, height_cm in (("ball", 17.3), ("ball", 17.5), ("ball", 17.7), ("ball", 15.0),
-                           ("box", 18.0), ("box", 12.1)):
+    assert "entries at 19 and 20 cm hold F 0.0 and 0.0" in atlas.outlook("ball", 19.5)
+    for obj, height_cm in (("ball", 17.3), ("ball", 17.5), ("ball", 17.7), ("ball", 18.0),
+                           ("ball", 18.5), ("ball", 15.0), ("box", 18.0), ("box", 12.1)):
         assert atlas.outlook(obj, height_cm) is None
 
 
@@ -321,3 +325,23 @@ def test_an_entry_checked_again_under_other_settings_drops_its_world_shares():
     assert 0.0 <= new["verified_fitness"] <= 1.0 and new["pose"] == entry["pose"]
     # The run's check and the second one, each over the new settings' held-out worlds.
     assert new["held_out_worlds"] == 2 * tiny.verify.num_worlds != entry["held_out_worlds"]
+
+
+def test_a_run_is_offered_the_starts_of_one_placement(tmp_path):
+    """An entry records where its hips were set down; the starts step 0 offers are all of one
+    placement (the first's, or the one asked for), each carrying it."""
+    from nao_mjx import placement
+
+    entries = [e for e in atlas.load_atlas() if float(e["height_cm"]).is_integer()]
+    ahead = [{**e, placement.KEY: 0.03} if (e["object"], e["height_cm"]) == ("ball", 16.0)
+             else {k: v for k, v in e.items() if k != "side_shares"} for e in entries]
+    path = tmp_path / "atlas.json"
+    path.write_text(json.dumps({"entries": ahead}))
+    (first,) = atlas.starts_for("ball", 15.6, path)  # 16 cm's alone: 15, 17, 14 are over it
+    assert first.height_cm == 16.0 and first.seat_offset_x_m == 0.03
+    assert "hips 3.0 cm ahead of the ball's top" in first.source
+    over = atlas.starts_for("ball", 15.6, path, ahead_m=0.0)
+    assert [s.height_cm for s in over] == [15.0, 17.0, 14.0]
+    assert {s.seat_offset_x_m for s in over} == {0.0}
+    assert atlas_entry.config_for(ahead[0], config_lib.load_preset("cpu")).fitness == (
+        config_lib.load_preset("cpu").fitness)

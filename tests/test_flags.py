@@ -34,3 +34,34 @@ def test_a_start_from_another_height_is_carried_from_the_height_it_was_found_at(
         _spec("--object", "ball", "--height", "15", "--start", str(tmp_path / "none.json"))
     with pytest.raises(flags.UsageError, match="continues CMA-ES"):
         _spec("--object", "ball", "--height", "15", "--start", str(path), "--strategy", "paper")
+
+
+def test_a_run_is_set_down_where_its_starting_pose_was(tmp_path):
+    """``--init atlas``: where the atlas's entry at the height was found with its hips ahead of
+    the ball's top, the run is set down there too (its checks, its result); a ``--config``
+    that names the placement keeps it and is offered only entries of that placement;
+    ``--start`` takes its result's placement."""
+    from nao_mjx import atlas, placement
+
+    entry = atlas.nearest(atlas.load_atlas(), "ball", 18.0, atlas.SAME_HEIGHT_CM)
+    ahead = placement.of(entry)
+    assert ahead > 0 and entry["verified_fitness"] == 1.0
+    spec = _spec("--object", "ball", "--height", "18")
+    assert spec.config.fitness.seat_offset_x_m == ahead
+    assert [(s.height_cm, s.seat_offset_x_m) for s in spec.starts] == [(18.0, ahead)]
+    over = tmp_path / "over.toml"
+    over.write_text("[fitness]\nseat_offset_x_m = 0.0\n")
+    spec = _spec("--object", "ball", "--height", "18", "--config", str(over))
+    assert spec.config.fitness.seat_offset_x_m == 0.0
+    assert spec.starts and {s.seat_offset_x_m for s in spec.starts} == {0.0}
+    assert _spec("--object", "box", "--height", "15").config.fitness.seat_offset_x_m == 0.0
+    path = tmp_path / "result.json"
+    path.write_text(json.dumps({
+        "object": "ball", "true_height_cm": 18.0, "discovered_height_cm": 17.9525,
+        placement.KEY: 0.015, "best_pose": entry["pose"]}))
+    spec = _spec("--object", "ball", "--height", "18", "--start", str(path))
+    assert spec.config.fitness.seat_offset_x_m == 0.015
+    path.write_text(json.dumps({"object": "ball", placement.KEY: 1.0,
+                                "best_pose": entry["pose"]}))
+    with pytest.raises(flags.UsageError, match="seat_offset_x_m"):
+        _spec("--object", "ball", "--height", "18", "--start", str(path))
