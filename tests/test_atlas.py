@@ -163,15 +163,15 @@ def _shipped(obj, height_cm):
 
 def test_the_shipped_atlas_covers_box_and_ball_over_12_to_20_cm():
     """Every centimetre 12-20 for both objects, every half centimetre between where a
-    neighbour holds something to start from (box 12.5-19.5, ball 12.5-17.5), and the
-    ball's quarter centimetres where it holds (12.25-17.25)."""
+    neighbour holds something to start from (box 12.5-19.5, ball 12.5-17.5), the ball's
+    quarter centimetres where it holds (12.25-17.25), and its eighths 17.625-18.25."""
     data = json.loads(atlas.SHIPPED.read_text())
     entries = data["entries"]
     whole = [(obj, float(h)) for obj in ("box", "ball") for h in range(12, 21)]
     half = ([("box", h + 0.5) for h in range(12, 20)]
             + [("ball", h + 0.5) for h in range(12, 18)])
     quarter = [("ball", h + q) for h in range(12, 18) for q in (0.25, 0.75) if h + q < 17.5]
-    eighth = [("ball", 17.625), ("ball", 17.75), ("ball", 17.875)]  # set down 3 cm ahead
+    eighth = [("ball", h) for h in (17.625, 17.75, 17.875, 18.125, 18.25)]  # 3 cm ahead
     assert sorted((e["object"], e["height_cm"]) for e in entries) == sorted(
         whole + half + quarter + eighth)
     for e in entries:
