@@ -35,7 +35,10 @@ pipi() { python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-
 # The wheels this call carried (.whl/, from shared/tools/gpu-wheels.sh); a warm machine keeps
 # /tmp/site from an earlier call. warp-lang arrives in parts (shared/tools/warp-wheels.sh):
 # once all are in /tmp/w, assemble, check and install it.
-if compgen -G ".whl/*.whl" >/dev/null; then pipi .whl/*.whl || exit 1; fi
+# Once a machine: calls running side by side (gpu_atlas.sh beside a search) share /tmp/site.
+if compgen -G ".whl/*.whl" >/dev/null && [ ! -f /tmp/site/.nao_mjx_wheels ]; then
+  pipi .whl/*.whl || exit 1; touch /tmp/site/.nao_mjx_wheels
+fi
 for d in .wc1 .wc2 .wc3; do [ -d "$d" ] && mkdir -p /tmp/w && cp "$d"/* /tmp/w/; done
 if [ -f /tmp/w/name ] && [ -f /tmp/w/sha256 ] && [ ! -d /tmp/site/warp ]; then
   whl=/tmp/w/$(cat /tmp/w/name); cat /tmp/w/part_* > "$whl"

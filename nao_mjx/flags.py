@@ -179,8 +179,9 @@ def resolve(args, backend: str) -> RunSpec:
         raise UsageError(str(err)) from None
     except ValueError as err:  # a protocol window of too few steps
         raise UsageError(f"config: {err}") from None
-    starts, started_from = _starts(args, cfg, height)
-    cfg = placement.as_starts_were(cfg, starts, keep=_names_placement(args.config))
+    keep = _names_placement(args.config)
+    starts, started_from = _starts(args, cfg, height, keep)
+    cfg = placement.as_starts_were(cfg, starts, keep=keep)
     out = Path(args.out or f"runs/{args.object}{height:g}cm-{preset}-seed{seed}")
     try:  # orbax and the results' JSON name files in UTF-8: a byte it cannot name is refused
         str(out).encode("utf-8")
@@ -203,11 +204,11 @@ def _names_placement(path) -> bool:
         return placement.KEY in tomllib.load(f).get("fitness", {})
 
 
-def _starts(args, cfg, height_cm: float):
+def _starts(args, cfg, height_cm: float, keep: bool):
     """The poses the run begins from (``start.Start`` values) and where they came from, in words:
     ``--start``'s result (at the seat height it was found at), the atlas's entries at or
-    around the height (``--init atlas``, the cmaes strategy: ``atlas.starts_for``), or
-    ((), None)."""
+    around the height (``--init atlas``, the cmaes strategy: ``atlas.starts_for``; of the
+    ``--config``'s placement where ``keep``, else the first start's), or ((), None)."""
     from nao_mjx import start as start_lib
 
     if args.init not in ("atlas", "random"):
@@ -226,7 +227,7 @@ def _starts(args, cfg, height_cm: float):
     from nao_mjx import atlas
 
     try:
-        ahead = cfg.fitness.seat_offset_x_m if _names_placement(args.config) else None
+        ahead = cfg.fitness.seat_offset_x_m if keep else None
         starts = tuple(atlas.starts_for(args.object, height_cm, ahead_m=ahead))
     except (OSError, ValueError, KeyError) as err:  # a damaged shipped atlas: say, go on
         print(f"warning: the shipped atlas could not be read ({err}); starting from random "

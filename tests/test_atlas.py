@@ -164,14 +164,15 @@ def _shipped(obj, height_cm):
 def test_the_shipped_atlas_covers_box_and_ball_over_12_to_20_cm():
     """Every centimetre 12-20 for both objects, every half centimetre between where a
     neighbour holds something to start from (box 12.5-19.5, ball 12.5-17.5), the ball's
-    quarter centimetres where it holds (12.25-17.25), and its eighths 17.625-18.25."""
+    quarter centimetres where it holds (12.25-17.25), and its eighths 17.625-18.75."""
     data = json.loads(atlas.SHIPPED.read_text())
     entries = data["entries"]
     whole = [(obj, float(h)) for obj in ("box", "ball") for h in range(12, 21)]
     half = ([("box", h + 0.5) for h in range(12, 20)]
             + [("ball", h + 0.5) for h in range(12, 18)])
     quarter = [("ball", h + q) for h in range(12, 18) for q in (0.25, 0.75) if h + q < 17.5]
-    eighth = [("ball", h) for h in (17.625, 17.75, 17.875, 18.125, 18.25)]  # 3 cm ahead
+    eighth = [("ball", h) for h in (17.625, 17.75, 17.875, 18.125, 18.25, 18.375, 18.5, 18.625,
+                                      18.75)]  # 3 cm ahead
     assert sorted((e["object"], e["height_cm"]) for e in entries) == sorted(
         whole + half + quarter + eighth)
     for e in entries:
@@ -308,8 +309,11 @@ def test_outlook_says_where_the_atlas_found_nothing_that_holds():
         "the atlas's ball entry at 19 cm holds F 0.0: its searches found no pose that holds "
         "F = 1 there, so this run may end without one")
     assert "entries at 19 and 20 cm hold F 0.0 and 0.0" in atlas.outlook("ball", 19.5)
+    assert "entry at 18.5 cm holds F 0.8" in atlas.outlook("ball", 18.5)
+    assert "entries at 18.625 and 18.75 cm hold F 0.8 and 0.0" in atlas.outlook("ball", 18.6875)
     for obj, height_cm in (("ball", 17.3), ("ball", 17.5), ("ball", 17.7), ("ball", 18.0),
-                           ("ball", 18.5), ("ball", 15.0), ("box", 18.0), ("box", 12.1)):
+                           ("ball", 18.3), ("ball", 18.4375), ("ball", 15.0), ("box", 18.0),
+                           ("box", 12.1)):
         assert atlas.outlook(obj, height_cm) is None
 
 
