@@ -19,7 +19,8 @@
 #   atlas    python -m nao_mjx.atlas --objects ATLAS_OBJECTS --heights ATLAS_HEIGHTS (default
 #            box ball, 12:20, --step 1, --tries 2, ATLAS_EXTRA: --preset gpu --engine mjx) into /tmp/atlas-gpu, stopped (SIGINT, it
 #            resumes) after ATLAS_LIMIT s (default 540); a later call on the warm machine
-#            resumes it; atlas.json/.csv and the log come back
+#            resumes it (a fresh one resumes from ATLAS_FROM/atlas.json, carried); atlas.json/.csv
+#            and the log come back
 #   search   bench_search.py with SEARCH_ARGS on the host's cores (MuJoCo C, --jobs seeds at
 #            a time, JAX on the CPU as on a laptop: the GPU stays free): the many-seed search
 #            benchmark; its JSON-lines log comes back (search$SEARCH_TAG.jsonl)
@@ -114,7 +115,11 @@ print(f"{case} run {i}: {float(wall):.1f} s process wall, run {r['wall_time_s']}
 PY
              done
            done ;;
-    atlas) o=/tmp/atlas-gpu; resume=""; [ -f "$o/atlas.json" ] && resume=--resume
+    atlas) o=${ATLAS_DIR:-/tmp/atlas-gpu}; resume=""
+           # A fresh machine resumes from the atlas.json an earlier call brought back
+           if [ ! -f "$o/atlas.json" ] && [ -f "${ATLAS_FROM:-/nonexistent}/atlas.json" ]; then
+             mkdir -p "$o"; cp "$ATLAS_FROM/atlas.json" "$o/"; touch "$o/.nao_mjx_run"; fi
+           [ -f "$o/atlas.json" ] && resume=--resume
            t0=$(date +%s.%N)
            timeout -s INT ${ATLAS_LIMIT:-540} python3 -m nao_mjx.atlas \
              --objects ${ATLAS_OBJECTS:-box ball} --heights ${ATLAS_HEIGHTS:-12:20} --step 1 \
