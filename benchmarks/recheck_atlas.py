@@ -85,14 +85,14 @@ def main(argv=None) -> int:
             own = min(run_check, second, key=lambda v: v["verified_levels"])
         fresh = verification.verify(scene, fresh_cfg, genome, e["search_fitness"],
                                     verification.verification_key(e["seed"], args.fresh_check),
-                                    seat_height_cm=seat)
+                                    seat_height_cm=seat, world_levels=e["verified_levels"])
         independent = atlas.independent_verdict(e) or "-"  # of the stated F = 1
         bad += independent.startswith("fell")
         e["independent_check"] = independent if independent != "-" else None
         e["third_check_fitness"] = fresh["verified_fitness"]
-        # Worlds where the stated level holds, each on its own (its F in the first run: at
-        # F = 1 that includes the minute's hold).
-        e["third_check_worlds"] = atlas_entry.holding(fresh, stated)
+        # Worlds where the stated level holds, each on its own (at F = 1 with the minute's
+        # hold; below it, then at rest: verification.world_holds).
+        e["third_check_worlds"] = atlas_entry.holding(fresh, e["verified_levels"])
         if args.reverify:  # what holds now (its own independent verdict: None below F = 1)
             for key in atlas_entry.SHARE_KEYS:  # measured under the old settings
                 e.pop(key, None)

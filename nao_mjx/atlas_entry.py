@@ -62,30 +62,34 @@ def second_check(scene, config, genome, fitness: float, seed: int,
                                seat_height_cm=seat_height_cm)
 
 
-def world_share(scene, config, genome, fitness: float, seed: int,
+def world_share(scene, config, genome, levels: int, seed: int,
                 seat_height_cm: float) -> list[int]:
     """[k, n]: of the nominal world and ``SHARE_WORLDS`` held-out worlds (check number
     ``SHARE_CHECK`` of the run's verification stream), the k worlds in which ``genome``, each
-    world on its own, holds ``fitness`` (its F in that world's run: at F = 1 every level and the
-    final hold). What ``better`` prefers among entries of one level: a pose that fails some
-    worlds of the variation ranges fails a run's check now and then."""
+    world on its own, holds ``levels`` levels (``verification.world_holds``: at the full ladder
+    every level and the final hold; below it the levels and then at rest). What ``better``
+    prefers among entries of one level: a pose that fails some worlds of the variation ranges
+    fails a run's check now and then."""
     from nao_mjx import config as config_lib
-    from nao_mjx import verification
+    from nao_mjx import scoring, verification
 
     wide = config_lib.merge(config, {"verify": {"num_worlds": SHARE_WORLDS}})
+    fitness = scoring.fitness_of_levels(levels, config.fitness.num_levels)
     v = verification.verify(scene, wide, genome, fitness,
                             verification.verification_key(seed, SHARE_CHECK),
-                            seat_height_cm=seat_height_cm)
-    return holding(v, fitness)
+                            seat_height_cm=seat_height_cm, world_levels=levels)
+    return holding(v, levels)
 
 
-def holding(v: dict, fitness: float) -> list[int]:
-    """[k, n]: of a check's worlds (``verification.verify``'s report ``v``: the nominal and
-    the held-out ones), the k in which ``fitness`` holds, each world on its own."""
-    from nao_mjx import verification
-
-    worlds = [v["nominal"]["fitness"]] + v["held_out_fitness"]
-    return [int(sum(f >= fitness - verification.TOLERANCE for f in worlds)), len(worlds)]
+def holding(v: dict, levels: int) -> list[int]:
+    """[k, n]: of a check's worlds (``verification.verify``'s report ``v``, asked for
+    ``world_levels=levels``: the nominal and the held-out ones), the k that hold ``levels``
+    levels, each world on its own."""
+    held = v.get("world_holds")
+    if held is None or held["levels"] != levels:
+        raise ValueError(f"the check was not asked which worlds hold {levels} levels "
+                         "(verification.verify(..., world_levels=...))")
+    return [int(sum(held["worlds"])), len(held["worlds"])]
 
 
 def config_for(entry: dict, config):
@@ -106,7 +110,7 @@ def with_share(entry: dict, config) -> dict:
 
         scene = scene_lib.build_scene(entry["object"], entry["height_cm"],
                                       physics=config.physics, config=config.scene)
-        share = world_share(scene, config, start_pose(entry), entry["verified_fitness"],
+        share = world_share(scene, config, start_pose(entry), entry["verified_levels"],
                             entry["seed"], entry["discovered_height_cm"])
     return {**entry, "worlds_holding": share}
 
@@ -159,7 +163,7 @@ def side_shares(entry: dict, config) -> dict:
         seat = discover.discover_c(scene, config.discovery)[0].height_cm
         pose = start.Start(start_pose(entry), "", float(entry["discovered_height_cm"]))
         carried = start.carry(scene, [pose], seat)[0].genome
-        shares[side] = world_share(scene, config, carried, entry["verified_fitness"],
+        shares[side] = world_share(scene, config, carried, entry["verified_levels"],
                                    entry["seed"], seat)
     return shares
 

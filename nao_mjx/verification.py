@@ -63,12 +63,10 @@ def still_levels(engine: CEngine, genomes, worlds: Variation, params, schedule,
       (n, ladder re-runs, the first failures of the worlds that did not sit still after level
       n, i.e. at claim n + 1: None where nothing was lowered).
     """
-    amps = np.asarray(params.amplitudes, np.float64)
     runs, failed = 0, None
-    while 0 < levels < len(amps):
-        quiet = params._replace(amplitudes=np.where(np.arange(len(amps)) < levels, amps, 0.0))
-        fitness, metrics = engine.evaluate(genomes, worlds, quiet, schedule, required=1,
-                                           stop_at_first_failure=stop_at_first_failure)
+    while 0 < levels < len(params.amplitudes):
+        fitness, metrics = _quiet_run(engine, genomes, worlds, params, schedule, levels,
+                                      stop_at_first_failure)
         runs += 1
         if np.all(fitness >= 1.0 - 1e-6):
             break
@@ -78,9 +76,63 @@ def still_levels(engine: CEngine, genomes, worlds: Variation, params, schedule,
     return levels, runs, failed
 
 
+def _quiet_run(engine: CEngine, genomes, worlds, params, schedule, levels: int,
+               stop_at_first_failure: bool = False):
+    """The ladder with the drive on for levels 0..levels-1 and off after them (amplitude 0):
+    a world sits still after ``levels`` where its F is 1 here."""
+    amps = np.asarray(params.amplitudes, np.float64)
+    quiet = params._replace(amplitudes=np.where(np.arange(len(amps)) < levels, amps, 0.0))
+    return engine.evaluate(genomes, worlds, quiet, schedule, required=1,
+                           stop_at_first_failure=stop_at_first_failure)
+
+
+def world_holds(engine: CEngine, genomes, worlds, params, schedule, fitness, levels_passed,
+                levels: int) -> np.ndarray:
+    """``bool[worlds]``: the worlds that hold ``levels`` levels each on its own, given the
+    first run's ``fitness`` and ``levels_passed``: at the full ladder its F is 1 (every level
+    and the final hold); below it they survived the levels *and* sit still after them with the
+    drive off (one more run: ``still_levels``' test, world by world). A world's first-run F
+    alone would count a world that survives the pushes and then creeps off at rest."""
+    n_levels = len(params.amplitudes)
+    if levels <= 0:
+        return np.ones(len(fitness), bool)
+    if levels >= n_levels:
+        return np.asarray(fitness) >= 1.0 - TOLERANCE
+    still, _ = _quiet_run(engine, genomes, worlds, params, schedule, levels)
+    return (np.asarray(levels_passed) >= levels) & (np.asarray(still) >= 1.0 - TOLERANCE)
+
+
+def _run_check(engine: CEngine, scene: Scene, config, genome, key, seat_height_cm,
+               stop_at_first_failure: bool, world_levels: int | None):
+    """``verify``'s runs: (first run's fitness and metrics, levels every world survived,
+    ``still_levels``' result, seconds left still after the verified levels, ``world_holds``'
+    report or None)."""
+    cfg = config.fitness
+    schedule = protocol.make_schedule(engine.model.opt.timestep, cfg,
+                                      final_hold_s=config.verify.final_hold_s)
+    seat = scene.height_cm if seat_height_cm is None else float(seat_height_cm)
+    params = protocol.params_from_config(scene.object, cfg, seat / 100.0)
+    drawn = verification_worlds(scene, config, key)
+    genomes = np.repeat(np.asarray(genome, np.float64)[None], len(drawn.floor_friction), axis=0)
+    fitness, metrics = engine.evaluate(genomes, drawn, params, schedule, required=1,
+                                       record_level_qpos=True,
+                                       stop_at_first_failure=stop_at_first_failure)
+    pushed = int(np.min(metrics["levels_passed"]))
+    still = still_levels(engine, genomes, drawn, params, schedule, pushed,
+                         stop_at_first_failure)
+    holds = None if world_levels is None else {
+        "levels": int(world_levels),
+        "worlds": world_holds(engine, genomes, drawn, params, schedule, fitness,
+                              metrics["levels_passed"], int(world_levels)).tolist()}
+    # How long the robot was left still after level n's drive when the claim n + 1 failed.
+    still_after_s = (schedule.total_steps - schedule.level_start(still[0])
+                     - schedule.n_drive) * schedule.dt
+    return fitness, metrics, pushed, still, still_after_s, holds
+
+
 def verify(scene: Scene, config, genome, reported_fitness: float, key,
            seat_height_cm: float | None = None, nthread: int | None = None,
-           stop_at_first_failure: bool = False) -> dict:
+           stop_at_first_failure: bool = False, world_levels: int | None = None) -> dict:
     """Re-run one pose in plain MuJoCo on the nominal world and on held-out variation worlds,
     with a hold of ``config.verify.final_hold_s`` after the strongest level.
 
@@ -94,31 +146,22 @@ def verify(scene: Scene, config, genome, reported_fitness: float, key,
       config: a ``Config`` (fitness, variation ranges, verify).
       genome: ``[22]`` the pose; reported_fitness: the F the search reported for it.
       key: the held-out worlds' key (``verification_key``).
+      world_levels: also report which worlds, each on its own, hold that many levels
+        (``world_holds``: ``{"levels": n, "worlds": [bool]}``, nominal first; a world share).
     Returns:
       A JSON-ready dict: ``verified`` (the nominal world and every held-out world reach the
       reported F and sit still after it: ``still_levels``), the nominal world's F, levels,
       first failure and whether it sits at rest at the end, the held-out worlds survived,
       ``picture_qpos`` (the nominal world's state after its last survived level; or None).
     """
+    if world_levels is not None and stop_at_first_failure:
+        raise ValueError("world_levels needs every world run to its end")
     cfg = config.fitness
     engine = CEngine(scene, cfg, nthread=nthread)
     try:
-        schedule = protocol.make_schedule(engine.model.opt.timestep, cfg,
-                                          final_hold_s=config.verify.final_hold_s)
-        seat = scene.height_cm if seat_height_cm is None else float(seat_height_cm)
-        params = protocol.params_from_config(scene.object, cfg, seat / 100.0)
-        drawn = verification_worlds(scene, config, key)
-        genomes = np.repeat(np.asarray(genome, np.float64)[None], len(drawn.floor_friction),
-                            axis=0)
-        fitness, metrics = engine.evaluate(genomes, drawn, params, schedule, required=1,
-                                           record_level_qpos=True,
-                                           stop_at_first_failure=stop_at_first_failure)
-        pushed = int(np.min(metrics["levels_passed"]))
-        still = still_levels(engine, genomes, drawn, params, schedule, pushed,
-                             stop_at_first_failure)
-        # How long the robot was left still after level n's drive when the claim n + 1 failed.
-        still_after_s = (schedule.total_steps - schedule.level_start(still[0])
-                         - schedule.n_drive) * schedule.dt
+        fitness, metrics, pushed, still, still_after_s, holds = _run_check(
+            engine, scene, config, genome, key, seat_height_cm, stop_at_first_failure,
+            world_levels)
     finally:
         engine.close()
     # What holds everywhere: the levels every world survives and then sits still after.
@@ -136,6 +179,7 @@ def verify(scene: Scene, config, genome, reported_fitness: float, key,
         "pushed_levels": pushed, "still_reruns": still[1], "still_failures": still[2],
         "still_after_s": None if still[2] is None else round(still_after_s, 3),
         "stopped_early": bool(stop_at_first_failure and pushed < cfg.num_levels),
+        "world_holds": holds,
         **_worlds_report(fitness, metrics, reported_fitness, cfg.num_levels),
     }
 

@@ -69,7 +69,8 @@ def test_world_share_of_a_shipped_entry_that_held_every_fresh_world():
     data = json.loads(atlas.SHIPPED.read_text())
     cfg = config_lib.from_dict(config_lib.Config, data["config"])
     scene = scene_lib.build_scene("box", 15.0, physics=cfg.physics, config=cfg.scene)
-    share = atlas_entry.world_share(scene, cfg, atlas.start_pose(e), 1.0, e["seed"],
+    share = atlas_entry.world_share(scene, cfg, atlas.start_pose(e), cfg.fitness.num_levels,
+                                    e["seed"],
                                     e["discovered_height_cm"])
     assert share == [1 + atlas_entry.SHARE_WORLDS] * 2
 

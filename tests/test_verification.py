@@ -102,6 +102,19 @@ def test_still_levels_lowers_a_claim_to_what_sits_still_after_it():
         assert crept == (None if n == pushed else ["off the seat"] * 3)
 
 
+def test_a_world_holds_levels_below_the_ladder_only_if_it_sits_still_after_them():
+    genomes = np.zeros((3, 22))
+    fitness, passed = np.array([1.0, 0.8, 0.6]), np.array([6, 5, 4])
+    for holds, levels, want, calls in [(6, 5, [True, True, False], 1),
+                                       (4, 5, [False] * 3, 1),  # creeps off after 5 levels
+                                       (0, 6, [True, False, False], 0),  # the final hold
+                                       (0, 0, [True] * 3, 0)]:
+        engine = _FakeEngine(holds)
+        got = verification.world_holds(engine, genomes, None, _params(), None, fitness, passed,
+                                       levels)
+        assert got.tolist() == want and engine.calls == calls, (holds, levels)
+
+
 def _creeping():
     import json
     from pathlib import Path
@@ -124,11 +137,16 @@ def test_a_pose_that_creeps_off_the_ball_holds_nothing():
         cfg = dataclasses.replace(Config(), verify=dataclasses.replace(
             Config().verify, num_worlds=1, final_hold_s=hold))
         v = verification.verify(scene, cfg, genome, 1.0, key,
-                                seat_height_cm=r["discovered_height_cm"])
+                                seat_height_cm=r["discovered_height_cm"],
+                                world_levels=None if hold == 5.0 else 5)
         assert v["pushed_levels"] == (6 if hold == 5.0 else 5)
         assert v["verified_fitness"] == want and v["verified"] == (want == 1.0), hold
     assert v["nominal"]["first_failure"] == "off the seat" and v["still_reruns"] == 5
     assert v["still_failures"] == ["off the seat"] * 2
+    # Each world's first run holds 5 levels (F 0.8), and no world holds them on its own: it
+    # creeps off at rest after them.
+    assert np.allclose([v["nominal"]["fitness"]] + v["held_out_fitness"], 0.8)
+    assert v["world_holds"] == {"levels": 5, "worlds": [False, False]}
     words = summary.holds_line(v, "ball", cfg.fitness)
     assert words.startswith("holds no level") and "left still for 75 s" in words, words
 
