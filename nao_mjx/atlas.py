@@ -32,8 +32,9 @@ import time
 from pathlib import Path
 
 from nao_mjx import placement
-from nao_mjx.atlas_entry import (better, entry_of, independent_verdict, settled, share_of,
-                                 side_shares, start_pose, with_share)
+from nao_mjx.atlas_entry import (better, checked_before, entry_of, improvable,
+                                 independent_verdict, settled, share_of, side_shares, start_pose,
+                                 with_share)
 from nao_mjx.atlas_files import ATLAS_FILE, picture_grid, plot_atlas, write_atlas
 
 # The atlas that ships with the package (nao_mjx/data/atlas.json).
@@ -300,6 +301,7 @@ def _search_entry(args, cfg, obj: str, h: float, entries: list[dict], kept: dict
     if not args.no_continuation:
         continued = [as_start(e) for e in neighbours(entries, obj, h)] or None
     given = [s for o, s in args.given if o == obj]
+    tried = [kept]
     for t in range(args.tries):
         start = continued if t % 2 == 0 else None
         first = given if t == 0 else []
@@ -311,8 +313,9 @@ def _search_entry(args, cfg, obj: str, h: float, entries: list[dict], kept: dict
               + (" from " + " and ".join(words) if words else "") + "...",
               file=sys.stderr, flush=True)
         e = build_entry(obj, h, cfg, seed=args.seed + t, engine=args.engine, start=start)
-        if better(kept, e):
+        if better(kept, e) and not checked_before(e, tried):
             kept = e
+        tried.append(e)
         if settled(kept):
             break
     print(f"atlas: {obj} {h:g} cm: verified F {kept['verified_fitness']:.1f}"
@@ -321,17 +324,6 @@ def _search_entry(args, cfg, obj: str, h: float, entries: list[dict], kept: dict
           + f", servo load max {kept['servo_load_max']}, {kept['seconds']:.0f} s",
           file=sys.stderr, flush=True)
     return kept
-
-
-def _improvable(entry: dict, below: float) -> bool:
-    """Does ``--improve-below below`` search again for ``entry``: it holds less than
-    ``below``, was seen to fall in the independent check, or holds F = 1 but not in every
-    world of its world shares (``atlas_entry.band_share``)."""
-    if entry["verified_fitness"] < below - 1e-6:
-        return True
-    at_top = entry["verified_fitness"] >= 1.0 - 1e-6
-    return str(entry.get("independent_check") or "").startswith("fell") or (
-        at_top and not settled(entry))
 
 
 def _build(args, heights, cfg, out: Path, entries: list[dict], meta: dict) -> list[dict]:
@@ -350,7 +342,7 @@ def _build(args, heights, cfg, out: Path, entries: list[dict], meta: dict) -> li
                 done = measured
                 write_atlas(out, entries, meta)
             if done is not None and (args.improve_below is None
-                                     or not _improvable(done, args.improve_below)):
+                                     or not improvable(done, args.improve_below)):
                 continue
             kept = _search_entry(args, cfg, obj, h, entries, done)
             entries = [e for e in entries if e is not done] + [kept]

@@ -282,6 +282,33 @@ def better(a: dict | None, b: dict) -> bool:
     return b["symmetric"] and not a["symmetric"]
 
 
+def improvable(entry: dict, below: float) -> bool:
+    """Does ``atlas --improve-below below`` search again for ``entry``: it holds less than
+    ``below``, was seen to fall in the independent check, or holds F = 1 but not in every
+    world of its world shares (``band_share``)."""
+    if entry["verified_fitness"] < below - 1e-6:
+        return True
+    at_top = entry["verified_fitness"] >= 1.0 - 1e-6
+    return str(entry.get("independent_check") or "").startswith("fell") or (
+        at_top and not settled(entry))
+
+
+# Two entries within this of each other in every joint [rad] (0.06 deg), set down at the same
+# place, are one pose.
+SAME_POSE_RAD = 1e-3
+
+
+def checked_before(entry: dict, tried: list) -> bool:
+    """Is ``entry``'s pose one of ``tried`` (entries of its height already checked; None
+    skipped)? Such a search result (a start carried back to where it came from, verified at
+    step 0) is not kept over them: a pose holds what its worst check held, and checking one
+    pose on fresh worlds until a check passes is the winner's curse once more."""
+    genome = start_pose(entry)
+    return any(e is not None and placement.of(e) == placement.of(entry)
+               and float(np.max(np.abs(start_pose(e) - genome))) < SAME_POSE_RAD
+               for e in tried)
+
+
 def start_pose(entry: dict) -> np.ndarray:
     """The genome ``f32[22]`` of an entry (to continue from)."""
     from nao_mjx import results as results_lib

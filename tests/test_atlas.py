@@ -50,10 +50,10 @@ def test_the_larger_world_share_comes_before_servo_load_and_settles_an_entry():
     assert not atlas.settled(_entry(levels=5, share=every))
     # --improve-below searches again for an F = 1 entry short of every world, not for one
     # that holds them all, and for one below the level asked for.
-    assert atlas._improvable(_entry(share=most), 1.0)
-    assert not atlas._improvable(_entry(share=every), 1.0)
-    assert atlas._improvable(_entry(levels=5, share=every), 1.0)
-    assert not atlas._improvable(_entry(levels=5), 0.8)
+    assert atlas_entry.improvable(_entry(share=most), 1.0)
+    assert not atlas_entry.improvable(_entry(share=every), 1.0)
+    assert atlas_entry.improvable(_entry(levels=5, share=every), 1.0)
+    assert not atlas_entry.improvable(_entry(levels=5), 0.8)
     # An entry that holds no level has no share to measure (nothing is run).
     nothing = {**_entry(levels=0), "seed": 0, "discovered_height_cm": 15.0}
     assert atlas_entry.with_share(nothing, config_lib.Config())["worlds_holding"] is None
@@ -73,6 +73,27 @@ def test_world_share_of_a_shipped_entry_that_held_every_fresh_world():
                                     e["seed"],
                                     e["discovered_height_cm"])
     assert share == [1 + atlas_entry.SHARE_WORLDS] * 2
+
+
+def test_a_pose_checked_again_at_its_height_is_not_kept_over_its_earlier_check(monkeypatch):
+    """The ball 18.625 cm entry held 0.8 in its checks; carried down to 18.5 cm and back it is
+    the same pose, and fresh worlds may pass it at F = 1: the atlas keeps the 0.8."""
+    import argparse
+
+    old = _shipped("ball", 18.625)
+    assert old["verified_levels"] == 5
+    nudged = {k: {"rad": v["rad"] + 1e-4} for k, v in old["pose"].items()}
+    again = {**old, "pose": nudged, "verified_levels": 6, "verified_fitness": 1.0,
+             "worlds_holding": [49, 49], "side_shares": {"below": [49, 49], "above": [49, 49]}}
+    other = {**again, "pose": {k: {"rad": v["rad"] + 0.01} for k, v in old["pose"].items()}}
+    elsewhere = {**again, "seat_offset_x_m": old.get("seat_offset_x_m", 0.0) + 0.01}
+    assert atlas_entry.checked_before(again, [None, old])
+    assert not atlas_entry.checked_before(other, [old])
+    assert not atlas_entry.checked_before(elsewhere, [old])
+    for found, kept in [(again, old), (other, other)]:
+        monkeypatch.setattr(atlas, "build_entry", lambda *a, found=found, **k: found)
+        args = argparse.Namespace(no_continuation=True, given=[], tries=1, seed=0, engine="c")
+        assert atlas._search_entry(args, None, "ball", 18.625, [], old) is kept
 
 
 def test_nearest_entry_of_the_object():
