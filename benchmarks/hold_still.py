@@ -5,10 +5,13 @@ world (the nominal model, none of the protocol's code), lands for 2 s, and is th
 its servos holding the pose and no drive for ``--seconds``. Printed every ``--every`` seconds:
 the hips' distance from the object's centre [cm] (a pose creeping off a ball drifts outward),
 the torso's tilt, the share of the weight on the object, and the torso's speed. A real NAO
-holds a pose for minutes; the protocol's longest rest is its final minute.
+holds a pose for minutes; the protocol's longest rest is its final minute. ``--noslip N``
+runs MuJoCo's noslip solver after each step (the checks do not): soft contacts let a body
+slide slowly under a force well inside the friction cone, and noslip removes that slip.
 
   PYTHONPATH=. python benchmarks/hold_still.py --objects ball --heights 18.375 18.5 --seconds 300
   PYTHONPATH=. python benchmarks/hold_still.py --objects box ball --seconds 600 --every 120
+  PYTHONPATH=. python benchmarks/hold_still.py --objects box --heights 13 --seconds 900 --noslip 20
 """
 
 from __future__ import annotations
@@ -23,9 +26,11 @@ import numpy as np
 from nao_mjx import atlas, independent, placement
 
 
-def hold(entry: dict, seconds: float, every: float) -> list[dict]:
-    """Rows (t, hips from the centre, tilt, weight share, speed, on the seat) of one entry."""
+def hold(entry: dict, seconds: float, every: float, noslip: int = 0) -> list[dict]:
+    """Rows (t, hips from the centre, tilt, weight share, speed, on the seat) of one entry;
+    ``noslip``: MuJoCo's noslip iterations (0: the project's model, which has none)."""
     world = independent.World(entry["object"], float(entry["height_cm"]))
+    world.m.opt.noslip_iterations = noslip
     world.pose({name: row["rad"] for name, row in entry["pose"].items()})
     world.place(placement.of(entry))
     m, d = world.m, world.d
@@ -52,6 +57,9 @@ def main(argv=None) -> int:
     ap.add_argument("--heights", nargs="+", type=float, help="cm (default: every entry)")
     ap.add_argument("--seconds", type=float, default=300.0)
     ap.add_argument("--every", type=float, default=60.0)
+    ap.add_argument("--noslip", type=int, default=0,
+                    help="MuJoCo noslip iterations (0: the model as the checks run it); "
+                         "tells soft-contact slip from a pose that really slides")
     ap.add_argument("--csv")
     args = ap.parse_args(argv)
     entries = atlas.load_atlas(args.atlas)
@@ -63,7 +71,7 @@ def main(argv=None) -> int:
             if e is None:
                 missing.append(f"{obj} {h:g} cm")
                 continue
-            rows += hold(e, args.seconds, args.every)
+            rows += hold(e, args.seconds, args.every, args.noslip)
             print(f"{obj} {h:g} cm: {rows[-1]}", file=sys.stderr, flush=True)
     if missing:
         print(f"error: no atlas entry for {', '.join(missing)}", file=sys.stderr)

@@ -1,0 +1,74 @@
+"""Each atlas entry's own run's check again, with MuJoCo's noslip solver on: how much does its
+stated level depend on the contact model?
+
+Every check the project runs (both engines' protocol, the independent check) uses MuJoCo's
+soft contacts without noslip, which let a body slip slowly inside the friction cone. Here the
+same worlds (the entry's run's check: its seed and check number, its placement) run in MuJoCo
+C with ``noslip_iterations`` set, and each row says what holds then: F over all worlds and
+the worlds that hold the stated level each on its own (``verification.world_holds``).
+
+  PYTHONPATH=. python benchmarks/noslip_checks.py --objects box ball --csv noslip.csv
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+import time
+from pathlib import Path
+
+from nao_mjx import atlas, atlas_entry, verification
+from nao_mjx import config as config_lib
+from nao_mjx import scene as scene_lib
+
+
+def check_noslip(entry: dict, base, iterations: int) -> dict:
+    """One row: the entry's run's check with ``iterations`` noslip iterations."""
+    cfg = atlas_entry.config_for(entry, base)
+    scene = scene_lib.build_scene(entry["object"], entry["height_cm"], physics=cfg.physics,
+                                  config=cfg.scene)
+    scene.c_model.opt.noslip_iterations = iterations  # the C engine's worlds copy this model
+    t0 = time.perf_counter()
+    v = verification.verify(scene, cfg, atlas.start_pose(entry), entry["verified_fitness"],
+                            verification.verification_key(entry["seed"], entry["check"]),
+                            seat_height_cm=entry["discovered_height_cm"],
+                            world_levels=entry["verified_levels"])
+    held = v["world_holds"]["worlds"]
+    return {"object": entry["object"], "height_cm": entry["height_cm"],
+            "stated_F": round(entry["verified_fitness"], 1),
+            f"noslip{iterations}_F": round(v["verified_fitness"], 1),
+            "worlds_holding_stated": f"{sum(held)}/{len(held)}",
+            "seconds": round(time.perf_counter() - t0, 1)}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--atlas", default=str(atlas.SHIPPED))
+    ap.add_argument("--objects", nargs="+", default=["box", "ball"], choices=["box", "ball"])
+    ap.add_argument("--noslip", type=int, default=20, help="noslip iterations")
+    ap.add_argument("--csv")
+    args = ap.parse_args(argv)
+    data = json.loads(Path(args.atlas).read_text())
+    base = config_lib.from_dict(config_lib.Config, data["config"])
+    rows = []
+    for e in sorted(data["entries"], key=lambda e: (e["object"], e["height_cm"])):
+        if e["object"] in args.objects and e["verified_levels"] > 0:
+            rows.append(check_noslip(e, base, args.noslip))
+            print(rows[-1], file=sys.stderr, flush=True)
+    if not rows:
+        print("error: no entry holding a level", file=sys.stderr)
+        return 2
+    kept = sum(r[f"noslip{args.noslip}_F"] >= r["stated_F"] for r in rows)
+    print(f"{kept} of {len(rows)} entries hold their stated level with noslip {args.noslip}")
+    if args.csv:
+        with open(args.csv, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(rows)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
