@@ -243,3 +243,33 @@ def test_independent_check_refuses_an_unwritable_json_at_once(tmp_path, capsys):
                                 "best_pose": _pose_with()}))
     assert independent_check.main([str(path), "--json", str(tmp_path / "no" / "x.json")]) == 2
     assert capsys.readouterr().err.startswith("error: cannot write --json")
+
+
+def test_hold_still_tells_soft_contact_slip_from_a_pose_that_stays():
+    """The box 13 cm entry slides on its seat at rest in the checks' contact model (off it
+    by 12 min) and not with MuJoCo's noslip solver on; rows every ``every`` seconds."""
+    import hold_still
+    from nao_mjx import atlas
+
+    e = atlas.nearest(atlas.load_atlas(), "box", 13.0, atlas.SAME_HEIGHT_CM)
+    plain = hold_still.hold(e, 120.0, 60.0)
+    rigid = hold_still.hold(e, 120.0, 60.0, noslip=20)
+    assert [r["t_s"] for r in plain] == [0.0, 60.0, 120.0] and all(r["on_seat"] for r in plain)
+    moved = [abs(r[-1]["hips_from_centre_cm"] - r[0]["hips_from_centre_cm"])
+             for r in (plain, rigid)]
+    assert moved[0] > 0.1 > 0.02 > moved[1], moved
+
+
+def test_noslip_checks_row_of_a_box_entry():
+    import json
+
+    import noslip_checks
+    from nao_mjx import atlas
+    from nao_mjx import config as config_lib
+
+    data = json.loads(atlas.SHIPPED.read_text())
+    base = config_lib.from_dict(config_lib.Config, data["config"])
+    e = atlas.nearest(data["entries"], "box", 15.0, atlas.SAME_HEIGHT_CM)
+    row = noslip_checks.check_noslip(e, base, 20)
+    assert row["stated_F"] == 1.0 and row["noslip20_F"] == 1.0  # as measured 2026-12-20
+    assert row["worlds_holding_stated"] == "17/17"
