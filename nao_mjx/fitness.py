@@ -86,12 +86,35 @@ class Fitness(NamedTuple):
     host: object = None  # the MuJoCo C engine (``mujoco_c.CEngine``) behind "c", else None
 
     def __call__(self, genomes, key):
-        return self.evaluate(self.params, genomes, key)
+        return self.evaluate(_as_one_constant(self.params, genomes), genomes, key)
 
     def placeable(self, genomes, key):
         """bool[pop]: a valid sitting genome whose seat rests on the object in the nominal
         world without self-penetration (placement only, no rollout; the GA's G1 filter)."""
-        return self.placeable_fn(self.params, genomes, key)
+        return self.placeable_fn(_as_one_constant(self.params, genomes), genomes, key)
+
+
+def _as_one_constant(params: ProtocolParams, genomes) -> ProtocolParams:
+    """``params`` as seen from inside another trace (the search's jitted step): one captured
+    ``f32[n]`` array, sliced back into its fields there.
+
+    Why: JAX writes a captured scalar into the program as a literal, so the search's program
+    held the seat height (and every other scalar protocol number) as text, and each height
+    was another program: another compile, and a miss of the persistent cache. A captured
+    array becomes an argument of the compiled program (``runtime.HOIST_CONSTANTS``),
+    which is also what keeps MJX's model arrays (the object's size, its body's place) out
+    of the program text. Outside a trace, or with traced params, they pass as they are."""
+    leaves, tree = jax.tree.flatten(params)
+    if (not isinstance(genomes, jax.core.Tracer)
+            or any(isinstance(x, jax.core.Tracer) for x in leaves)):
+        return params
+    host = [np.asarray(x) for x in leaves]
+    if any(x.dtype != np.float32 for x in host):
+        return params
+    packed = jnp.asarray(np.concatenate([x.ravel() for x in host]))
+    ends = np.cumsum([x.size for x in host])
+    return jax.tree.unflatten(tree, [packed[end - x.size:end].reshape(x.shape)
+                                     for x, end in zip(host, ends)])
 
 
 def resolve_engine(engine: str) -> str:
@@ -158,6 +181,8 @@ def _mjx_evaluate(scene: Scene, cfg: Config, schedule, batching: str, mesh, min_
     from nao_mjx.rollout import MJXLadder
 
     ladder = MJXLadder(scene, cfg.fitness, schedule, min_bucket=min_bucket)
+    if mesh is not None:
+        ladder.uncommit()
     world_map = world_map_fn(batching)
     num_worlds = cfg.variation.num_worlds
     required = scoring.required_worlds(num_worlds, cfg.variation.required_fraction)

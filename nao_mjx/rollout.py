@@ -124,6 +124,16 @@ class MJXLadder:
         self.robot_geoms = scene.ids.robot_geoms
         self.object_geom = scene.ids.object_geom
 
+    def uncommit(self) -> None:
+        """Make the device arrays the ladder closes over (models, the blank data) uncommitted
+        (``sharding.uncommitted``), for a population split over several devices: each reads
+        them."""
+        from nao_mjx import sharding
+
+        for name in ("mjx_model", "roll_model", "data0", "qpos0"):
+            setattr(self, name, sharding.uncommitted(getattr(self, name)))
+        self.base_fields = {k: getattr(self.roll_model, k) for k in variation_lib.VARIED_FIELDS}
+
     # -- placement ------------------------------------------------------------------------
     def _robot_contacts(self, d):
         contact = d._impl.contact

@@ -14,8 +14,19 @@ from pathlib import Path
 CPU_SAFE_XLA_FLAGS = ("--xla_cpu_multi_thread_eigen=false",)
 
 
+# Pass the arrays a jitted function closes over as arguments of its compiled program instead
+# of writing them into its text (JAX's simplified constants; not yet JAX's default in 0.10,
+# read when jax is imported). Why: MJX's programs close over the scene's model, whose object
+# size and place change with the height, so without it every height is another program and
+# another compile (NOTES, "One compile for every height"); with it the programs of one object
+# are one text, and the persistent cache serves every height.
+HOIST_CONSTANTS = ("JAX_USE_SIMPLIFIED_JAXPR_CONSTANTS", "True")
+
+
 def prepare_xla_env() -> None:
-    """Add the CPU-safety XLA flags to ``XLA_FLAGS``; call before jax initialises a backend."""
+    """Add the CPU-safety XLA flags to ``XLA_FLAGS`` and hoist constants (``HOIST_CONSTANTS``,
+    unless set); call before jax is imported."""
+    os.environ.setdefault(*HOIST_CONSTANTS)
     flags = os.environ.get("XLA_FLAGS", "")
     for flag in CPU_SAFE_XLA_FLAGS:
         if flag.split("=")[0] not in flags:

@@ -52,6 +52,17 @@ def over_population(fn, mesh: Mesh):
     return run
 
 
+def uncommitted(tree):
+    """``tree`` with each ``jax.Array`` as an uncommitted copy (no device of its own: a program
+    that reads it takes it to the devices it runs on).
+
+    Why: under ``runtime.HOIST_CONSTANTS`` the arrays a sharded program closes over (MJX's
+    model, put on one device by ``mjx.put_model``) are arguments of it, and an array committed
+    to one device cannot feed a program over several: JAX refuses it."""
+    return jax.tree.map(lambda x: jnp.asarray(np.asarray(x)) if isinstance(x, jax.Array) else x,
+                        tree)
+
+
 # ---------------------------------------------------------------------------------------------
 # Several processes (hosts): jax.distributed, one global mesh, one writer.
 # ---------------------------------------------------------------------------------------------

@@ -10,6 +10,7 @@ import pytest
 
 from nao_mjx import genome as genome_lib
 from nao_mjx import operators, protocol
+from nao_mjx import scene as scene_lib
 from nao_mjx.config import Config, VariationConfig
 from nao_mjx.fitness import METRIC_DOC, make_fitness_fn
 
@@ -138,6 +139,28 @@ def test_placement_uses_the_discovered_height(box_scene, box_short, box_short_re
     _, low = box_short.evaluate(params, jnp.asarray(POSES), jax.random.PRNGKey(0))
     assert float(metrics["shift_m"][0]) < 0.01
     assert float(low["shift_m"][0]) > float(metrics["shift_m"][0]) + 0.005
+
+
+def _search_program(fitness_fn) -> str:
+    """The program text of a jitted function that calls the fitness as the search's step does
+    (closed over, its params captured)."""
+    genomes = jnp.zeros((POP, genome_lib.NUM_GENES), jnp.float32)
+    return jax.jit(lambda g, k: fitness_fn(g, k)).lower(genomes,
+                                                        jax.random.PRNGKey(0)).as_text()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("engine", ["c", "mjx"])
+def test_one_program_for_every_height(engine):
+    """Another height is not another program: the model's arrays and the protocol numbers
+    (the seat height among them) reach the compiled program as arguments, not as text
+    (``runtime.HOIST_CONSTANTS``, set by conftest; ``fitness._as_one_constant``), so JAX's
+    persistent cache serves every height."""
+    texts = [_search_program(make_fitness_fn(scene_lib.build_scene("box", h), SHORT,
+                                             engine=engine, seat_height_cm=h - 0.3))
+             for h in (12.0, 13.0)]
+    assert "1.170000e-01" not in texts[0]  # the seat height, 0.117 m, is no literal
+    assert texts[0] == texts[1]
 
 
 @pytest.mark.slow
