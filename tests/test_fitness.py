@@ -155,7 +155,8 @@ def test_one_program_for_every_height(engine):
     """Another height is not another program: the model's arrays and the protocol numbers
     (the seat height among them) reach the compiled program as arguments, not as text
     (``runtime.HOIST_CONSTANTS``, set by conftest; ``fitness._as_one_constant``), so JAX's
-    persistent cache serves every height."""
+    persistent cache serves every MJX height. (MuJoCo C's program calls back to the host and
+    is never kept in that cache; its case checks the params' packing alone.)"""
     texts = [_search_program(make_fitness_fn(scene_lib.build_scene("box", h), SHORT,
                                              engine=engine, seat_height_cm=h - 0.3))
              for h in (12.0, 13.0)]
