@@ -160,14 +160,18 @@ def _facing_order(pair: list[dict], height_cm: float) -> list[dict]:
 def starts_for(obj: str, height_cm: float, path=SHIPPED, reach_cm: float = REACH_CM,
                rings: int = RINGS, ahead_m: float | None = None) -> list:
     """The atlas entries to begin a run for ``obj`` at ``height_cm`` from, as ``start.Start`` values
-    in the order step 0 checks them: the entry at that height alone where there is one, else
-    its ``neighbours`` (within ``reach_cm``: the nearest below and above, then the next pair).
-    Only ``usable`` entries are offered, and of one placement (a run is set down at one):
-    ``ahead_m``, or where None that of the first (``nao_mjx.placement``)."""
+    in the order step 0 checks them: the entry at that height alone where it holds F = 1, else
+    its ``neighbours`` (within ``reach_cm``: the nearest below and above, then the next pair),
+    after the entry there where one holds less (a frontier entry: a neighbour's pose carried
+    here may hold more on a run's worlds, for a few seconds' check). Only ``usable`` entries
+    are offered, and of one placement (a run is set down at one): ``ahead_m``, or where None
+    that of the first (``nao_mjx.placement``)."""
     entries = [e for e in load_atlas(path) if ahead_m is None
                or abs(placement.of(e) - ahead_m) < 1e-9]
     here = nearest(usable(entries), obj, height_cm, SAME_HEIGHT_CM)
-    found = [here] if here is not None else neighbours(entries, obj, height_cm, reach_cm, rings)
+    found = [] if here is None else [here]
+    if here is None or here["verified_fitness"] < 1.0 - 1e-6:
+        found += neighbours(entries, obj, height_cm, reach_cm, rings)
     return [as_start(e) for e in found if abs(placement.of(e) - placement.of(found[0])) < 1e-9]
 
 

@@ -233,11 +233,11 @@ def test_a_shipped_entry_holds_what_it_states_in_mujoco_c(obj, height_cm):
 
 
 def test_starts_for_offers_the_entry_there_or_the_neighbours_either_side(tmp_path):
-    """At an entry's height only that entry; between entries the nearest below and above
-    (nearer first, the lower at a tie), then the next pair, as ``loop.Start`` values at their
-    discovered heights; nothing beyond reach, and never an entry seen to fall. (Over the
-    shipped entries at whole centimetres, so the heights asked are between entries whatever
-    else the atlas holds.)"""
+    """At an entry's height only that entry where it holds F = 1, else it and then its
+    neighbours; between entries the nearest below and above (nearer first, the lower at a
+    tie), then the next pair, as ``loop.Start`` values at their discovered heights; nothing
+    beyond reach, and never an entry seen to fall. (Over the shipped entries at whole
+    centimetres, so the heights asked are between entries whatever else the atlas holds.)"""
     whole = tmp_path / "atlas.json"
     # Without their side shares: the order at a tie is then the lower first.
     whole.write_text(json.dumps({"entries": [
@@ -256,6 +256,14 @@ def test_starts_for_offers_the_entry_there_or_the_neighbours_either_side(tmp_pat
     # pose was found over the ball's top, 18 cm's 3 cm ahead of it: one placement a run).
     assert [s.height_cm for s in atlas.starts_for("ball", 19.0, whole)] == [18.0]
     assert atlas.starts_for("ball", 20.0 + atlas.REACH_CM + 0.5, whole) == []
+    # An entry that holds less than F = 1 there (a frontier entry) first, then its neighbours.
+    entries = json.loads(whole.read_text())["entries"]
+    for e in entries:
+        if (e["object"], e["height_cm"]) == ("box", 15.0):
+            e["verified_fitness"] = 0.8
+    frontier = tmp_path / "frontier.json"
+    frontier.write_text(json.dumps({"entries": entries}))
+    assert [s.height_cm for s in atlas.starts_for("box", 15.0, frontier)] == [15, 14, 16, 13, 17]
     for e in atlas.load_atlas():  # never one seen to fall outside the project's protocol
         if str(e.get("independent_check") or "").startswith("fell"):
             offered = atlas.starts_for(e["object"], e["height_cm"])
