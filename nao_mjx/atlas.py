@@ -32,9 +32,9 @@ import time
 from pathlib import Path
 
 from nao_mjx import placement
-from nao_mjx.atlas_entry import (better, checked_before, entry_of, improvable,
-                                 independent_verdict, settled, share_of, side_shares, start_pose,
-                                 with_share)
+from nao_mjx.atlas_entry import (better, checked_before, entry_of, holds_every_level,
+                                 improvable, independent_verdict, settled, share_of, side_shares,
+                                 start_pose, with_share)
 from nao_mjx.atlas_files import ATLAS_FILE, picture_grid, plot_atlas, write_atlas
 
 # The atlas that ships with the package (nao_mjx/data/atlas.json).
@@ -170,7 +170,7 @@ def starts_for(obj: str, height_cm: float, path=SHIPPED, reach_cm: float = REACH
                or abs(placement.of(e) - ahead_m) < 1e-9]
     here = nearest(usable(entries), obj, height_cm, SAME_HEIGHT_CM)
     found = [] if here is None else [here]
-    if here is None or here["verified_fitness"] < 1.0 - 1e-6:
+    if here is None or not holds_every_level(here):
         found += neighbours(entries, obj, height_cm, reach_cm, rings)
     return [as_start(e) for e in found if abs(placement.of(e) - placement.of(found[0])) < 1e-9]
 

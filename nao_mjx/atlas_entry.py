@@ -288,9 +288,14 @@ def improvable(entry: dict, below: float) -> bool:
     world of its world shares (``band_share``)."""
     if entry["verified_fitness"] < below - 1e-6:
         return True
-    at_top = entry["verified_fitness"] >= 1.0 - 1e-6
     return str(entry.get("independent_check") or "").startswith("fell") or (
-        at_top and not settled(entry))
+        holds_every_level(entry) and not settled(entry))
+
+
+def holds_every_level(entry: dict) -> bool:
+    """Does ``entry`` hold F = 1 (every level, in every world of its checks)? Its
+    ``verified_fitness`` is a float32 level fraction, so within 1e-6."""
+    return entry["verified_fitness"] >= 1.0 - 1e-6
 
 
 # Two entries within this of each other in every joint [rad] (0.06 deg), set down at the same
@@ -329,6 +334,6 @@ def settled(entry: dict) -> bool:
     """An entry no further try can better: F = 1, seated in the independent check and, where
     measured, holding in every world of its ``band_share``."""
     share = band_share(entry)
-    return (entry["verified_fitness"] >= 1.0 - 1e-6
+    return (holds_every_level(entry)
             and not str(entry.get("independent_check") or "").startswith("fell")
             and (share is None or share >= 1.0 - 1e-9))
