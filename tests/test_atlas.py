@@ -209,7 +209,8 @@ def test_the_shipped_atlas_covers_box_and_ball_over_12_to_20_cm():
 @pytest.mark.parametrize("obj,height_cm", [
     ("box", 15.0), ("ball", 15.0), ("box", 12.5),
     pytest.param("ball", 16.25, marks=pytest.mark.slow),  # a quarter centimetre
-    pytest.param("ball", 18.0, marks=pytest.mark.slow)])  # set down 3 cm ahead of the top
+    pytest.param("ball", 18.0, marks=pytest.mark.slow),  # set down 3 cm ahead of the top
+    pytest.param("ball", 18.5, marks=pytest.mark.slow)])  # a main command's result, admitted
 def test_a_shipped_entry_holds_what_it_states_in_mujoco_c(obj, height_cm):
     """The entry's two checks, re-run in MuJoCo C with the atlas's settings and the entry's
     placement (its run's check: the worlds of its seed and check number; its second check):
@@ -339,11 +340,11 @@ def test_outlook_says_where_the_atlas_found_nothing_that_holds():
         "the atlas's ball entry at 19 cm holds F 0.0: its searches found no pose that holds "
         "F = 1 there, so this run may end without one")
     assert "entries at 19 and 20 cm hold F 0.0 and 0.0" in atlas.outlook("ball", 19.5)
-    assert "entry at 18.5 cm holds F 0.8" in atlas.outlook("ball", 18.5)
+    assert "entry at 18.625 cm holds F 0.8" in atlas.outlook("ball", 18.625)
     assert "entries at 18.625 and 18.75 cm hold F 0.8 and 0.0" in atlas.outlook("ball", 18.6875)
     for obj, height_cm in (("ball", 17.3), ("ball", 17.5), ("ball", 17.7), ("ball", 18.0),
-                           ("ball", 18.3), ("ball", 18.4375), ("ball", 15.0), ("box", 18.0),
-                           ("box", 12.1)):
+                           ("ball", 18.3), ("ball", 18.4375), ("ball", 18.5), ("ball", 18.5625),
+                           ("ball", 15.0), ("box", 18.0), ("box", 12.1)):
         assert atlas.outlook(obj, height_cm) is None
 
 

@@ -273,3 +273,33 @@ def test_noslip_checks_row_of_a_box_entry():
     row = noslip_checks.check_noslip(e, base, 20)
     assert row["stated_F"] == 1.0 and row["noslip20_F"] == 1.0  # as measured 2026-12-20
     assert row["worlds_holding_stated"] == "17/17"
+
+
+def test_share_of_results_screens_f1_results_and_skips_the_rest(tmp_path, monkeypatch, capsys):
+    """A run that verified F = 1 gets a row (here the main command's ball 18.5 cm seed 5
+    result, the atlas's entry there since 2026-12-22, and that entry: both hold every world
+    of a 3-world screen); one below F = 1 is skipped; nothing to screen is an error."""
+    import json
+
+    import share_of_results
+    from nao_mjx import atlas_entry
+
+    monkeypatch.setattr(atlas_entry, "SHARE_WORLDS", 2)
+    logs = Path(__file__).resolve().parents[1] / "benchmarks" / "logs"
+    result = json.loads((logs / "result_ball185_seed5_2026-12-22.json").read_text())
+    held, fell = tmp_path / "held", tmp_path / "fell"
+    for d, f in ((held, 1.0), (fell, 0.8)):
+        d.mkdir()
+        r = {**result, "verification": {**result["verification"], "verified_fitness": f}}
+        (d / "result.json").write_text(json.dumps(r))
+        (d / "config.toml").write_text("[fitness]\nseat_offset_x_m = 0.03\n")
+    csv_path = tmp_path / "rows.csv"
+    assert share_of_results.main([str(held), str(fell), "--entry", "ball:18.5",
+                                  "--csv", str(csv_path)]) == 0
+    rows = csv_path.read_text().splitlines()
+    assert len(rows) == 3 and all(r.endswith(",3,3," + r.split(",")[-1]) for r in rows[1:])
+    assert "verified F 0.8, skipped" in capsys.readouterr().err
+    assert share_of_results.main([str(fell)]) == 2
+    assert "no run there verified F = 1" in capsys.readouterr().err
+    assert share_of_results.main([str(tmp_path / "nothing")]) == 2
+    assert capsys.readouterr().err.startswith("error:")

@@ -1,0 +1,82 @@
+"""In how many single held-out worlds do the poses of earlier runs hold F = 1: a screen of
+candidates for an atlas entry before ``atlas --start`` checks them.
+
+For each run folder (``evolve``'s ``result.json`` and ``config.toml``) whose result verified F = 1:
+``atlas_entry.world_share`` of its pose at every level (the nominal world and
+``atlas_entry.SHARE_WORLDS`` held-out worlds, each on its own: every level, then the minute's
+still hold), at the run's seat height and placement, on the worlds of ``--seed`` (a stream of
+its own: pick a seed no atlas entry or run of these poses used, so the atlas's later checks are
+on worlds the screen never saw). ``--entry OBJECT:HEIGHT`` adds the shipped entry's pose at that
+height, checked under the first run's config, for comparison. One row per pose.
+
+  python benchmarks/share_of_results.py RUN_DIR [RUN_DIR ...] [--entry ball:18.5] [--seed 7777]
+      [--csv rows.csv]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from _cli import print_markdown, write_csv
+
+
+def main(argv=None) -> int:
+    from nao_mjx import atlas, atlas_entry
+    from nao_mjx import config as config_lib
+    from nao_mjx import results as results_lib
+    from nao_mjx import scene as scene_lib
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("runs", nargs="+", help="evolve output folders")
+    ap.add_argument("--entry", default=None, metavar="OBJECT:HEIGHT")
+    ap.add_argument("--seed", type=int, default=7777)
+    ap.add_argument("--csv", default=None)
+    args = ap.parse_args(argv)
+    poses = []  # (name, object, height, config, genome, seat height)
+    for d in map(Path, args.runs):
+        try:
+            r = json.loads((d / "result.json").read_text())
+            cfg = config_lib.load_toml(d / "config.toml")
+        except (OSError, ValueError) as err:
+            print(f"error: {d}: {err}", file=sys.stderr)
+            return 2
+        if not atlas_entry.holds_every_level(r["verification"]):
+            print(f"{d}: verified F {r['verification']['verified_fitness']:.1f}, skipped",
+                  file=sys.stderr)
+            continue
+        poses.append((str(d), r["object"], r["true_height_cm"], cfg,
+                      results_lib.genome_of_pose_table(r["best_pose"]),
+                      r["discovered_height_cm"]))
+    if args.entry and poses:
+        obj, _, h = args.entry.partition(":")
+        e = atlas.nearest(atlas.load_atlas(), obj, float(h), atlas.SAME_HEIGHT_CM)
+        if e is None:
+            print(f"error: the shipped atlas has no {obj} entry at {h} cm", file=sys.stderr)
+            return 2
+        cfg = atlas_entry.config_for(e, poses[0][3])
+        poses.append((f"atlas entry {obj} {e['height_cm']:g} cm", obj, e["height_cm"], cfg,
+                      atlas.start_pose(e), poses[0][5]))
+    rows = []
+    for name, obj, h, cfg, genome, seat in poses:
+        scene = scene_lib.build_scene(obj, h, physics=cfg.physics, config=cfg.scene)
+        t0 = time.perf_counter()
+        k, n = atlas_entry.world_share(scene, cfg, genome, cfg.fitness.num_levels, args.seed,
+                                       seat)
+        rows.append({"pose": name, "object": obj, "height_cm": h, "seat_height_cm": seat,
+                     "seat_offset_x_m": cfg.fitness.seat_offset_x_m, "worlds_holding_f1": k,
+                     "worlds": n, "seconds": round(time.perf_counter() - t0, 1)})
+        print(f"{name}: F = 1 in {k} of {n} single worlds", file=sys.stderr, flush=True)
+    if not rows:
+        print("error: no run there verified F = 1", file=sys.stderr)
+        return 2
+    write_csv(rows, args.csv)
+    print_markdown(rows)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
