@@ -25,7 +25,7 @@ from _cli import print_markdown, write_csv
 
 
 def main(argv=None) -> int:
-    from nao_mjx import atlas, atlas_entry
+    from nao_mjx import atlas, atlas_entry, placement
     from nao_mjx import config as config_lib
     from nao_mjx import results as results_lib
     from nao_mjx import scene as scene_lib
@@ -38,22 +38,26 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     poses = []  # (name, object, height, config, genome, seat height)
     for d in map(Path, args.runs):
-        try:
-            r = json.loads((d / "result.json").read_text())
+        try:  # the run's checked pose and where it was found, read as ``--start`` reads it
+            genome, obj, seat, height, ahead = results_lib.read_start_file(d / "result.json")
+            held = json.loads((d / "result.json").read_text())["verification"]
             cfg = config_lib.load_toml(d / "config.toml")
-        except (OSError, ValueError) as err:
+        except (OSError, ValueError, KeyError) as err:
             print(f"error: {d}: {err}", file=sys.stderr)
             return 2
-        if not atlas_entry.holds_every_level(r["verification"]):
-            print(f"{d}: verified F {r['verification']['verified_fitness']:.1f}, skipped",
-                  file=sys.stderr)
+        if not atlas_entry.holds_every_level(held):
+            print(f"{d}: verified F {held['verified_fitness']:.1f}, skipped", file=sys.stderr)
             continue
-        poses.append((str(d), r["object"], r["true_height_cm"], cfg,
-                      results_lib.genome_of_pose_table(r["best_pose"]),
-                      r["discovered_height_cm"]))
+        if ahead is not None:
+            cfg = placement.with_placement(cfg, ahead)
+        poses.append((str(d), obj, height, cfg, genome, seat))
     if args.entry and poses:
         obj, _, h = args.entry.partition(":")
-        e = atlas.nearest(atlas.load_atlas(), obj, float(h), atlas.SAME_HEIGHT_CM)
+        try:
+            e = atlas.nearest(atlas.load_atlas(), obj, float(h), atlas.SAME_HEIGHT_CM)
+        except ValueError:
+            print(f"error: --entry {args.entry}: not OBJECT:HEIGHT", file=sys.stderr)
+            return 2
         if e is None:
             print(f"error: the shipped atlas has no {obj} entry at {h} cm", file=sys.stderr)
             return 2

@@ -293,8 +293,9 @@ def improvable(entry: dict, below: float) -> bool:
 
 
 def holds_every_level(entry: dict) -> bool:
-    """Does ``entry`` hold F = 1 (every level, in every world of its checks)? Its
-    ``verified_fitness`` is a float32 level fraction, so within 1e-6."""
+    """Does ``entry`` (or a check's report: anything with ``verified_fitness``) hold F = 1,
+    every level in every world of its checks? The fitness is a float32 level fraction, so
+    within 1e-6."""
     return entry["verified_fitness"] >= 1.0 - 1e-6
 
 
