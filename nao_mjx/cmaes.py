@@ -22,8 +22,8 @@ import numpy as np
 from nao_mjx import genome as genome_lib
 from nao_mjx import operators as ops
 from nao_mjx.config import GAConfig
-from nao_mjx.ga import (GAState, Search, finish, first_state, make_step, race, scan_run,
-                        score_fn, with_best)
+from nao_mjx.ga import (GAState, Search, finish, first_state, jit_for, make_step, race,
+                        scan_run, score_fn, with_best)
 
 # The 21 free genes: RHipYawPitch follows LHipYawPitch (one motor).
 FREE = np.array([i for i in range(genome_lib.NUM_GENES) if i != genome_lib.R_HIP_YAW_PITCH])
@@ -106,11 +106,12 @@ def make_cmaes(fitness_fn, cfg: GAConfig, delta: float, valid_fn=None, start=Non
                                                           cfg.robust_margin),
                es, params, box, cfg.num_children, mix,
                cfg.init_oversample if valid_fn is not None else 1, start_u, start_params)
-    step = jax.jit(make_step(lambda state: _generation(c, state)))
-    blank = jax.jit(lambda key: _blank(c, key))
+    jit = jit_for(fitness_fn)
+    step = jit(make_step(lambda state: _generation(c, state)))
+    blank = jit(lambda key: _blank(c, key))
     return Search(lambda key: step(blank(key))[0], step,
-                  jax.jit(scan_run(make_step(lambda state: _generation(c, state))),
-                          static_argnums=1))
+                  jit(scan_run(make_step(lambda state: _generation(c, state))),
+                      static_argnums=1))
 
 
 def _pack(es_state, stall=0, fresh=False) -> dict:

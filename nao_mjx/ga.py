@@ -15,6 +15,7 @@ with the same state and interface.
 
 from __future__ import annotations
 
+import functools
 from typing import Callable, NamedTuple
 
 import jax
@@ -230,6 +231,22 @@ def scan_run(step):
     return run
 
 
+# Compile options of a search over a fitness that calls MuJoCo C back on the host
+# (``engine == "c"``). JAX's persistent cache keeps no program with a host callback (the
+# callback is baked into it), so every such run compiles its search again, and the program's
+# own arithmetic is small beside the C physics it calls: XLA's backend optimisation costs
+# seconds there and buys nothing. Level 0 compiles the cpu preset's CMA-ES step in 2.8 s
+# instead of 7.9 s, a generation as fast (NOTES, Throughput).
+HOST_FITNESS_COMPILE = {"xla_backend_optimization_level": 0}
+
+
+def jit_for(fitness_fn: FitnessFn) -> Callable:
+    """``jax.jit`` for a search's functions over ``fitness_fn``: with ``HOST_FITNESS_COMPILE``
+    where it runs on the host."""
+    host = getattr(fitness_fn, "engine", None) == "c"
+    return functools.partial(jax.jit, compiler_options=HOST_FITNESS_COMPILE if host else None)
+
+
 def make_step(breed):
     """``step(state)``: ``breed`` unless done (a finished state passes through unchanged);
     returns (state, its ``stats_row``: the generation's history row)."""
@@ -291,4 +308,5 @@ def make_ga(fitness_fn: FitnessFn, cfg: GAConfig, sitting_delta_rad: float,
             generation=state.generation + 1, evaluations=state.evaluations + m, key=key), cfg)
 
     step = make_step(breed)
-    return Search(jax.jit(init), jax.jit(step), jax.jit(scan_run(step), static_argnums=1))
+    jit = jit_for(fitness_fn)
+    return Search(jit(init), jit(step), jit(scan_run(step), static_argnums=1))

@@ -19,8 +19,8 @@ from __future__ import annotations
 import jax
 
 from nao_mjx.config import STRATEGIES, GAConfig
-from nao_mjx.ga import (GAState, Search, finish, first_state, initial_set, make_ga, make_step,
-                        scan_run, score_fn, with_best)
+from nao_mjx.ga import (GAState, Search, finish, first_state, initial_set, jit_for, make_ga,
+                        make_step, scan_run, score_fn, with_best)
 from nao_mjx.types import FitnessFn, ValidFn
 
 
@@ -69,4 +69,5 @@ def _random_search(fitness_fn, cfg: GAConfig, delta: float, valid_fn) -> Search:
             key=key), cfg)
 
     step = make_step(sample)
-    return Search(jax.jit(init), jax.jit(step), jax.jit(scan_run(step), static_argnums=1))
+    jit = jit_for(fitness_fn)
+    return Search(jit(init), jit(step), jit(scan_run(step), static_argnums=1))

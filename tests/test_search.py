@@ -11,7 +11,7 @@ from nao_mjx import operators as ops
 from nao_mjx.checkpoint import Checkpointer
 from nao_mjx.config import STRATEGIES, GAConfig
 from nao_mjx.cmaes import box_bounds, from_genome, to_genome
-from nao_mjx.ga import stats_row
+from nao_mjx.ga import HOST_FITNESS_COMPILE, jit_for, stats_row
 from nao_mjx.search import make_search
 
 DELTA = np.deg2rad(45.0)
@@ -74,6 +74,36 @@ def test_same_key_same_run_scan_equals_loop_valid_poses(strategy, extra):
     assert int(scanned.evaluations) == int(s0.evaluations) + 4 * 32
     assert np.all(np.diff(history[:5, 6]) >= 0)  # best ever never drops
     assert float(scanned.best_fitness) == pytest.approx(float(history[4, 6]))
+
+
+class _HostFitness:
+    """``analytic_fitness`` called back on the host, as MuJoCo C's fitness is (``engine``
+    "c": its search compiles with ``ga.HOST_FITNESS_COMPILE``)."""
+
+    engine = "c"
+
+    def __call__(self, genomes, key):
+        def host(g):
+            f, m = analytic_fitness(jnp.asarray(g), None)
+            return np.asarray(f), {k: np.asarray(v) for k, v in m.items()}
+        return jax.pure_callback(host, jax.eval_shape(analytic_fitness, genomes, key), genomes)
+
+
+@pytest.mark.parametrize("strategy", ["paper", "cmaes"])
+def test_a_host_fitness_search_compiles_unoptimised_and_runs_the_same_search(strategy):
+    assert jit_for(_HostFitness()).keywords["compiler_options"] == HOST_FITNESS_COMPILE
+    assert jit_for(analytic_fitness).keywords["compiler_options"] is None
+    runs = []
+    for fitness in (analytic_fitness, _HostFitness()):
+        search = make_search(fitness, _cfg(strategy), DELTA)
+        state = search.init(jax.random.PRNGKey(4))
+        for _ in range(2):
+            state, _ = search.step(state)
+        runs.append(state)
+    # The same search to float32 round-off (level 0 fuses otherwise; CMA-ES amplifies it,
+    # test above): the same poses, the same number of evaluations.
+    _equal(runs[1], runs[0], atol=1e-4)
+    assert int(runs[1].evaluations) == int(runs[0].evaluations)
 
 
 @pytest.mark.parametrize("strategy", STRATEGIES)
