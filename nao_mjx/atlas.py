@@ -25,20 +25,18 @@ neighbours' poses and checked before it is returned: never an unchecked interpol
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
 import time
 from pathlib import Path
 
 from nao_mjx import placement
-from nao_mjx.atlas_entry import (better, checked_before, entry_of, holds_every_level,
-                                 improvable, independent_verdict, settled, share_of, side_shares,
-                                 start_pose, with_share)
-from nao_mjx.atlas_files import ATLAS_FILE, picture_grid, plot_atlas, write_atlas
+from nao_mjx.atlas_entry import (better, checked_before, checks_words, entry_of,
+                                 holds_every_level, improvable, independent_verdict, settled,
+                                 share_of, side_shares, start_pose, with_share)
+from nao_mjx.atlas_files import (ATLAS_FILE, SHIPPED, load_atlas, picture_grid, plot_atlas,
+                                 resumed_meta, write_atlas)
 
-# The atlas that ships with the package (nao_mjx/data/atlas.json).
-SHIPPED = Path(__file__).resolve().parent / "data" / ATLAS_FILE
 # Heights closer than this are the same entry [cm].
 SAME_HEIGHT_CM = 0.05
 # The farthest an entry's pose is taken as a search's start (``evolve --init atlas``) [cm]:
@@ -57,15 +55,6 @@ def nearest(entries: list[dict], obj: str, height_cm: float, max_cm: float = mat
     if not same:
         return None
     return min(same, key=lambda e: (abs(e["height_cm"] - height_cm), -e["verified_levels"]))
-
-
-def load_atlas(path=SHIPPED) -> list[dict]:
-    """The entries of an ``atlas.json`` ([] when there is none)."""
-    path = Path(path)
-    if not path.is_file():
-        return []
-    data = json.loads(path.read_text())
-    return list(data.get("entries", []))
 
 
 def build_entry(obj: str, height_cm: float, config, *, seed: int, engine: str = "c",
@@ -317,12 +306,17 @@ def _search_entry(args, cfg, obj: str, h: float, entries: list[dict], kept: dict
               + (" from " + " and ".join(words) if words else "") + "...",
               file=sys.stderr, flush=True)
         e = build_entry(obj, h, cfg, seed=args.seed + t, engine=args.engine, start=start)
-        if better(kept, e) and not checked_before(e, tried):
+        verdict = ("kept" if better(kept, e) and not checked_before(e, tried) else
+                   "not kept: its pose was checked here before" if better(kept, e) else
+                   "not kept: the entry there holds as much")
+        print(f"atlas: {obj} {h:g} cm, search {t + 1}/{args.tries} found: {checks_words(e)}, "
+              f"{e['seconds']:.0f} s; {verdict}", file=sys.stderr, flush=True)
+        if verdict == "kept":
             kept = e
         tried.append(e)
         if settled(kept):
             break
-    print(f"atlas: {obj} {h:g} cm: verified F {kept['verified_fitness']:.1f}"
+    print(f"atlas: {obj} {h:g} cm: the entry: verified F {kept['verified_fitness']:.1f}"
           + (f", independent check: {kept['independent_check']}"
              if kept.get("independent_check") else "")
           + f", servo load max {kept['servo_load_max']}, {kept['seconds']:.0f} s",
@@ -330,11 +324,13 @@ def _search_entry(args, cfg, obj: str, h: float, entries: list[dict], kept: dict
     return kept
 
 
-def _build(args, heights, cfg, out: Path, entries: list[dict], meta: dict) -> list[dict]:
+def _build(args, heights, cfg, out: Path, entries: list[dict], meta: dict,
+           settings: dict) -> list[dict]:
     """Every object and height in order, the atlas's files written after each entry; an
     entry already there is kept unless ``--improve-below`` asks for a better one (its
     world shares, own and ``side_shares``, measured first where it has none, and kept in the
-    atlas)."""
+    atlas). A new entry records ``settings`` (where this run's differ from ``meta``'s) as its
+    ``search_settings``."""
     for obj in args.objects:
         for h in heights:
             done = nearest(entries, obj, h, SAME_HEIGHT_CM)
@@ -349,6 +345,8 @@ def _build(args, heights, cfg, out: Path, entries: list[dict], meta: dict) -> li
                                      or not improvable(done, args.improve_below)):
                 continue
             kept = _search_entry(args, cfg, obj, h, entries, done)
+            if kept is not done and settings:
+                kept = {**kept, "search_settings": settings}
             entries = [e for e in entries if e is not done] + [kept]
             write_atlas(out, entries, meta)
             plot_atlas(entries, out / "atlas.png")
@@ -377,8 +375,10 @@ def main(argv=None) -> int:
     meta = {"tool": "nao_mjx.atlas", "preset": args.preset or "cpu", "seed": args.seed,
             # Stated over the centre: each entry records its placement (config_for applies it).
             "config": config_lib.to_dict(placement.with_placement(cfg, 0.0))}
+    # Resumed: what its build ran; this run's entries record where theirs differ.
+    meta, settings = resumed_meta(out / ATLAS_FILE, meta) if args.resume else (meta, {})
     try:
-        entries = _build(args, heights, cfg, out, entries, meta)
+        entries = _build(args, heights, cfg, out, entries, meta, settings)
         if not args.no_grid:
             picture_grid(entries, out / "atlas_grid.png", cfg)
     except KeyboardInterrupt:

@@ -292,6 +292,16 @@ def improvable(entry: dict, below: float) -> bool:
         holds_every_level(entry) and not settled(entry))
 
 
+def checks_words(entry: dict) -> str:
+    """An entry's checks in words: "verified F 0.8 (run's check F 1.0, second check F 0.8)"."""
+    held = entry.get("checks_held") or {}
+    each = [f"{name} F {held[key][0]:.1f}" for key, name in (("run", "run's check"),
+                                                             ("second", "second check"))
+            if key in held]
+    return f"verified F {entry['verified_fitness']:.1f}" + (f" ({', '.join(each)})"
+                                                           if each else "")
+
+
 def holds_every_level(entry: dict) -> bool:
     """Does ``entry`` (or a check's report: anything with ``verified_fitness``) hold F = 1,
     every level in every world of its checks? The fitness is a float32 level fraction, so

@@ -11,6 +11,34 @@ from pathlib import Path
 import numpy as np
 
 ATLAS_FILE = "atlas.json"
+# The atlas that ships with the package (nao_mjx/data/atlas.json).
+SHIPPED = Path(__file__).resolve().parent / "data" / ATLAS_FILE
+
+
+def load_atlas(path=SHIPPED) -> list[dict]:
+    """The entries of an ``atlas.json`` ([] when there is none)."""
+    path = Path(path)
+    if not path.is_file():
+        return []
+    data = json.loads(path.read_text())
+    return list(data.get("entries", []))
+
+
+def resumed_meta(path: Path, meta: dict) -> tuple[dict, dict]:
+    """(meta, settings) of a run resuming the atlas at ``path`` with ``meta`` (its own:
+    ``preset``, ``seed``, ``config``): the meta the atlas's build wrote, where it records a
+    config, and the settings of ``meta`` that differ from it by dotted name (``preset``,
+    ``seed``, ``fitness.final_hold_s``, ...: ``config.changed``); else ``meta`` and {}."""
+    from nao_mjx import config as config_lib
+
+    path = Path(path)
+    built = json.loads(path.read_text()) if path.is_file() else {}
+    if "config" not in built:
+        return meta, {}
+    built = {k: v for k, v in built.items() if k != "entries"}
+    settings = {k: meta[k] for k in ("preset", "seed") if built.get(k) != meta.get(k)}
+    settings.update(config_lib.changed(built["config"], meta["config"]))
+    return built, settings
 
 
 def write_atlas(out: Path, entries: list[dict], meta: dict) -> None:

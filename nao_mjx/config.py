@@ -122,6 +122,19 @@ def to_dict(config) -> dict:
     return dataclasses.asdict(config)
 
 
+def changed(base: dict, other: dict, prefix: str = "") -> dict:
+    """The settings of ``other`` (a ``to_dict``) that differ from ``base``'s, by dotted name
+    (``{"fitness.final_hold_s": 20.0}``); a setting ``base`` lacks counts as changed."""
+    out = {}
+    for k, v in other.items():
+        name = f"{prefix}{k}"
+        if isinstance(v, dict) and isinstance(base.get(k), dict):
+            out.update(changed(base[k], v, name + "."))
+        elif k not in base or base[k] != v:
+            out[name] = v
+    return out
+
+
 # Named presets: TOML files shipped in the package (nao_mjx/configs/, also the repository's
 # top-level configs/), applied over the defaults.
 PRESETS = ("paper", "cpu", "gpu")

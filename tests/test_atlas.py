@@ -142,8 +142,13 @@ def test_a_tiny_atlas_is_built_resumed_and_drawn(tmp_path, capsys):
     # from.
     two = tmp_path / "two"
     two.mkdir()
-    atlas_files.write_atlas(two, [_shipped("box", 14.0), _shipped("box", 15.0)],
-                            {"tool": "nao_mjx.atlas"})
+    # Its build ran other settings (seed 3, a 7 s last hold): a resume keeps them as what the
+    # atlas was built with, and its entry records its own where they differ.
+    built = config_lib.to_dict(config_lib.load_toml(TINY, config_lib.load_preset("cpu")))
+    tiny_hold = built["fitness"]["final_hold_s"]
+    built["fitness"]["final_hold_s"] = tiny_hold + 7.0
+    meta = {"tool": "nao_mjx.atlas", "preset": "cpu", "seed": 3, "config": built}
+    atlas_files.write_atlas(two, [_shipped("box", 14.0), _shipped("box", 15.0)], meta)
     (two / rundir.MARKER).write_text("{}\n")
     # An earlier run's result (--start) is checked first, carried from its seat height.
     low = _shipped("box", 14.0)
@@ -153,10 +158,14 @@ def test_a_tiny_atlas_is_built_resumed_and_drawn(tmp_path, capsys):
     capsys.readouterr()
     assert atlas.main(["--objects", "box", "--heights", "14.5:14.5", "--config", str(TINY),
                        "--out", str(two), "--no-grid", "--resume", "--start", str(result)]) == 0
-    assert (f"search 1/1 from {result} (14 cm) and the 14 and 15 cm poses"
-            in capsys.readouterr().err)
-    entries = json.loads((two / atlas.ATLAS_FILE).read_text())["entries"]
+    err = capsys.readouterr().err
+    assert f"search 1/1 from {result} (14 cm) and the 14 and 15 cm poses" in err
+    assert "search 1/1 found: verified F" in err and "; kept" in err
+    data = json.loads((two / atlas.ATLAS_FILE).read_text())
+    entries = data["entries"]
+    assert {k: v for k, v in data.items() if k != "entries"} == meta
     assert [e["height_cm"] for e in entries] == [14.0, 14.5, 15.0]
+    assert entries[1]["search_settings"] == {"seed": 0, "fitness.final_hold_s": tiny_hold}
     assert entries[1]["started_from_cm"] in (14.0, 15.0)
     assert entries[1]["started_from"].startswith((str(result), "atlas: box 1"))
 

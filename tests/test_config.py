@@ -119,3 +119,13 @@ def test_config_files_must_be_small_utf8_regular_files(tmp_path):
     big.write_text("# " + "x" * (config_lib.CONFIG_MAX_BYTES + 10) + "\n")
     with pytest.raises(config_lib.ConfigError, match="larger than"):
         config_lib.load_toml(big)
+
+
+def test_changed_names_the_settings_that_differ_by_dotted_name():
+    base = config_lib.to_dict(config_lib.Config())
+    overrides = {"fitness": {"final_hold_s": 20.0}, "ga": {"strategy": "random"}}
+    other = config_lib.to_dict(config_lib.merge(config_lib.Config(), overrides))
+    assert config_lib.changed(base, other) == {"fitness.final_hold_s": 20.0,
+                                               "ga.strategy": "random"}
+    assert config_lib.changed(base, base) == {}
+    assert config_lib.changed({}, {"seed": 1}) == {"seed": 1}
