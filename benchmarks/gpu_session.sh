@@ -24,7 +24,8 @@
 #   search   bench_search.py with SEARCH_ARGS on the host's cores (MuJoCo C, --jobs seeds at
 #            a time, JAX on the CPU as on a laptop: the GPU stays free): the many-seed search
 #            benchmark; its JSON-lines log comes back (search$SEARCH_TAG.jsonl)
-# Logs (every row), gpu.txt and the run's result/history/pose come back under $OUT.
+# Logs (every row), gpu.txt and the run's result/history/pose come back under $OUT. STAMP=1:
+# every logged line after its seconds since the stage began, with JAX's slow compile phases.
 # Usage (repo root, wheels in .whl/ from shared/tools/gpu-wheels.sh, plus evosax, which the
 # lent image lacks too and the cmaes presets need:
 #   python3 -m pip download --no-deps --only-binary=:all: --python-version 3.12 \
@@ -49,11 +50,28 @@ fi
 export PYTHONPATH=/tmp/site:$PWD
 python3 -c "import evosax" 2>/dev/null || echo "warning: evosax is not installed (the cmaes \
 strategy, default of the gpu preset, needs it): see the usage lines above" >&2
-export PYTHONUNBUFFERED=1 NAO_MJX_JAX_CACHE=$PWD/.cache/jax-gpu
+export PYTHONUNBUFFERED=1 NAO_MJX_JAX_CACHE=${NAO_MJX_JAX_CACHE:-$PWD/.cache/jax-gpu}
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
 logged() {  # logged NAME CMD...: run CMD, drop MJX's "Failed to import warp", tee to $OUT/NAME
   local name=$1; shift
-  "$@" 2>&1 | grep -v -i 'import warp' | tee "$OUT/$name"
+  if [ "${STAMP:-0}" = 1 ]; then  # each line after its seconds since the start; JAX's
+    # compile log (JAX_LOG_COMPILES) kept where a phase took 0.5 s or more, and the search
+    # step's cache hits
+    PYTHONUNBUFFERED=1 JAX_LOG_COMPILES=1 "$@" 2>&1 | grep --line-buffered -v -i 'import warp' |
+      python3 -u -c '
+import re, sys, time
+t0 = time.time()
+for line in sys.stdin:
+    bare = re.sub(r"^(WARNING|INFO|DEBUG):[\w.]+:", "", line)
+    took = re.search(r"^Finished .* in ([0-9.e-]+) sec", bare)
+    hit = bare.startswith("Persistent compilation cache hit")
+    if bare.startswith("Compiling ") or (hit and "jit_step" not in bare) or (
+            took and float(took.group(1)) < 0.5):
+        continue
+    print(f"{time.time() - t0:7.1f} {line}", end="")' | tee "$OUT/$name"
+  else
+    "$@" 2>&1 | grep -v -i 'import warp' | tee "$OUT/$name"
+  fi
 }
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee "$OUT/gpu.txt"
 nproc | tee -a "$OUT/gpu.txt"
