@@ -241,10 +241,26 @@ HOST_FITNESS_COMPILE = {"xla_backend_optimization_level": 0}
 
 
 def jit_for(fitness_fn: FitnessFn) -> Callable:
-    """``jax.jit`` for a search's functions over ``fitness_fn``: with ``HOST_FITNESS_COMPILE``
-    where it runs on the host."""
-    host = getattr(fitness_fn, "engine", None) == "c"
-    return functools.partial(jax.jit, compiler_options=HOST_FITNESS_COMPILE if host else None)
+    """``jax.jit`` for a search's functions over ``fitness_fn``; where it runs on the host,
+    ``host_jit``."""
+    return host_jit if getattr(fitness_fn, "engine", None) == "c" else jax.jit
+
+
+def host_jit(fn: Callable, **kw) -> Callable:
+    """``jax.jit(fn, **kw)`` compiled with ``HOST_FITNESS_COMPILE`` where it is called at the
+    top level. Called inside another trace (``jax.eval_shape`` of a search's ``init``, for a
+    checkpoint's template; another ``jit``), where JAX refuses compiler options on a nested
+    jit, it is the plain jit, which that trace inlines."""
+    top = jax.jit(fn, compiler_options=HOST_FITNESS_COMPILE, **kw)
+    inner = jax.jit(fn, **kw)
+
+    @functools.wraps(fn)
+    def call(*args):
+        traced = any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves(args))
+        return (inner if traced else top)(*args)
+
+    call.lower = top.lower
+    return call
 
 
 def make_step(breed):

@@ -11,7 +11,7 @@ from nao_mjx import operators as ops
 from nao_mjx.checkpoint import Checkpointer
 from nao_mjx.config import STRATEGIES, GAConfig
 from nao_mjx.cmaes import box_bounds, from_genome, to_genome
-from nao_mjx.ga import HOST_FITNESS_COMPILE, jit_for, stats_row
+from nao_mjx.ga import host_jit, jit_for, stats_row
 from nao_mjx.search import make_search
 
 DELTA = np.deg2rad(45.0)
@@ -91,12 +91,14 @@ class _HostFitness:
 
 @pytest.mark.parametrize("strategy", ["paper", "cmaes"])
 def test_a_host_fitness_search_compiles_unoptimised_and_runs_the_same_search(strategy):
-    assert jit_for(_HostFitness()).keywords["compiler_options"] == HOST_FITNESS_COMPILE
-    assert jit_for(analytic_fitness).keywords["compiler_options"] is None
+    assert jit_for(_HostFitness()) is host_jit and jit_for(analytic_fitness) is jax.jit
     runs = []
     for fitness in (analytic_fitness, _HostFitness()):
         search = make_search(fitness, _cfg(strategy), DELTA)
+        # Inside another trace (a checkpoint's template, as evolve --resume builds it) too.
+        template = jax.eval_shape(search.init, jax.random.PRNGKey(4))
         state = search.init(jax.random.PRNGKey(4))
+        assert jax.tree.map(lambda a: a.shape, template) == jax.tree.map(jnp.shape, state)
         for _ in range(2):
             state, _ = search.step(state)
         runs.append(state)
