@@ -306,12 +306,13 @@ def _search_entry(args, cfg, obj: str, h: float, entries: list[dict], kept: dict
               + (" from " + " and ".join(words) if words else "") + "...",
               file=sys.stderr, flush=True)
         e = build_entry(obj, h, cfg, seed=args.seed + t, engine=args.engine, start=start)
-        verdict = ("kept" if better(kept, e) and not checked_before(e, tried) else
-                   "not kept: its pose was checked here before" if better(kept, e) else
-                   "not kept: the entry there holds as much")
+        bettered = better(kept, e)
+        keep = bettered and not checked_before(e, tried)
+        verdict = ("kept" if keep else "not kept: its pose was checked here before"
+                   if bettered else "not kept: the one kept holds as much")
         print(f"atlas: {obj} {h:g} cm, search {t + 1}/{args.tries} found: {checks_words(e)}, "
               f"{e['seconds']:.0f} s; {verdict}", file=sys.stderr, flush=True)
-        if verdict == "kept":
+        if keep:
             kept = e
         tried.append(e)
         if settled(kept):
