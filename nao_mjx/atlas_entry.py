@@ -12,6 +12,7 @@ import math
 import numpy as np
 
 from nao_mjx import placement
+from nao_mjx.record import same_pose
 
 # The check number of an entry's second check (``second_check``): beyond any run's checks.
 SECOND_CHECK = 1 << 20
@@ -309,11 +310,6 @@ def holds_every_level(entry: dict) -> bool:
     return entry["verified_fitness"] >= 1.0 - 1e-6
 
 
-# Two entries within this of each other in every joint [rad] (0.06 deg), set down at the same
-# place, are one pose.
-SAME_POSE_RAD = 1e-3
-
-
 def checked_before(entry: dict, tried: list) -> bool:
     """Is ``entry``'s pose one of ``tried`` (entries of its height already checked; None
     skipped)? Such a search result (a start carried back to where it came from, verified at
@@ -321,7 +317,7 @@ def checked_before(entry: dict, tried: list) -> bool:
     pose on fresh worlds until a check passes is the winner's curse once more."""
     genome = start_pose(entry)
     return any(e is not None and placement.of(e) == placement.of(entry)
-               and float(np.max(np.abs(start_pose(e) - genome))) < SAME_POSE_RAD
+               and same_pose(start_pose(e), genome)
                for e in tried)
 
 

@@ -45,7 +45,7 @@ import numpy as np
 from nao_mjx.ga import GAState, Search, reject_best, stats_row
 # The loop's public names defined beside it (``loop.Record``, ``loop.check_starts``, ...):
 from nao_mjx.record import (Callbacks, Record, levels_of, rank, reached,  # noqa: F401
-                            world_scores)
+                            same_pose, world_scores)
 from nao_mjx.start import (Start, StepZero, as_starts, carry, check_start,  # noqa: F401
                            check_starts, search_start, step_zero)
 from nao_mjx.types import HISTORY_COLUMNS
@@ -89,6 +89,12 @@ def _check(state: GAState, record: Record, check, cfg, callbacks: Callbacks):
     candidate = _candidate(state, record.checks)
     if record.best is not None and candidate["levels"] <= record.verified_levels:
         return state, record, False
+    if record.best is not None and same_pose(candidate["genome"], record.best["genome"]):
+        # The pose this run already checked (a start, back in the search's G1): it holds what
+        # that check held. Checking it again on fresh worlds until a check passes would be
+        # the winner's curse. Demoted as a failed check is, without a new one.
+        state = _demote(state, record.best["verification"], num_levels, cfg)
+        return state, with_stats(record, state), True
     if callbacks.on_check_start:
         callbacks.on_check_start(candidate)
     verification = dict(check(np.asarray(state.best_genome), candidate["fitness"],
@@ -102,14 +108,19 @@ def _check(state: GAState, record: Record, check, cfg, callbacks: Callbacks):
     record = record._replace(checks=record.checks + 1, rejected=record.rejected + (not held),
                              best=best, log=record.log + (entry,))
     if not held:
-        fitness, score, levels = world_scores(verification, num_levels, cfg.ga)
-        worst = int(np.lexsort((score, fitness))[0])
-        state = _reject_fn()(state, float(fitness[worst]), float(score[worst]),
-                             int(levels[worst]), cfg.ga)
+        state = _demote(state, verification, num_levels, cfg)
         record = with_stats(record, state)  # the generation's row with the demoted best
     if callbacks.on_check:
         callbacks.on_check(candidate, verification, held)
     return state, record, True
+
+
+def _demote(state: GAState, verification: dict, num_levels: int, cfg) -> GAState:
+    """The search's best scored as its weakest checked world holds (``ga.reject_best``)."""
+    fitness, score, levels = world_scores(verification, num_levels, cfg.ga)
+    worst = int(np.lexsort((score, fitness))[0])
+    return _reject_fn()(state, float(fitness[worst]), float(score[worst]), int(levels[worst]),
+                        cfg.ga)
 
 
 def _check_all(state, record, check, cfg, callbacks, to_host):

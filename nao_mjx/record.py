@@ -72,6 +72,16 @@ class Callbacks(NamedTuple):
     should_stop: Callable[[], bool] | None = None
 
 
+# Two poses within this of each other in every joint [rad] (0.06 deg) are one pose.
+SAME_POSE_RAD = 1e-3
+
+
+def same_pose(a, b) -> bool:
+    """Are genomes ``a`` and ``b`` (f32[22] rad) one pose (``SAME_POSE_RAD``)?"""
+    return float(np.max(np.abs(np.asarray(a, np.float64) - np.asarray(b, np.float64)))) \
+        < SAME_POSE_RAD
+
+
 def levels_of(survived) -> int:
     """Levels passed in a row from level 0 of a per-level survival vector."""
     return int(np.sum(np.cumprod(np.asarray(survived) > 0.5)))

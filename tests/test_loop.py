@@ -355,3 +355,30 @@ def test_step_zero_checks_the_starts_and_names_the_one_the_search_goes_on_from()
     off = dataclasses.replace(cfg, verify=dataclasses.replace(cfg.verify, confirm_target=False))
     assert loop.step_zero(None, (a,), off, check).record is None  # checks off: none
     assert check.asked == [(1.0, 0)]
+
+
+def test_a_start_back_in_the_search_is_not_checked_again_on_fresh_worlds():
+    """A start that held 5 levels at step 0 comes back in CMA-ES's G1 (continuation), where
+    the search claims every level for it: it holds what its check held, so it is not checked
+    again until a check on other worlds passes (the winner's curse); the search goes on."""
+    from nao_mjx import genome as genome_lib
+    from nao_mjx import operators as ops
+
+    cfg = _cfg(generations=4)
+    start = np.array(ops.random_sitting_pose(jax.random.PRNGKey(5), DELTA))
+    for name in ("LHipPitch", "RHipPitch"):
+        start[genome_lib.GENE_INDEX[name]] = -np.deg2rad(88.0)  # the staircase's top: F = 1
+    fake = fake_check(lambda claimed, k: LEVELS - 1 if k == 0 else claimed)
+    checked = []
+
+    def check(genome, fitness, k):
+        checked.append(np.asarray(genome, np.float64))
+        return fake(genome, fitness, k)
+
+    record = loop.check_start(start, check, cfg)
+    assert record.verified_levels == LEVELS - 1
+    search = make_search(staircase_fitness, cfg.ga, DELTA, start=start)
+    out = loop.run_loop(search, search.init(jax.random.PRNGKey(0)), check, cfg, record=record)
+    assert not any(loop.same_pose(g, start) for g in checked[1:])
+    assert not loop.same_pose(out.record.best["genome"], start) or (
+        out.record.best["verification"]["verified_levels"] == LEVELS - 1)
