@@ -68,13 +68,22 @@ def main(argv=None) -> int:
     ap.add_argument("--extra", nargs=argparse.REMAINDER, default=[],
                     help="flags passed on to evolve (last on the line)")
     ap.add_argument("--csv", default=None)
+    ap.add_argument("--keep", default=None, metavar="DIR",
+                    help="keep each run's output folder as DIR/OBJECTHEIGHT-SEED (default: "
+                         "a temporary folder, removed at the end)")
     args = ap.parse_args(argv)
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
+        parent = Path(args.keep) if args.keep else Path(tmp)
         for obj in args.objects:
             for h in _heights(args.heights, args.step):
                 for seed in args.seeds:
-                    row = run_one(obj, h, seed, args.extra, Path(tmp) / f"{obj}{h:g}-{seed}")
+                    out = parent / f"{obj}{h:g}-{seed}"
+                    if args.keep and out.exists():
+                        print(f"error: {out} exists; --keep needs a fresh folder",
+                              file=sys.stderr)
+                        return 2
+                    row = run_one(obj, h, seed, args.extra, out)
                     rows.append(row)
                     print(json.dumps(row), file=sys.stderr, flush=True)
                     if args.csv:

@@ -21,6 +21,9 @@
 #            resumes) after ATLAS_LIMIT s (default 540); a later call on the warm machine
 #            resumes it (a fresh one resumes from ATLAS_FROM/atlas.json, carried); atlas.json/.csv
 #            and the log come back
+#   buckets  python -m nao_mjx.evolve with EVOLVE_ARGS once for each smallest ladder bucket in
+#            BUCKETS (default "8192 512": rollout.MIN_BUCKET, set before the run), each in an
+#            empty JAX cache of its own; one row per run in buckets.txt (wall, verified F)
 #   search   bench_search.py with SEARCH_ARGS on the host's cores (MuJoCo C, --jobs seeds at
 #            a time, JAX on the CPU as on a laptop: the GPU stays free): the many-seed search
 #            benchmark; its JSON-lines log comes back (search$SEARCH_TAG.jsonl)
@@ -150,6 +153,23 @@ PY
     search) logged search${SEARCH_TAG:-}.log env JAX_PLATFORMS=cpu python3 \
               benchmarks/bench_search.py ${SEARCH_ARGS:---seeds 8} \
               --log "$OUT/search${SEARCH_TAG:-}.jsonl" ;;
+    buckets) for b in ${BUCKETS:-8192 512}; do  # fewer buckets: fewer lax.switch branches
+               fresh=$(mktemp -d); t0=$(date +%s.%N)
+               logged evolve-b$b.log env NAO_MJX_JAX_CACHE="$fresh/jax" python3 -c '
+import runpy, sys
+from nao_mjx import runtime
+runtime.prepare_xla_env()  # before jax is imported, as evolve does
+import nao_mjx.rollout
+nao_mjx.rollout.MIN_BUCKET = int(sys.argv[1])
+sys.argv = ["nao_mjx.evolve", *sys.argv[2:]]
+runpy.run_module("nao_mjx.evolve", run_name="__main__")' "$b" \
+                 ${EVOLVE_ARGS:---object box --height 15} --out /tmp/run-b$b
+               python3 -c "import json, sys; r = json.load(open(sys.argv[1])); print(
+                 f'min bucket {sys.argv[2]}: {float(sys.argv[4]) - float(sys.argv[3]):.1f} s wall,',
+                 f'verified F {r[\"verification\"][\"verified_fitness\"]},',
+                 f'{r[\"evaluations\"]} evaluations')" /tmp/run-b$b/result.json "$b" "$t0" \
+                 "$(date +%s.%N)" | tee -a "$OUT/buckets.txt"
+             done ;;
     memory) logged memory.log python3 benchmarks/bench_fitness.py --object box --height 15 \
               --engines mjx --short --pops ${MEM_POPS:-16384 32768} --repeats 1 ;;
   esac

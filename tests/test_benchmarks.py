@@ -303,3 +303,40 @@ def test_share_of_results_screens_f1_results_and_skips_the_rest(tmp_path, monkey
     assert "no run there verified F = 1" in capsys.readouterr().err
     assert share_of_results.main([str(tmp_path / "nothing")]) == 2
     assert capsys.readouterr().err.startswith("error:")
+
+
+def test_bench_heights_rows_kept_folders_and_a_used_keep_folder(tmp_path, monkeypatch, capsys):
+    """One row a run from its ``result.json`` (the main command stood in for: the physics is
+    the CLI's own tests'), each run's folder kept under ``--keep``, and a ``--keep`` folder
+    that already holds a run refused before anything runs."""
+    import json
+    import subprocess
+
+    import bench_heights
+
+    logs = Path(__file__).resolve().parents[1] / "benchmarks" / "logs"
+    result = json.loads((logs / "result_ball185_seed5_2026-12-22.json").read_text())
+    ran = []
+
+    def main_command(cmd, **_):
+        out = Path(cmd[cmd.index("--out") + 1])
+        out.mkdir(parents=True)
+        (out / "result.json").write_text(json.dumps(result))
+        ran.append(cmd)
+        return subprocess.CompletedProcess(cmd, 0, "", "")
+
+    monkeypatch.setattr(bench_heights.subprocess, "run", main_command)
+    keep, csv_path = tmp_path / "keep", tmp_path / "rows.csv"
+    assert bench_heights.main(["--objects", "ball", "--heights", "18.5:18.625", "--step",
+                               "0.125", "--seeds", "0", "1", "--keep", str(keep),
+                               "--csv", str(csv_path)]) == 0
+    assert sorted(p.name for p in keep.iterdir()) == [
+        "ball18.5-0", "ball18.5-1", "ball18.625-0", "ball18.625-1"]
+    rows = csv_path.read_text().splitlines()
+    assert len(rows) == 5 and rows[1].startswith("ball,18.5,0,")
+    assert ["--seed", "1"] == ran[1][ran[1].index("--seed"):ran[1].index("--seed") + 2]
+    assert "4/4 runs ended with a verified F = 1" in capsys.readouterr().out
+    assert bench_heights.main(["--objects", "ball", "--heights", "18.5", "--keep",
+                               str(keep)]) == 2
+    assert "--keep needs a fresh folder" in capsys.readouterr().err
+    assert len(ran) == 4
