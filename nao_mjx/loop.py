@@ -89,11 +89,11 @@ def _check(state: GAState, record: Record, check, cfg, callbacks: Callbacks):
     candidate = _candidate(state, record.checks)
     if record.best is not None and candidate["levels"] <= record.verified_levels:
         return state, record, False
-    if record.best is not None and same_pose(candidate["genome"], record.best["genome"]):
-        # The pose this run already checked (a start, back in the search's G1): it holds what
-        # that check held. Checking it again on fresh worlds until a check passes would be
-        # the winner's curse. Demoted as a failed check is, without a new one.
-        state = _demote(state, record.best["verification"], num_levels, cfg)
+    seen = record.checked_as(candidate["genome"])
+    if seen is not None:
+        # A pose this run already checked (a start, back in the search's G1; an elite carried
+        # over): it holds what that check held. Demoted as a failed check is, without a new one.
+        state = _demote(state, seen, num_levels, cfg)
         return state, with_stats(record, state), True
     if callbacks.on_check_start:
         callbacks.on_check_start(candidate)
@@ -101,12 +101,7 @@ def _check(state: GAState, record: Record, check, cfg, callbacks: Callbacks):
                               record.checks), check=record.checks)
     held = verification["verified_levels"] >= candidate["levels"]
     candidate = {**candidate, "verification": verification}
-    best = record.best
-    if best is None or rank(candidate, num_levels, cfg.ga) > rank(best, num_levels, cfg.ga):
-        best = candidate
-    entry = (candidate["generation"], candidate["fitness"], verification["verified_fitness"])
-    record = record._replace(checks=record.checks + 1, rejected=record.rejected + (not held),
-                             best=best, log=record.log + (entry,))
+    record = record.with_check(candidate, held, num_levels, cfg.ga)
     if not held:
         state = _demote(state, verification, num_levels, cfg)
         record = with_stats(record, state)  # the generation's row with the demoted best

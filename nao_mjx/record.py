@@ -29,6 +29,9 @@ class Record(NamedTuple):
     # One row per generation run (``ga.stats_row``, ``HISTORY_COLUMNS``; floats), grown by the
     # loop and rewritten where a check demoted that generation's best: history.csv.
     history: tuple = ()
+    # Every pose checked so far, in order: (genome as floats, its verification). A pose the
+    # run has checked is never checked again on fresh worlds (``checked_as``).
+    checked: tuple = ()
 
     @property
     def verified_fitness(self) -> float:
@@ -41,13 +44,41 @@ class Record(NamedTuple):
     def to_json(self) -> dict:
         return {"checks": self.checks, "rejected": self.rejected, "best": self.best,
                 "log": [list(row) for row in self.log], "start": self.start,
-                "history": [list(row) for row in self.history]}
+                "history": [list(row) for row in self.history],
+                "checked": [{"genome": list(g), "verification": v} for g, v in self.checked]}
 
     @classmethod
     def from_json(cls, data: dict) -> "Record":
         return cls(int(data["checks"]), int(data["rejected"]), data["best"],
                    tuple(tuple(row) for row in data["log"]), data.get("start"),
-                   tuple(tuple(row) for row in data.get("history", ())))
+                   tuple(tuple(row) for row in data.get("history", ())),
+                   tuple((tuple(c["genome"]), c["verification"])
+                         for c in data.get("checked", ())))
+
+    def with_check(self, candidate: dict, held: bool, num_levels: int, ga_cfg) -> "Record":
+        """The record after ``candidate`` (a ``_candidate`` with its ``verification``) was
+        checked: counted, logged, kept among the checked poses, and the best checked pose
+        where it ranks above it (``rank``). ``held``: it held what it claimed."""
+        v = candidate["verification"]
+        best = self.best
+        if best is None or rank(candidate, num_levels, ga_cfg) > rank(best, num_levels, ga_cfg):
+            best = candidate
+        return self._replace(
+            checks=self.checks + 1, rejected=self.rejected + (not held), best=best,
+            log=self.log + ((candidate["generation"], candidate["fitness"],
+                             v["verified_fitness"]),),
+            checked=self.checked + ((tuple(float(x) for x in candidate["genome"]), v),))
+
+    def checked_as(self, genome) -> dict | None:
+        """The verification of ``genome`` where this run has checked that very pose
+        (``same_pose``), else None. Checking it again on fresh worlds until a check passes
+        would be the winner's curse."""
+        for g, v in self.checked:
+            if same_pose(genome, g):
+                return v
+        if self.best is not None and same_pose(genome, self.best["genome"]):
+            return self.best["verification"]  # a checkpoint from before ``checked`` was kept
+        return None
 
     def with_row(self, row, generation: int) -> "Record":
         """The record with ``row`` (``HISTORY_COLUMNS`` values) as generation

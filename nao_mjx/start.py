@@ -10,7 +10,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from nao_mjx.record import Callbacks, Record, rank, reached
+from nao_mjx.record import Callbacks, Record, reached
 
 # Seat heights closer than this are one [cm]: the atlas keeps discovered heights to 4
 # decimals, so an entry at the run's own height is never carried.
@@ -97,12 +97,7 @@ def check_start(genome, check, cfg, *, record: Record | None = None,
     verification = dict(check(genome, 1.0, record.checks), check=record.checks)
     held = verification["verified_levels"] >= num_levels
     candidate = {**candidate, "verification": verification}
-    entry = (candidate["generation"], 1.0, verification["verified_fitness"])
-    best = record.best
-    if best is None or rank(candidate, num_levels, cfg.ga) > rank(best, num_levels, cfg.ga):
-        best = candidate
-    record = record._replace(checks=record.checks + 1, rejected=record.rejected + (not held),
-                             best=best, log=record.log + (entry,))
+    record = record.with_check(candidate, held, num_levels, cfg.ga)
     if callbacks.on_check:
         callbacks.on_check(candidate, verification, held)
     return record

@@ -382,3 +382,40 @@ def test_a_start_back_in_the_search_is_not_checked_again_on_fresh_worlds():
     assert not any(loop.same_pose(g, start) for g in checked[1:])
     assert not loop.same_pose(out.record.best["genome"], start) or (
         out.record.best["verification"]["verified_levels"] == LEVELS - 1)
+
+
+def test_no_pose_the_run_checked_is_checked_again_not_only_the_best():
+    """Two starts checked at step 0: the first holds 5 levels (the best checked pose), the
+    second 2. A search continued from the second puts it in G1, where it claims every level:
+    it holds the 2 levels its check held and is not checked again (before, only the best
+    checked pose was recognised, so it would have been checked on fresh worlds and passed).
+    The checked poses survive a checkpoint's JSON."""
+    import json
+
+    from nao_mjx import genome as genome_lib
+    from nao_mjx import operators as ops
+
+    cfg = _cfg(generations=4)
+    other = np.array(ops.random_sitting_pose(jax.random.PRNGKey(6), DELTA))
+    start = np.array(ops.random_sitting_pose(jax.random.PRNGKey(5), DELTA))
+    for name in ("LHipPitch", "RHipPitch"):
+        start[genome_lib.GENE_INDEX[name]] = -np.deg2rad(88.0)  # the staircase's top: F = 1
+    fake = fake_check(lambda claimed, k: {0: LEVELS - 1, 1: 2}.get(k, claimed))
+    checked = []
+
+    def check(genome, fitness, k):
+        checked.append(np.asarray(genome, np.float64))
+        return fake(genome, fitness, k)
+
+    record = loop.check_start(other, check, cfg)
+    record = loop.check_start(start, check, cfg, record=record)
+    assert record.verified_levels == LEVELS - 1 and loop.same_pose(record.best["genome"], other)
+    assert [loop.same_pose(g, p) for (g, _), p in zip(record.checked, (other, start))] == [
+        True, True]
+    assert record.checked_as(start)["verified_levels"] == 2
+    assert loop.Record.from_json(json.loads(json.dumps(record.to_json()))) == record
+    search = make_search(staircase_fitness, cfg.ga, DELTA, start=start)
+    out = loop.run_loop(search, search.init(jax.random.PRNGKey(0)), check, cfg, record=record)
+    assert not any(loop.same_pose(g, start) for g in checked[2:])
+    assert len(out.record.checked) == out.record.checks == len(checked)
+    assert not loop.same_pose(out.record.best["genome"], start)
