@@ -105,10 +105,15 @@ def check_start(genome, check, cfg, *, record: Record | None = None,
 
 def check_starts(starts, check, cfg, *, callbacks: Callbacks | None = None) -> Record:
     """Step 0 over several starting poses (``Start``, in order): each is checked
-    (``check_start``) until one holds every level. Returns the record of those checks, with
-    the start the search goes on from (``search_start``) in ``record.start``."""
+    (``check_start``) until one holds every level. A start that is a pose already checked
+    here (``Record.checked_as``: two neighbouring entries that are one pose carried to this
+    height) is not checked again: its check stands, and a second draw of fresh worlds for
+    the same pose would be the winner's curse. Returns the record of those checks, with the
+    start the search goes on from (``search_start``) in ``record.start``."""
     record = Record()
     for s in starts:
+        if record.checked_as(s.genome) is not None:
+            continue
         record = check_start(s.genome, check, cfg, record=record, callbacks=callbacks,
                              source=s.source)
         if reached(record, cfg):

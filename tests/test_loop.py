@@ -331,6 +331,24 @@ def test_verified_fitness_is_what_every_checked_world_reaches(box_scene):
     assert summary.holds_line(whole, "box", cfg.fitness) == line.split("; the check")[0]
 
 
+def test_a_start_that_is_a_checked_pose_carried_again_is_not_checked_twice():
+    """Two neighbouring atlas entries are often one pose, carried to the run's height from
+    either side (within ``SAME_POSE_RAD``). Step 0 checks that pose once: checking it again
+    on the next fresh worlds until one check passes is the winner's curse."""
+    cfg = _cfg()
+    a = loop.Start(np.zeros(22, np.float32), "pose a, from below")
+    a_again = loop.Start(np.full(22, 2e-4, np.float32), "pose a, from above")
+    b = loop.Start(np.full(22, -0.1, np.float32), "pose b")
+    check = fake_check(lambda claimed, k: 2 if k == 0 else LEVELS)  # only the 1st check fails
+    record = loop.check_starts((a, a_again, b), check, cfg)
+    assert check.asked == [(1.0, 0), (1.0, 1)]  # a, then b: a's second copy was not checked
+    assert loop.reached(record, cfg) and record.best["start"] == "pose b"
+    check = fake_check(lambda claimed, k: 2 if k == 0 else LEVELS)
+    record = loop.check_starts((a, a_again), check, cfg)
+    assert check.asked == [(1.0, 0)] and not loop.reached(record, cfg)
+    assert record.checks == 1 and loop.search_start(record, (a, a_again)) is a
+
+
 def test_step_zero_checks_the_starts_and_names_the_one_the_search_goes_on_from():
     """``step_zero``: the sequence every caller runs (``loop.run``, the CLI, the search
     benchmark): the starts checked in order, ``held`` where one holds every level, and the
