@@ -58,13 +58,15 @@ def still_levels(engine: CEngine, genomes, worlds: Variation, params, schedule,
 
     ``levels`` is what every world survived with the drive on; at the full ladder its final
     hold already was the still test, so nothing is re-run. The engine is deterministic, so
-    each re-run is the first run up to level n - 1. The re-runs ask n = 1 first (no push at
-    all): a pose that creeps off at rest holds nothing, the usual way a claim falls (in the
-    checks of three ball runs at 17.3-18.75 cm, 15 of the 19 lowered claims fell to 0), found
-    in one re-run where a descent level by level took ``levels``; then n = ``levels`` (it sits
-    still after every push it survived); then they bisect between the two. Where more pushes
-    never steady a pose, that is the descent's answer; where they do, it may be lower, never
-    higher: every n it returns was itself re-run and sat still in every world (or is 0).
+    each re-run is the first run up to level n - 1. The re-runs ask n = ``levels`` first (it
+    sits still after every push it survived: one re-run, as a descent level by level), then
+    n = 1 (no push at all: a pose that creeps off at rest holds nothing), then bisect between
+    the two. Those two are how claims fall: in the checks of three ball runs at 17.3-18.75 cm,
+    15 of the 19 lowered claims fell to 0 and 4 held what they pushed, none in between; a
+    creeping pose pushed through 5 levels costs 2 re-runs, where the descent took 5. Where
+    more pushes never steady a pose, the answer is the descent's; where they do, it may be
+    lower, never higher: every n it returns was itself re-run and sat still in every world
+    (or is 0).
     Returns:
       (n, ladder re-runs, the first failures of the worlds that did not sit still after level
       n, i.e. at claim n + 1: None where nothing was lowered).
@@ -84,10 +86,10 @@ def still_levels(engine: CEngine, genomes, worlds: Variation, params, schedule,
                        if f < 1.0 - 1e-6 and int(c) != protocol.OK]  # not those stopped unfailed
         return False
 
-    if not sits_still(1):
-        return 0, runs, failures[1]
-    if levels == 1 or sits_still(levels):
+    if sits_still(levels):
         return levels, runs, None
+    if levels == 1 or not sits_still(1):
+        return 0, runs, failures[1]
     lo, hi = 1, levels  # sits still after lo levels, not after hi
     while hi - lo > 1:
         mid = (lo + hi) // 2

@@ -321,7 +321,7 @@ def test_verified_fitness_is_what_every_checked_world_reaches(box_scene):
     # Every world survived levels 0-2; left still after level 2 (the drive off from level 3
     # on), the third world's robot slides off the seat: the claim falls to 2 levels (0.2).
     assert weak["verified_levels"] == 2 and weak["verified_fitness"] == pytest.approx(0.2)
-    assert weak["still_failures"] == ["off the seat"] and weak["still_reruns"] == 3  # 1, 3, 2
+    assert weak["still_failures"] == ["off the seat"] and weak["still_reruns"] == 3  # 3, 1, 2
     assert not weak["verified"]  # it claimed 0.8
     line = summary.holds_line(weak, "box", cfg.fitness)
     assert line == ("holds levels 0–1 (shakes up to 0.8 cm) in the nominal world and 2/2 "

@@ -92,13 +92,13 @@ def test_still_levels_lowers_a_claim_to_what_sits_still_after_it():
     genomes = np.zeros((3, 22))
     for pushed, holds, want in [(6, 0, (6, 0)),   # the full ladder's final hold was the test
                                 (0, 6, (0, 0)),   # nothing to claim
-                                (4, 6, (4, 2)),   # still after 1 and after 4: kept
-                                (4, 2, (2, 4)),   # 1 yes, 4 no; bisected: 2 yes, 3 no
-                                (5, 4, (4, 4)),   # 1 yes, 5 no, 3 yes, 4 yes
-                                (2, 1, (1, 2)),   # 1 yes, 2 no
+                                (4, 6, (4, 1)),   # still after level 3: kept, one re-run
+                                (4, 2, (2, 4)),   # 4 no, 1 yes; bisected: 2 yes, 3 no
+                                (5, 4, (4, 4)),   # 5 no, 1 yes, 3 yes, 4 yes
+                                (2, 1, (1, 2)),   # 2 no, 1 yes
                                 (1, 1, (1, 1)),   # 1 yes: that was the claim
-                                (1, 0, (0, 1)),   # 1 no
-                                (5, 0, (0, 1))]:  # creeps off at rest: 1 no, nothing holds
+                                (1, 0, (0, 1)),   # 1 no: nothing else to try
+                                (5, 0, (0, 2))]:  # creeps off at rest: 5 no, 1 no, nothing
         engine = _FakeEngine(holds)
         n, runs, crept = verification.still_levels(engine, genomes, None, _params(), None,
                                                    pushed)
@@ -145,7 +145,7 @@ def test_a_pose_that_creeps_off_the_ball_holds_nothing():
                                 world_levels=None if hold == 5.0 else 5)
         assert v["pushed_levels"] == (6 if hold == 5.0 else 5)
         assert v["verified_fitness"] == want and v["verified"] == (want == 1.0), hold
-    assert v["nominal"]["first_failure"] == "off the seat" and v["still_reruns"] == 1  # 1 no
+    assert v["nominal"]["first_failure"] == "off the seat" and v["still_reruns"] == 2  # 5 no, 1 no
     assert v["still_failures"] == ["off the seat"] * 2
     # Each world's first run holds 5 levels (F 0.8), and no world holds them on its own: it
     # creeps off at rest after them.
