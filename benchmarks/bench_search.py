@@ -55,6 +55,20 @@ def parse_variant(text: str) -> tuple[str, dict]:
     return name, overrides
 
 
+def atlas_starts(job: dict, cfg):
+    """(the atlas's starts for the job's object and height, ``cfg`` set down where they were),
+    as ``evolve --init atlas``: a placement the variant or ``extra`` names
+    (``job["named_placement"]``) is kept and only entries set down there are offered; else
+    the run is set down where the nearest entries were (3 cm ahead of the ball's top at the
+    frontier)."""
+    from nao_mjx import atlas, placement
+
+    named = bool(job.get("named_placement"))
+    starts = atlas.starts_for(job["object"], job["height"],
+                              ahead_m=cfg.fitness.seat_offset_x_m if named else None)
+    return starts, placement.as_starts_were(cfg, starts, keep=named)
+
+
 def run_one(job: dict) -> dict:
     """One (variant, seed) through the loop; a dict of what it reached (JSON-ready)."""
     import jax
@@ -71,16 +85,10 @@ def run_one(job: dict) -> dict:
     starts, seat_cm = (), None
     t0 = time.perf_counter()
     if job.get("start") == "atlas":  # as evolve --init atlas: the atlas's entries around the
-        from nao_mjx import atlas     # height, their legs carried to the discovered height
-        from nao_mjx import discover
-
-        from nao_mjx import placement
+        from nao_mjx import discover  # height, their legs carried to the discovered height
 
         seat_cm = discover.discover_c(scene, cfg.discovery)[0].height_cm
-        named = placement.KEY in job["overrides"].get("fitness", {})  # as evolve --config
-        starts = atlas.starts_for(job["object"], job["height"],
-                                  ahead_m=cfg.fitness.seat_offset_x_m if named else None)
-        cfg = placement.as_starts_were(cfg, starts, keep=named)  # set down as they were
+        starts, cfg = atlas_starts(job, cfg)
     elif job.get("start"):
         with open(job["start"]) as f:
             starts = loop.as_starts(results_lib.genome_of_pose_table(json.load(f)["best_pose"]))
@@ -212,6 +220,32 @@ def plot(runs: list[dict], budget_evals: int, path: str, title: str) -> None:
     plt.close(fig)
 
 
+def make_jobs(obj, height_cm, variants, seeds, preset="cpu", extra: dict | None = None,
+              engine="c", jobs=1) -> list[dict]:
+    """One job (``run_one``'s argument) per seed x variant, seed-major: a benchmark stopped
+    part way (a time limit) still holds every variant for the seeds it reached."""
+    from nao_mjx import config as config_lib
+    from nao_mjx import placement
+
+    cores = os.cpu_count() or 1
+    resolved = []
+    for name, overrides in (parse_variant(v) for v in variants):
+        overrides = dict(overrides)
+        start = overrides.pop("start", None)
+        merged = config_lib.to_dict(config_lib.merge(config_lib.load_preset(preset),
+                                                     extra or {}))
+        merged = config_lib.to_dict(config_lib.merge(config_lib.from_dict(
+            config_lib.Config, merged), overrides))
+        # Whether the variant (or ``extra``) names the placement, as ``evolve --config``
+        # does; ``merged`` is the whole config, where every key is named.
+        named = any(placement.KEY in d.get("fitness", {}) for d in (overrides, extra or {}))
+        resolved.append((name, merged, start, named))
+    return [{"variant": name, "seed": seed, "object": obj, "height": height_cm,
+             "preset": preset, "overrides": merged, "engine": engine, "start": start,
+             "named_placement": named, "nthread": max(1, cores // jobs) if jobs > 1 else None}
+            for seed in seeds for name, merged, start, named in resolved]
+
+
 def run_benchmark(obj="box", height_cm=15.0, variants=("cmaes",), seeds=(0,), preset="cpu",
                   extra: dict | None = None, engine="c", jobs=1, log=None,
                   baseline: str | None = None):
@@ -219,22 +253,7 @@ def run_benchmark(obj="box", height_cm=15.0, variants=("cmaes",), seeds=(0,), pr
     from nao_mjx import config as config_lib
 
     parsed = [parse_variant(v) for v in variants]
-    cores = os.cpu_count() or 1
-    resolved = []
-    for name, overrides in parsed:
-        overrides = dict(overrides)
-        start = overrides.pop("start", None)
-        merged = config_lib.to_dict(config_lib.merge(config_lib.load_preset(preset),
-                                                     extra or {}))
-        merged = config_lib.to_dict(config_lib.merge(config_lib.from_dict(
-            config_lib.Config, merged), overrides))
-        resolved.append((name, merged, start))
-    # Seed-major order: a benchmark stopped part way (a time limit) still holds every variant
-    # for the seeds it reached, so its log compares like with like.
-    work = [{"variant": name, "seed": seed, "object": obj, "height": height_cm,
-             "preset": preset, "overrides": merged, "engine": engine, "start": start,
-             "nthread": max(1, cores // jobs) if jobs > 1 else None}
-            for seed in seeds for name, merged, start in resolved]
+    work = make_jobs(obj, height_cm, variants, seeds, preset, extra, engine, jobs)
     cfg = config_lib.merge(config_lib.load_preset(preset), extra or {})
     budget_evals = cfg.ga.generations * cfg.ga.num_children
     runs = []
@@ -255,7 +274,7 @@ def run_benchmark(obj="box", height_cm=15.0, variants=("cmaes",), seeds=(0,), pr
     else:
         for w in work:
             keep(run_one(w))
-    names = [name for name, _, _ in resolved]
+    names = list(dict.fromkeys(w["variant"] for w in work))
     runs.sort(key=lambda r: (names.index(r["variant"]), r["seed"]))  # variant by variant
     return runs, summarise(runs, budget_evals, baseline or parsed[0][0]), budget_evals
 

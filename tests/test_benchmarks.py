@@ -144,6 +144,26 @@ def test_bench_search_runs_the_loop_and_summarises(tmp_path):
         "a", {"ga": {"symmetric": True, "population_size": 3}})
 
 
+def test_bench_search_sets_an_atlas_start_down_where_the_entries_were():
+    """``start=atlas`` as ``evolve --init atlas``: at the ball's frontier the entries are set
+    down 3 cm ahead, so the run is too, from the 18.625 and 18.5 cm poses; only a placement
+    the variant names is kept (then only entries set down there are offered). Every job's
+    config names every key, so the named placement must come from the variant itself."""
+    import bench_search
+    from nao_mjx import config as config_lib
+
+    jobs = bench_search.make_jobs("ball", 18.6875, ["main:start=atlas",
+                                                     "top:start=atlas,fitness.seat_offset_x_m=0.0"],
+                                  seeds=(0,))
+    got = {}
+    for job in jobs:
+        cfg = config_lib.merge(config_lib.load_preset(job["preset"]), job["overrides"])
+        starts, cfg = bench_search.atlas_starts(job, cfg)
+        got[job["variant"]] = ([s.height_cm for s in starts], cfg.fitness.seat_offset_x_m)
+    assert got["main"] == ([18.625, 18.5], pytest.approx(0.03))
+    assert got["top"][1] == 0.0 and 18.625 not in got["top"][0]
+
+
 def test_engines_agree_c_only():
     import engines_agree
 
