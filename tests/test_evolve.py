@@ -547,13 +547,15 @@ def test_the_search_starts_at_the_shipped_atlas_pose(tmp_path):
                                               "atlas: box 15.5 cm (verified F "))
     assert "legs carried from " in result["started_from"]
     assert result["started_from"].endswith(f"to {result['discovered_height_cm']:.2f} cm")
-    # Step 0: the four starting poses are checked in that order before G1 is drawn (TINY's
-    # target, 1.1, is never held: the search then runs).
+    # Step 0: the starting poses are checked in that order before G1 is drawn (TINY's
+    # target, 1.1, is never held: the search then runs). The 15.5 cm entry is the 15 cm
+    # pose: carried to this height it is the same pose, checked once.
     checked = [proc.stderr.index(f"checking the starting pose (atlas: box {h} cm")
-               for h in (15, 15.5, 14.5, 16)]
+               for h in (15, 14.5, 16)]
     assert checked == sorted(checked)
+    assert "checking the starting pose (atlas: box 15.5 cm" not in proc.stderr
     assert "generation 1" not in proc.stderr[:checked[-1]] and "generation 1" in proc.stderr
-    assert result["checks"] >= 4
+    assert result["checks"] >= 3
     assert result["generations"] == 3 and not result["reached_target"]
 
 
