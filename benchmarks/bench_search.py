@@ -252,7 +252,6 @@ def run_benchmark(obj="box", height_cm=15.0, variants=("cmaes",), seeds=(0,), pr
     """(per-run rows, per-variant rows, evaluation budget) of every variant x seed."""
     from nao_mjx import config as config_lib
 
-    parsed = [parse_variant(v) for v in variants]
     work = make_jobs(obj, height_cm, variants, seeds, preset, extra, engine, jobs)
     cfg = config_lib.merge(config_lib.load_preset(preset), extra or {})
     budget_evals = cfg.ga.generations * cfg.ga.num_children
@@ -276,7 +275,7 @@ def run_benchmark(obj="box", height_cm=15.0, variants=("cmaes",), seeds=(0,), pr
             keep(run_one(w))
     names = list(dict.fromkeys(w["variant"] for w in work))
     runs.sort(key=lambda r: (names.index(r["variant"]), r["seed"]))  # variant by variant
-    return runs, summarise(runs, budget_evals, baseline or parsed[0][0]), budget_evals
+    return runs, summarise(runs, budget_evals, baseline or names[0]), budget_evals
 
 
 def _worker_init() -> None:
