@@ -124,7 +124,8 @@ class Signals:
 
 class CheckLines:
     """What each MuJoCo C check found, in a line or two (the hooks ``on_check_start`` and
-    ``on_check`` of ``loop.Callbacks``; also for the starting pose's check before G1)."""
+    ``on_check`` of ``loop.Callbacks``; also for the starting poses' checks before G1, and
+    ``on_start_skipped`` for a start that is a pose step 0 has checked)."""
 
     def __init__(self, spec, obj: str, console):
         self.spec, self.obj, self.console = spec, obj, console
@@ -132,7 +133,13 @@ class CheckLines:
     def callbacks(self):
         from nao_mjx import loop
 
-        return loop.Callbacks(on_check_start=self.on_check_start, on_check=self.on_check)
+        return loop.Callbacks(on_check_start=self.on_check_start, on_check=self.on_check,
+                              on_start_skipped=self.on_start_skipped)
+
+    def on_start_skipped(self, source, same_as):
+        self.console.print(f"not checked again: the starting pose ({source}) is the pose "
+                           f"({same_as}) checked above, and that check stands",
+                           highlight=False, soft_wrap=True)
 
     def on_check_start(self, candidate):
         vcfg = self.spec.config.verify

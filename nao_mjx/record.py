@@ -97,6 +97,8 @@ class Callbacks(NamedTuple):
     on_check_start: Callable[[dict], None] | None = None
     # After it: (candidate, the verification dict, whether it held what it claimed).
     on_check: Callable[[dict, dict, bool], None] | None = None
+    # Step 0 passing over a start that is a pose it has checked: (its source, that pose's).
+    on_start_skipped: Callable[[str, str], None] | None = None
     # Save (state, record): every ``checkpoint_every`` generations and when the loop ends.
     checkpoint: Callable[[GAState, Record], None] | None = None
     # Polled before every generation: True ends the loop (reason "stopped").

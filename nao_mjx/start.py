@@ -10,7 +10,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from nao_mjx.record import Callbacks, Record, reached
+from nao_mjx.record import Callbacks, Record, reached, same_pose
 
 # Seat heights closer than this are one [cm]: the atlas keeps discovered heights to 4
 # decimals, so an entry at the run's own height is never carried.
@@ -110,10 +110,16 @@ def check_starts(starts, check, cfg, *, callbacks: Callbacks | None = None) -> R
     height) is not checked again: its check stands, and a second draw of fresh worlds for
     the same pose would be the winner's curse. Returns the record of those checks, with the
     start the search goes on from (``search_start``) in ``record.start``."""
-    record = Record()
+    callbacks = callbacks or Callbacks()
+    record, checked = Record(), []
     for s in starts:
         if record.checked_as(s.genome) is not None:
+            if callbacks.on_start_skipped:
+                same = next((c.source for c in checked if same_pose(c.genome, s.genome)),
+                            "a pose checked earlier")
+                callbacks.on_start_skipped(s.source, same)
             continue
+        checked.append(s)
         record = check_start(s.genome, check, cfg, record=record, callbacks=callbacks,
                              source=s.source)
         if reached(record, cfg):

@@ -554,6 +554,8 @@ def test_the_search_starts_at_the_shipped_atlas_pose(tmp_path):
                for h in (15, 14.5, 16)]
     assert checked == sorted(checked)
     assert "checking the starting pose (atlas: box 15.5 cm" not in proc.stderr
+    assert "not checked again: the starting pose (atlas: box 15.5 cm" in proc.stderr
+    assert "is the pose (atlas: box 15 cm" in proc.stderr  # the run says why
     assert "generation 1" not in proc.stderr[:checked[-1]] and "generation 1" in proc.stderr
     assert result["checks"] >= 3
     assert result["generations"] == 3 and not result["reached_target"]

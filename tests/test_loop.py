@@ -340,8 +340,11 @@ def test_a_start_that_is_a_checked_pose_carried_again_is_not_checked_twice():
     a_again = loop.Start(np.full(22, 2e-4, np.float32), "pose a, from above")
     b = loop.Start(np.full(22, -0.1, np.float32), "pose b")
     check = fake_check(lambda claimed, k: 2 if k == 0 else LEVELS)  # only the 1st check fails
-    record = loop.check_starts((a, a_again, b), check, cfg)
+    skipped = []
+    hooks = loop.Callbacks(on_start_skipped=lambda *names: skipped.append(names))
+    record = loop.check_starts((a, a_again, b), check, cfg, callbacks=hooks)
     assert check.asked == [(1.0, 0), (1.0, 1)]  # a, then b: a's second copy was not checked
+    assert skipped == [("pose a, from above", "pose a, from below")]  # and the run says so
     assert loop.reached(record, cfg) and record.best["start"] == "pose b"
     check = fake_check(lambda claimed, k: 2 if k == 0 else LEVELS)
     record = loop.check_starts((a, a_again), check, cfg)
