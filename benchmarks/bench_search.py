@@ -136,6 +136,11 @@ def run_one(job: dict) -> dict:
             "checks": out.record.checks, "rejected": out.record.rejected,
             "stop": out.reason, "wall_s": round(wall, 1),
             "best_genome_deg": [round(float(np.rad2deg(g)), 2) for g in out.record.best["genome"]],
+            # The pose as checked (full float32, rad), where its hips were set down and the
+            # seat it was checked at: what ``results_of_log.py`` turns into a result.json.
+            "best_genome_rad": [float(g) for g in np.asarray(out.record.best["genome"])],
+            "seat_offset_x_m": float(cfg.fitness.seat_offset_x_m),
+            "seat_height_cm": float(job["height"] if seat_cm is None else seat_cm),
             "held_out_levels": verification["held_out_levels_passed"],
             "held_out_first_failure": verification["held_out_first_failure"],
             "curve": curve_max}
@@ -259,7 +264,8 @@ def run_benchmark(obj="box", height_cm=15.0, variants=("cmaes",), seeds=(0,), pr
 
     def keep(r):
         runs.append(r)
-        print(json.dumps({k: v for k, v in r.items() if k != "curve"}), flush=True)
+        print(json.dumps({k: v for k, v in r.items() if k not in ("curve", "best_genome_rad")}),
+              flush=True)
         if log:
             with open(log, "a") as f:
                 f.write(json.dumps(r) + "\n")

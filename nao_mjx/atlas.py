@@ -31,9 +31,9 @@ import time
 from pathlib import Path
 
 from nao_mjx import placement
-from nao_mjx.atlas_entry import (better, checked_before, checks_words, entry_of,
-                                 holds_every_level, improvable, independent_verdict, settled,
-                                 share_of, side_shares, start_pose, with_share)
+from nao_mjx.atlas_entry import (better, checked_before, checks_words, entry_of, found_from,
+                                 holds_every_level, improvable, independent_verdict,
+                                 settled, share_of, side_shares, start_pose, with_share)
 from nao_mjx.atlas_files import (ATLAS_FILE, SHIPPED, load_atlas, picture_grid, plot_atlas,
                                  resumed_meta, write_atlas)
 
@@ -311,7 +311,8 @@ def _search_entry(args, cfg, obj: str, h: float, entries: list[dict], kept: dict
         verdict = ("kept" if keep else "not kept: its pose was checked here before"
                    if bettered else "not kept: the one kept holds as much")
         print(f"atlas: {obj} {h:g} cm, search {t + 1}/{args.tries} found: {checks_words(e)}, "
-              f"{e['seconds']:.0f} s; {verdict}", file=sys.stderr, flush=True)
+              f"{e['seconds']:.0f} s{found_from(e)}; {verdict}", file=sys.stderr,
+              flush=True)
         if keep:
             kept = e
         tried.append(e)

@@ -3,7 +3,8 @@
 stricter protocol), the servo load that holds it at rest (``servo_load``), the independent
 check's verdict (``independent_verdict``), the share of single held-out worlds it holds in
 (``world_share``), its pose (``start_pose``), and the order of two entries for one height
-(``better``, ``settled``). The atlas of entries: ``nao_mjx.atlas``."""
+(``better``, ``settled``), and what it holds and came from in words (``checks_words``,
+``found_from``). The atlas of entries: ``nao_mjx.atlas``."""
 
 from __future__ import annotations
 
@@ -291,6 +292,16 @@ def improvable(entry: dict, below: float) -> bool:
         return True
     return str(entry.get("independent_check") or "").startswith("fell") or (
         holds_every_level(entry) and not settled(entry))
+
+
+def found_from(entry: dict) -> str:
+    """Where a try's pose came from, in words, for its line: the start itself (step 0 held
+    it: no evaluations), the start its search went on from, or nothing (random poses)."""
+    source = entry.get("started_from")
+    if not source:
+        return ""
+    return (f", the starting pose {source} itself" if entry.get("evaluations") == 0
+            else f", searched on from {source}")
 
 
 def checks_words(entry: dict) -> str:

@@ -168,6 +168,10 @@ def test_a_tiny_atlas_is_built_resumed_and_drawn(tmp_path, capsys):
     assert entries[1]["search_settings"] == {"seed": 0, "fitness.final_hold_s": tiny_hold}
     assert entries[1]["started_from_cm"] in (14.0, 15.0)
     assert entries[1]["started_from"].startswith((str(result), "atlas: box 1"))
+    # The try's line says which start the pose came from.
+    assert (f"the starting pose {entries[1]['started_from']} itself" in err
+            if entries[1]["evaluations"] == 0
+            else f"searched on from {entries[1]['started_from']}" in err)
 
 
 def test_bad_atlas_arguments_are_one_line(tmp_path, capsys):

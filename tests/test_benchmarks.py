@@ -325,6 +325,49 @@ def test_share_of_results_screens_f1_results_and_skips_the_rest(tmp_path, monkey
     assert capsys.readouterr().err.startswith("error:")
 
 
+def test_results_of_log_turns_verified_rows_into_run_folders(tmp_path, capsys):
+    """A bench_search row that verified F = 1 becomes a run folder ``--start`` and the screen
+    read: the pose as logged (radians), its seat and placement. An older row (degrees to
+    0.01°, an ankle rounded past its limit) needs ``--atlas-start`` and then carries the
+    atlas start's placement, within the joint limits; a row below F = 1 is skipped; nothing
+    is written where any row or folder is wrong."""
+    import json
+
+    import results_of_log
+    from nao_mjx import config as config_lib
+    from nao_mjx import genome as genome_lib
+    from nao_mjx import results
+
+    logs = Path(__file__).resolve().parents[1] / "benchmarks" / "logs"
+    pose = results.read_pose_file(logs / "result_ball185_seed5_2026-12-22.json")
+    deg = [round(float(np.rad2deg(g)), 2) for g in pose]
+    ankle = genome_lib.GENE_NAMES.index("LAnklePitch")
+    deg[ankle] = round(float(np.rad2deg(genome_lib.UPPER[ankle])) + 0.004, 2)  # rounded past
+    base = {"object": "ball", "height_cm": 18.75, "seed": 0, "variant": "main"}
+    new = {**base, "verified_F": 1.0, "best_genome_rad": [float(g) for g in pose],
+           "seat_height_cm": 18.7011, "seat_offset_x_m": 0.03, "best_genome_deg": deg}
+    old = {**base, "seed": 1, "verified_F": 1.0, "best_genome_deg": deg}
+    short = {**base, "seed": 2, "verified_F": 0.8, "best_genome_deg": deg}
+    log = tmp_path / "runs.jsonl"
+    log.write_text("".join(json.dumps(r) + "\n" for r in (new, old, short)))
+    out = tmp_path / "out"
+    assert results_of_log.main([str(log), "--out", str(out)]) == 2  # the old row: no rad
+    assert "--atlas-start" in capsys.readouterr().err and not out.exists()
+    assert results_of_log.main([str(log), "--out", str(out), "--atlas-start"]) == 0
+    folders = sorted(out.iterdir())
+    assert [d.name.split("_")[2] for d in folders] == ["seed0", "seed1"]
+    for d in folders:
+        genome, obj, seat, height, ahead = results.read_start_file(d / "result.json")
+        assert obj == "ball" and height == 18.75 and ahead == pytest.approx(0.03)
+        assert config_lib.load_toml(d / "config.toml").fitness.seat_offset_x_m == ahead
+        assert np.all(genome <= genome_lib.UPPER + 1e-6)
+    seed0 = results.read_start_file(folders[0] / "result.json")
+    assert np.allclose(seed0[0], pose, atol=1e-6) and seed0[2] == 18.7011
+    assert abs(results.read_start_file(folders[1] / "result.json")[2] - 18.7) < 0.1
+    assert results_of_log.main([str(log), "--out", str(out), "--atlas-start"]) == 2
+    assert "exists" in capsys.readouterr().err  # never overwritten
+
+
 def test_bench_heights_rows_kept_folders_and_a_used_keep_folder(tmp_path, monkeypatch, capsys):
     """One row a run from its ``result.json`` (the main command stood in for: the physics is
     the CLI's own tests'), each run's folder kept under ``--keep``, and a ``--keep`` folder
