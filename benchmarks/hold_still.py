@@ -12,6 +12,10 @@ slide slowly under a force well inside the friction cone, and noslip removes tha
   PYTHONPATH=. python benchmarks/hold_still.py --objects ball --heights 18.375 18.5 --seconds 300
   PYTHONPATH=. python benchmarks/hold_still.py --objects box ball --seconds 600 --every 120
   PYTHONPATH=. python benchmarks/hold_still.py --objects box --heights 13 --seconds 900 --noslip 20
+  PYTHONPATH=. python benchmarks/hold_still.py --results RUN_DIR [RUN_DIR ...] --seconds 600
+
+``--results`` holds runs' result poses instead (``evolve``'s folders, or
+``results_of_log.py``'s), each set down where its run set it, a row set named by its folder.
 """
 
 from __future__ import annotations
@@ -50,6 +54,17 @@ def hold(entry: dict, seconds: float, every: float, noslip: int = 0) -> list[dic
     return rows
 
 
+def result_entry(run_dir) -> dict:
+    """An entry-like dict (``hold``'s argument) of a run folder's ``result.json``: its pose,
+    object, height and placement, named by the folder."""
+    import json
+    from pathlib import Path
+
+    r = json.loads((Path(run_dir) / "result.json").read_text())
+    return {"object": r["object"], "height_cm": float(r["true_height_cm"]),
+            "pose": r["best_pose"], placement.KEY: placement.of(r), "name": Path(run_dir).name}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--atlas", default=str(atlas.SHIPPED))
@@ -60,10 +75,24 @@ def main(argv=None) -> int:
     ap.add_argument("--noslip", type=int, default=0,
                     help="MuJoCo noslip iterations (0: the model as the checks run it); "
                          "tells soft-contact slip from a pose that really slides")
+    ap.add_argument("--results", nargs="+", metavar="RUN_DIR",
+                    help="hold these runs' result poses instead of atlas entries")
     ap.add_argument("--csv")
     args = ap.parse_args(argv)
-    entries = atlas.load_atlas(args.atlas)
     rows, missing = [], []
+    if args.results:
+        try:
+            found = [result_entry(d) for d in args.results]
+        except (OSError, ValueError, KeyError) as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
+        for e in found:
+            held = [{"pose": e["name"], **r} for r in hold(e, args.seconds, args.every,
+                                                           args.noslip)]
+            rows += held
+            print(f"{e['name']}: {held[-1]}", file=sys.stderr, flush=True)
+        args.objects = []  # no atlas entries besides
+    entries = atlas.load_atlas(args.atlas)
     for obj in args.objects:
         heights = args.heights or sorted(e["height_cm"] for e in entries if e["object"] == obj)
         for h in heights:

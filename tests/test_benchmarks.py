@@ -280,6 +280,32 @@ def test_hold_still_tells_soft_contact_slip_from_a_pose_that_stays():
     assert moved[0] > 0.1 > 0.02 > moved[1], moved
 
 
+def test_hold_still_holds_a_run_result_where_its_run_set_it_down(tmp_path, capsys):
+    """``--results``: a run folder's pose (here the main command's ball 18.5 cm seed 5 result,
+    set down 3 cm ahead) is held as an entry would be, its rows named by the folder; a folder
+    without a result is one line and exit 2."""
+    import shutil
+
+    import hold_still
+
+    logs = Path(__file__).resolve().parents[1] / "benchmarks" / "logs"
+    run = tmp_path / "ball185_seed5"
+    run.mkdir()
+    shutil.copy(logs / "result_ball185_seed5_2026-12-22.json", run / "result.json")
+    e = hold_still.result_entry(run)
+    assert (e["object"], e["height_cm"], e["name"]) == ("ball", 18.5, "ball185_seed5")
+    assert e["seat_offset_x_m"] == pytest.approx(0.03)
+    csv_path = tmp_path / "rows.csv"
+    assert hold_still.main(["--results", str(run), "--seconds", "4", "--every", "2",
+                            "--csv", str(csv_path)]) == 0
+    rows = csv_path.read_text().splitlines()
+    assert rows[0].startswith("pose,object,height_cm,t_s") and len(rows) == 4
+    assert all(r.startswith("ball185_seed5,ball,18.5,") and r.endswith("True") for r in rows[1:])
+    capsys.readouterr()
+    assert hold_still.main(["--results", str(tmp_path / "none")]) == 2
+    assert capsys.readouterr().err.startswith("error:")
+
+
 def test_noslip_checks_row_of_a_box_entry():
     import json
 
