@@ -91,9 +91,8 @@ def main(argv=None) -> int:
                                                            args.noslip)]
             rows += held
             print(f"{e['name']}: {held[-1]}", file=sys.stderr, flush=True)
-        args.objects = []  # no atlas entries besides
-    entries = atlas.load_atlas(args.atlas)
-    for obj in args.objects:
+    entries = [] if args.results else atlas.load_atlas(args.atlas)
+    for obj in [] if args.results else args.objects:
         heights = args.heights or sorted(e["height_cm"] for e in entries if e["object"] == obj)
         for h in heights:
             e = atlas.nearest(entries, obj, h, atlas.SAME_HEIGHT_CM)

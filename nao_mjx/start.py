@@ -106,18 +106,18 @@ def check_start(genome, check, cfg, *, record: Record | None = None,
 def check_starts(starts, check, cfg, *, callbacks: Callbacks | None = None) -> Record:
     """Step 0 over several starting poses (``Start``, in order): each is checked
     (``check_start``) until one holds every level. A start that is a pose already checked
-    here (``Record.checked_as``: two neighbouring entries that are one pose carried to this
-    height) is not checked again: its check stands, and a second draw of fresh worlds for
-    the same pose would be the winner's curse. Returns the record of those checks, with the
+    here (``same_pose`` as a start checked before it: two neighbouring entries that are one
+    pose carried to this height) is not checked again, and ``on_start_skipped`` says so:
+    its check stands, and a second draw of fresh worlds for the same pose would be the
+    winner's curse. Returns the record of those checks, with the
     start the search goes on from (``search_start``) in ``record.start``."""
     callbacks = callbacks or Callbacks()
-    record, checked = Record(), []
+    record, checked = Record(), []  # the starts checked so far (step 0's record holds no other)
     for s in starts:
-        if record.checked_as(s.genome) is not None:
+        same = next((c for c in checked if same_pose(c.genome, s.genome)), None)
+        if same is not None:
             if callbacks.on_start_skipped:
-                same = next((c.source for c in checked if same_pose(c.genome, s.genome)),
-                            "a pose checked earlier")
-                callbacks.on_start_skipped(s.source, same)
+                callbacks.on_start_skipped(s.source, same.source)
             continue
         checked.append(s)
         record = check_start(s.genome, check, cfg, record=record, callbacks=callbacks,
