@@ -76,6 +76,7 @@ def run_one(job: dict) -> dict:
     from nao_mjx import config as config_lib
     from nao_mjx import loop
     from nao_mjx import scene as scene_lib
+    from nao_mjx import summary
 
     from nao_mjx import results as results_lib
 
@@ -143,6 +144,10 @@ def run_one(job: dict) -> dict:
             "seat_height_cm": float(job["height"] if seat_cm is None else seat_cm),
             "held_out_levels": verification["held_out_levels_passed"],
             "held_out_first_failure": verification["held_out_first_failure"],
+            # What each check of the run held, in order ("holds no level ...; ... (unplaceable
+            # x2)"): which check a frontier search's poses fail.
+            "check_holds": [summary.holds_line(v, job["object"], cfg.fitness)
+                            for _, v in out.record.checked],
             "curve": curve_max}
 
 

@@ -213,9 +213,13 @@ class VariationConfig:
     # share their K worlds (common random numbers), so a generation is ranked on one set of
     # worlds, not each pose on its own draw. ``grip_world``: world 1 of the K has the
     # robot-object friction at ``friction_max`` (where the ball frontier's F = 1 poses fail
-    # most: NOTES.md, "The ball's frontier").
+    # most: NOTES.md, "The ball's frontier"). ``place_range``: a pose must also place at the
+    # corners and edge midpoints of the hips-offset square (``variation.range_offsets``), or
+    # it scores as unplaceable: the checks' worlds reach the range's edges, where many of the
+    # search's F = 1 poses at the ball's frontier could not be set down.
     common_worlds: bool = False
     grip_world: bool = False
+    place_range: bool = False
 
     def __post_init__(self):
         _check_numbers(self)

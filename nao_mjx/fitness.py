@@ -167,6 +167,24 @@ def search_variation(scene: Scene, vcfg):
     return jax.vmap(draw_one)
 
 
+def _range_offsets(vcfg):
+    """The search's extra placements (``variation.range_offsets``) where
+    ``vcfg.place_range``, else None."""
+    return variation_lib.range_offsets(vcfg) if vcfg.place_range else None
+
+
+def _places_at(ladder, world_map, params, genomes, offsets):
+    """MJX: ``bool[pop]``, each pose places at every one of the hips ``offsets [R, 2]``
+    (all True where ``offsets`` is None)."""
+    pop = genomes.shape[0]
+    if offsets is None:
+        return jnp.ones(pop, bool)
+    n = offsets.shape[0]
+    _, info = world_map(lambda p, g, off: ladder.place(p, g, off), params,
+                        (jnp.repeat(genomes, n, axis=0), jnp.tile(jnp.asarray(offsets), (pop, 1))))
+    return jnp.all(info["placed"].reshape(pop, n), axis=-1)
+
+
 def _invalid(genomes):
     return protocol.genome_invalid(genomes, jnp.asarray(genome_lib.LOWER),
                                    jnp.asarray(genome_lib.UPPER), genome_lib.L_HIP_YAW_PITCH,
@@ -193,6 +211,10 @@ def _mjx_evaluate(scene: Scene, cfg: Config, schedule, batching: str, mesh, min_
     num_worlds = cfg.variation.num_worlds
     required = scoring.required_worlds(num_worlds, cfg.variation.required_fraction)
     draw = search_variation(scene, cfg.variation)
+    edges = _range_offsets(cfg.variation)
+
+    def on_range(params, safe):
+        return _places_at(ladder, world_map, params, safe, edges)
 
     def evaluate_keys(params, genomes, keys):
         pop = genomes.shape[0]
@@ -206,6 +228,7 @@ def _mjx_evaluate(scene: Scene, cfg: Config, schedule, batching: str, mesh, min_
         placed, info = world_map(lambda p, g, off: ladder.place(p, g, off), params,
                                  (worlds, flat.hips_offset_m))
         info = jax.tree.map(lambda x: x.reshape((pop, num_worlds) + x.shape[1:]), info)
+        info["placed"] = info["placed"] & on_range(params, safe)[:, None]
         invalid = _invalid(genomes)
         sitting = genome_lib.is_sitting(safe, params.sitting_delta_rad, jnp)
         runs = protocol.may_roll_out(invalid, sitting, jnp.all(info["placed"], axis=-1),
@@ -228,7 +251,8 @@ def _mjx_evaluate(scene: Scene, cfg: Config, schedule, batching: str, mesh, min_
         _, info = world_map(lambda p, g: ladder.place(p, g, jnp.zeros(2, jnp.float32)),
                             params, (safe,))
         sitting = genome_lib.is_sitting(safe, params.sitting_delta_rad, jnp)
-        return protocol.may_roll_out(_invalid(genomes), sitting, info["placed"],
+        return protocol.may_roll_out(_invalid(genomes), sitting,
+                                     info["placed"] & on_range(params, safe),
                                      info["self_penetration_m"], params)
 
     if mesh is not None:
@@ -255,10 +279,11 @@ def _c_evaluate(scene: Scene, cfg: Config, schedule, nthread):
     num_worlds, levels = cfg.variation.num_worlds, schedule.num_levels
     required = scoring.required_worlds(num_worlds, cfg.variation.required_fraction)
     draw = search_variation(scene, cfg.variation)
+    edges = _range_offsets(cfg.variation)
 
     def host_evaluate(params, genomes, variation):
         fitness, metrics = engine.evaluate(genomes, variation, params, schedule,
-                                           required=required)
+                                           required=required, range_offsets=edges)
         metrics["overflow"] = np.zeros(genomes.shape[0], bool)  # C allocates as it goes
         shapes = _metric_shapes(genomes.shape[0], levels)
         return (np.asarray(fitness, np.float32),
@@ -270,7 +295,7 @@ def _c_evaluate(scene: Scene, cfg: Config, schedule, nthread):
         variation = Variation(*(np.broadcast_to(v, (genomes.shape[0], 1) + np.shape(v))
                                 for v in nominal))
         _, metrics = engine.evaluate(genomes, variation, params, schedule, required=1,
-                                     placement_only=True)
+                                     placement_only=True, range_offsets=edges)
         return np.asarray(protocol.may_roll_out(metrics["invalid"], metrics["is_sitting"],
                                                 metrics["placed"],
                                                 metrics["self_penetration_m"], params))

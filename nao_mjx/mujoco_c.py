@@ -121,7 +121,8 @@ class CEngine(CPlacement):
                  schedule: Schedule | None = None, *, required: int | None = None,
                  early_exit: bool | None = None, record_level_qpos: bool = False,
                  world_detail: bool = False, placement_only: bool = False,
-                 trace_every: int | None = None, stop_at_first_failure: bool = False):
+                 trace_every: int | None = None, stop_at_first_failure: bool = False,
+                 range_offsets=None):
         """F and metrics of ``genomes [pop, 22]`` over their variation worlds.
 
         Args:
@@ -144,17 +145,20 @@ class CEngine(CPlacement):
           stop_at_first_failure: stop every world once any fails (a check's verdict: the
             first failure decides what all worlds hold). A world stopped inside a level has
             that level ``NOT_REACHED``: it reports the levels it finished, no failure.
+          range_offsets: ``[R, 2]`` hips offsets [m] (``variation.range_offsets``): a pose
+            that does not place at one of them is unplaceable in all its worlds (the
+            search's ``variation.place_range``).
         Returns:
           (fitness ``f32[pop]``, metrics dict), as ``nao_mjx.fitness.METRIC_DOC``.
         """
         with self._lock:
             return self._evaluate(genomes, variation, params, schedule, required, early_exit,
                                   record_level_qpos, world_detail, placement_only, trace_every,
-                                  stop_at_first_failure)
+                                  stop_at_first_failure, range_offsets)
 
     def _evaluate(self, genomes, variation, params, schedule, required, early_exit,
                   record_level_qpos, world_detail, placement_only, trace_every,
-                  stop_at_first_failure=False):
+                  stop_at_first_failure=False, range_offsets=None):
         schedule = schedule or self.schedule
         early_exit = self.early_exit if early_exit is None else early_exit
         p = as_f64(params)
@@ -180,7 +184,7 @@ class CEngine(CPlacement):
                       else None)
 
         worlds = self._place_worlds(genomes, variation, p, invalid, sitting, early_exit,
-                                    self_pen, placed, shift, pen)
+                                    self_pen, placed, shift, pen, range_offsets)
         trace = [] if trace_every else None
         # A pose that may not roll out (unplaceable in a world, invalid, ...) has failed
         # before the ladder: with stop_at_first_failure nothing rolls out.
@@ -206,10 +210,12 @@ class CEngine(CPlacement):
         return fitness, metrics
 
     def _place_worlds(self, genomes, variation, p, invalid, sitting, early_exit, self_pen,
-                      placed, shift, pen) -> list:
+                      placed, shift, pen, range_offsets=None) -> list:
         """Place every valid pose in each of its worlds, filling ``self_pen [pop]`` and
-        ``placed``, ``shift``, ``pen [pop, K]``. Returns the worlds that roll out, as (pose,
-        world, ``Placement``): every world of a pose that may (all of them without early exit)."""
+        ``placed``, ``shift``, ``pen [pop, K]`` (a pose placed in every world but not at one
+        of ``range_offsets``: ``placed`` False in all). Returns the worlds that roll out, as
+        (pose, world, ``Placement``): every world of a pose that may (all of them without
+        early exit)."""
         worlds = []
         for i in range(len(genomes)):
             if invalid[i]:
@@ -219,6 +225,9 @@ class CEngine(CPlacement):
                           for k in range(placed.shape[1])]
             for k, pl in enumerate(placements):
                 placed[i, k], shift[i, k], pen[i, k] = pl.placed, pl.shift_m, pl.penetration_m
+            if range_offsets is not None and placed[i].all():
+                placed[i] = all(self.place(genomes[i], np.asarray(off, np.float64), p).placed
+                                for off in range_offsets)
             if bool(protocol.may_roll_out(np.False_, sitting[i], placed[i].all(), self_pen[i],
                                           p)) or not early_exit:
                 worlds += [(i, k, pl) for k, pl in enumerate(placements)]

@@ -59,6 +59,18 @@ def nominal_variation(num_links: int, num_servos: int, xp=np) -> Variation:
                      xp.ones(num_links, f32), xp.ones(num_servos, f32), xp.ones((), f32))
 
 
+def range_offsets(vcfg) -> np.ndarray:
+    """``f32[8, 2]`` hips offsets [m]: the corners and edge midpoints of the square the worlds'
+    ``hips_offset_m`` are drawn from (``vcfg.hips_offset_max_m``). Where
+    ``vcfg.place_range``, the search asks a pose to place at all of them as well as in its K
+    worlds: placement fails at the range's edges (the robot moved out of the floor or the
+    ball by more than ``max_shift_m``), and a check's 16 worlds reach them (NOTES.md, "The
+    ball's frontier")."""
+    m = float(vcfg.hips_offset_max_m)
+    return np.array([[x, y] for x in (-m, 0.0, m) for y in (-m, 0.0, m) if x or y],
+                    np.float32)
+
+
 class VariationLayout(NamedTuple):
     """Where each variation lands in the model (numpy indices, resolved once per scene)."""
 

@@ -130,6 +130,9 @@ def test_bench_search_runs_the_loop_and_summarises(tmp_path):
     for r in runs:
         assert r["checks"] >= 1 and 0.0 <= r["verified_F"] <= 1.0
         assert r["reached"] == (r["verified_F"] >= 1.0) and r["generations"] <= 2
+        # what each check held, in words, one a check
+        assert len(r["check_holds"]) == r["checks"]
+        assert all(h.startswith("holds ") for h in r["check_holds"])
     sym = next(r for r in rows if r["variant"] == "sym")
     assert sym["seeds"] == 2 and sym["verified_F1"] == sum(
         r["reached"] for r in runs if r["variant"] == "sym")

@@ -122,6 +122,35 @@ def test_common_worlds_rank_a_generation_on_one_draw(box_scene):
         dataclasses.replace(grip, num_worlds=1)
 
 
+def test_place_range_asks_placement_at_the_offset_ranges_edges(box_scene):
+    """``variation.place_range``: the demo seat places over the box's centre and at 1 cm off
+    it, not at 2 cm (the placement's move out of the box passes ``max_shift_m``); the seat
+    with the legs forward (``POSES[4]``) places at 2 cm too. With hips offsets of up to 2 cm
+    and only the nominal world, the demo seat is placeable without the option and
+    unplaceable with it, in both engines; the C fitness then scores it 0, unplaceable."""
+    from nao_mjx.variation import range_offsets
+
+    def cfg(max_m, place_range):
+        return dataclasses.replace(SHORT, variation=dataclasses.replace(
+            SHORT.variation, num_worlds=1, hips_offset_max_m=max_m, place_range=place_range))
+
+    edges = range_offsets(cfg(0.02, True).variation)
+    assert edges.shape == (8, 2) and np.all(np.abs(edges).max(axis=1) == np.float32(0.02))
+    pose = jnp.asarray(np.stack([DEMO]))
+    key = jax.random.PRNGKey(0)
+    said = {(m, on): bool(make_fitness_fn(box_scene, cfg(m, on), engine="c")
+                          .placeable(pose, key)[0])
+            for m, on in ((0.01, True), (0.02, False), (0.02, True))}
+    assert said == {(0.01, True): True, (0.02, False): True, (0.02, True): False}
+    both = jnp.asarray(POSES[[0, 4]])
+    for engine in ("c", "mjx"):  # (MJX: one compile)
+        ok = make_fitness_fn(box_scene, cfg(0.02, True), engine=engine).placeable(both, key)
+        assert np.asarray(ok).tolist() == [False, True], engine
+    fitness, metrics = make_fitness_fn(box_scene, cfg(0.02, True), engine="c")(pose, key)
+    assert float(fitness[0]) == 0.0
+    assert int(metrics["fail_code"][0]) == protocol.FAIL_UNPLACEABLE
+
+
 @pytest.mark.slow
 def test_same_key_same_worlds(box_short, box_short_result):
     fitness, metrics = box_short_result
