@@ -1,13 +1,17 @@
-"""Each atlas entry's own run's check again, with MuJoCo's noslip solver on: how much does its
-stated level depend on the contact model?
+"""Each atlas entry's own run's check again under another contact model: how much does its
+stated level depend on it?
 
 Every check the project runs (both engines' protocol, the independent check) uses MuJoCo's
-soft contacts without noslip, which let a body slip slowly inside the friction cone. Here the
-same worlds (the entry's run's check: its seed and check number, its placement) run in MuJoCo
-C with ``noslip_iterations`` set, and each row says what holds then: F over all worlds and
-the worlds that hold the stated level each on its own (``verification.world_holds``).
+soft contacts without noslip, which let a body slip slowly inside the friction cone, on the
+pyramidal friction cone. Here the same worlds (the entry's run's check: its seed and check
+number, its placement) run in MuJoCo C with ``noslip_iterations`` set (``--noslip N``), or on
+the elliptic cone (``--cone elliptic``, with ``--iterations``: 4 solver iterations, the
+protocol's, left the elliptic cone unstable in some worlds), and each row says what holds
+then: F over all worlds and the worlds that hold the stated level each on its own
+(``verification.world_holds``).
 
   PYTHONPATH=. python benchmarks/noslip_checks.py --objects box ball --csv noslip.csv
+  PYTHONPATH=. python benchmarks/noslip_checks.py --noslip 0 --cone elliptic --iterations 100
 """
 
 from __future__ import annotations
@@ -24,9 +28,20 @@ from nao_mjx import config as config_lib
 from nao_mjx import scene as scene_lib
 
 
-def check_noslip(entry: dict, base, iterations: int) -> dict:
-    """One row: the entry's run's check with ``iterations`` noslip iterations."""
+def model_name(noslip: int, cone: str | None = None) -> str:
+    """The contact model's column name: ``noslip20``, ``elliptic``, ``elliptic_noslip20``."""
+    return "_".join(filter(None, (cone, f"noslip{noslip}" if noslip else None))) or "protocol"
+
+
+def check_noslip(entry: dict, base, iterations: int, cone: str | None = None,
+                 solver_iterations: int | None = None) -> dict:
+    """One row: the entry's run's check with ``iterations`` noslip iterations, on the ``cone``
+    (the protocol's where None) with ``solver_iterations`` (and as many line-search ones)."""
     cfg = atlas_entry.config_for(entry, base)
+    physics = {"cone": cone} if cone else {}
+    if solver_iterations:
+        physics.update(iterations=solver_iterations, ls_iterations=solver_iterations)
+    cfg = config_lib.merge(cfg, {"physics": physics}) if physics else cfg
     scene = scene_lib.build_scene(entry["object"], entry["height_cm"], physics=cfg.physics,
                                   config=cfg.scene)
     scene.c_model.opt.noslip_iterations = iterations  # the C engine's worlds copy this model
@@ -38,7 +53,7 @@ def check_noslip(entry: dict, base, iterations: int) -> dict:
     held = v["world_holds"]["worlds"]
     return {"object": entry["object"], "height_cm": entry["height_cm"],
             "stated_F": round(entry["verified_fitness"], 1),
-            f"noslip{iterations}_F": round(v["verified_fitness"], 1),
+            f"{model_name(iterations, cone)}_F": round(v["verified_fitness"], 1),
             "worlds_holding_stated": f"{sum(held)}/{len(held)}",
             "seconds": round(time.perf_counter() - t0, 1)}
 
@@ -47,21 +62,27 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--atlas", default=str(atlas.SHIPPED))
     ap.add_argument("--objects", nargs="+", default=["box", "ball"], choices=["box", "ball"])
-    ap.add_argument("--noslip", type=int, default=20, help="noslip iterations")
+    ap.add_argument("--noslip", type=int, default=20, help="noslip iterations (0: none)")
+    ap.add_argument("--cone", default=None, choices=["pyramidal", "elliptic"])
+    ap.add_argument("--iterations", type=int, default=None, help="solver iterations")
     ap.add_argument("--csv")
     args = ap.parse_args(argv)
+    if args.noslip < 0 or (args.iterations is not None and args.iterations < 1):
+        print("error: --noslip must be >= 0 and --iterations >= 1", file=sys.stderr)
+        return 2
+    name = model_name(args.noslip, args.cone)
     data = json.loads(Path(args.atlas).read_text())
     base = config_lib.from_dict(config_lib.Config, data["config"])
     rows = []
     for e in sorted(data["entries"], key=lambda e: (e["object"], e["height_cm"])):
         if e["object"] in args.objects and e["verified_levels"] > 0:
-            rows.append(check_noslip(e, base, args.noslip))
+            rows.append(check_noslip(e, base, args.noslip, args.cone, args.iterations))
             print(rows[-1], file=sys.stderr, flush=True)
     if not rows:
         print("error: no entry holding a level", file=sys.stderr)
         return 2
-    kept = sum(r[f"noslip{args.noslip}_F"] >= r["stated_F"] for r in rows)
-    print(f"{kept} of {len(rows)} entries hold their stated level with noslip {args.noslip}")
+    kept = sum(r[f"{name}_F"] >= r["stated_F"] for r in rows)
+    print(f"{kept} of {len(rows)} entries hold their stated level under {name}")
     if args.csv:
         with open(args.csv, "w", newline="") as f:
             w = csv.DictWriter(f, fieldnames=list(rows[0]))

@@ -14,10 +14,12 @@ the two frictions, the object's mass, the mean link-mass and servo-stiffness sca
 servo stiffness) and whether the pose holds there: which of the variation ranges a pose's
 failures come from. ``--impratio R`` screens under another friction-to-normal impedance ratio
 of MuJoCo's contacts (the model's is 1; with the pyramidal cone a contact's regulariser is
-2 mu^2 R0 / impratio): a sensitivity test of the contact model, never an entry's check.
+2 mu^2 R0 / impratio), ``--cone elliptic`` under MuJoCo's elliptic friction cone (the model's
+is pyramidal; the elliptic cone's normal regulariser does not grow with the friction): both
+are sensitivity tests of the contact model, never an entry's check.
 
   python benchmarks/share_of_results.py RUN_DIR [RUN_DIR ...] [--entry ball:18.5] [--seed 7777]
-      [--csv rows.csv] [--per-world worlds.csv] [--impratio 1.69]
+      [--csv rows.csv] [--per-world worlds.csv] [--impratio 1.69] [--cone elliptic]
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ def main(argv=None) -> int:
     ap.add_argument("--csv", default=None)
     ap.add_argument("--per-world", default=None, metavar="FILE")
     ap.add_argument("--impratio", type=float, default=None)
+    ap.add_argument("--cone", default=None, choices=("pyramidal", "elliptic"))
     args = ap.parse_args(argv)
     if args.impratio is not None and not args.impratio > 0:
         print(f"error: --impratio must be > 0, got {args.impratio}", file=sys.stderr)
@@ -78,6 +81,8 @@ def main(argv=None) -> int:
                       atlas.start_pose(e), poses[0][5]))
     rows, world_rows = [], []
     for name, obj, h, cfg, genome, seat in poses:
+        if args.cone:
+            cfg = config_lib.merge(cfg, {"physics": {"cone": args.cone}})
         scene = scene_lib.build_scene(obj, h, physics=cfg.physics, config=cfg.scene)
         if args.impratio is not None:  # the C engine's world models are copies of c_model
             scene.c_model.opt.impratio = args.impratio

@@ -321,6 +321,7 @@ def test_noslip_checks_row_of_a_box_entry():
     e = atlas.nearest(data["entries"], "box", 15.0, atlas.SAME_HEIGHT_CM)
     row = noslip_checks.check_noslip(e, base, 20)
     assert row["stated_F"] == 1.0 and row["noslip20_F"] == 1.0  # as measured 2026-12-20
+    assert noslip_checks.model_name(0, "elliptic") == "elliptic"
     assert row["worlds_holding_stated"] == "17/17"
 
 
