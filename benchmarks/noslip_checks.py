@@ -12,6 +12,9 @@ then: F over all worlds and the worlds that hold the stated level each on its ow
 
   PYTHONPATH=. python benchmarks/noslip_checks.py --objects box ball --csv noslip.csv
   PYTHONPATH=. python benchmarks/noslip_checks.py --noslip 0 --cone elliptic --iterations 100
+
+``--annotate`` writes each F into its entry of ``--atlas`` (``atlas_notes.OTHER_MODELS``:
+the model's name -> F), which the CLI's start note reads (``atlas_notes.contact_note``).
 """
 
 from __future__ import annotations
@@ -19,11 +22,12 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import os
 import sys
 import time
 from pathlib import Path
 
-from nao_mjx import atlas, atlas_entry, verification
+from nao_mjx import atlas, atlas_entry, atlas_notes, verification
 from nao_mjx import config as config_lib
 from nao_mjx import scene as scene_lib
 
@@ -66,6 +70,8 @@ def main(argv=None) -> int:
     ap.add_argument("--cone", default=None, choices=["pyramidal", "elliptic"])
     ap.add_argument("--iterations", type=int, default=None, help="solver iterations")
     ap.add_argument("--csv")
+    ap.add_argument("--annotate", action="store_true",
+                    help="write each entry's F under this model into --atlas")
     args = ap.parse_args(argv)
     if args.noslip < 0 or (args.iterations is not None and args.iterations < 1):
         print("error: --noslip must be >= 0 and --iterations >= 1", file=sys.stderr)
@@ -78,9 +84,15 @@ def main(argv=None) -> int:
         if e["object"] in args.objects and e["verified_levels"] > 0:
             rows.append(check_noslip(e, base, args.noslip, args.cone, args.iterations))
             print(rows[-1], file=sys.stderr, flush=True)
+            if args.annotate:
+                e.setdefault(atlas_notes.OTHER_MODELS, {})[name] = rows[-1][f"{name}_F"]
     if not rows:
         print("error: no entry holding a level", file=sys.stderr)
         return 2
+    if args.annotate:  # the whole file again, as the atlas writes it (then moved into place)
+        tmp = Path(args.atlas + ".tmp")
+        tmp.write_text(json.dumps(data, indent=1) + "\n")
+        os.replace(tmp, args.atlas)
     kept = sum(r[f"{name}_F"] >= r["stated_F"] for r in rows)
     print(f"{kept} of {len(rows)} entries hold their stated level under {name}")
     if args.csv:

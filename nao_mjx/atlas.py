@@ -164,23 +164,6 @@ def starts_for(obj: str, height_cm: float, path=SHIPPED, reach_cm: float = REACH
     return [as_start(e) for e in found if abs(placement.of(e) - placement.of(found[0])) < 1e-9]
 
 
-def outlook(obj: str, height_cm: float, path=SHIPPED, target: float = 1.0) -> str | None:
-    """In words, where the atlas's own searches held less than ``target`` at ``height_cm``:
-    the entry there, or else the nearest below and above (within ``REACH_CM``) when every one
-    of them holds less; None where one holds the target or none is near."""
-    entries = load_atlas(path)
-    here = nearest(entries, obj, height_cm, SAME_HEIGHT_CM)
-    around = [here] if here is not None else [
-        side[0] for side in _sides(entries, obj, height_cm, REACH_CM) if side]
-    if not around or any(e["verified_fitness"] >= target - 1e-6 for e in around):
-        return None
-    what = " and ".join(f"{e['height_cm']:g}" for e in around)
-    held = " and ".join(f"{e['verified_fitness']:.1f}" for e in around)
-    return (f"the atlas's {obj} entr{'y' if len(around) == 1 else 'ies'} at {what} cm "
-            f"hold{'s' if len(around) == 1 else ''} F {held}: its searches found no pose that "
-            f"holds F = {target:g} there, so this run may end without one")
-
-
 class AtlasError(LookupError):
     """No entry of that object in the atlas to answer from."""
 

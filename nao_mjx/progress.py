@@ -34,11 +34,13 @@ def header(args, spec, scene, n_devices: int, console) -> tuple[str, str]:
                   + (f" over {jax.process_count()} processes" if jax.process_count() > 1
                      else ""), highlight=False, soft_wrap=True)
     if spec.starts and args.start is None:  # begun from the atlas: what it found there
-        from nao_mjx import atlas
+        from nao_mjx import atlas_notes
 
-        line = atlas.outlook(args.object, spec.height_cm, target=cfg.ga.target_fitness)
-        if line:
-            console.print(f"note: {line}", highlight=False, soft_wrap=True)
+        for line in (atlas_notes.outlook(args.object, spec.height_cm,
+                                         target=cfg.ga.target_fitness),
+                     atlas_notes.contact_note(args.object, spec.height_cm)):
+            if line:
+                console.print(f"note: {line}", highlight=False, soft_wrap=True)
     console.print(cost_lib.estimate(cfg, spec.engine, scene.c_model.nbuffer).summary(),
                   highlight=False, soft_wrap=True)
     return device_name, engine_name

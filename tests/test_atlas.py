@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from nao_mjx import atlas, atlas_entry, atlas_files
+from nao_mjx import atlas, atlas_entry, atlas_files, atlas_notes
 from nao_mjx import config as config_lib
 from nao_mjx import genome as genome_lib
 from nao_mjx import rundir
@@ -346,19 +346,40 @@ def test_the_picture_grid_puts_each_object_in_rows_of_its_own_in_height_order():
                       0: (1, 0), 2: (1, 1), 1: (2, 0)}  # box 12, 12.5; 13 on a row of its own
 
 
+def test_contact_note_says_where_another_contact_model_holds_less(tmp_path):
+    """The CLI's note when the atlas's entry at a height holds less under another contact
+    model than it states (``benchmarks/noslip_checks.py --annotate``, 2026-12-24); nothing
+    where it holds as much, where the entry records no other model, or off the entries."""
+    import json
+
+    assert atlas_notes.contact_note("ball", 17.0) == (
+        "the atlas's ball 17 cm pose holds F 1.0 in these checks but F 0.6 on MuJoCo's "
+        "elliptic friction cone and F 0.4 with noslip (README, \"Other contact models\"): "
+        "on a real ball it may hold less")
+    for obj, height_cm in (("ball", 15.0), ("box", 15.0), ("ball", 19.0), ("ball", 17.1)):
+        assert atlas_notes.contact_note(obj, height_cm) is None
+    data = json.loads(atlas.SHIPPED.read_text())
+    for e in data["entries"]:
+        e.pop(atlas_notes.OTHER_MODELS, None)
+    bare = tmp_path / "atlas.json"
+    bare.write_text(json.dumps(data))
+    assert atlas_notes.contact_note("ball", 17.0, path=bare) is None
+
+
 def test_outlook_says_where_the_atlas_found_nothing_that_holds():
     """The CLI's note when a run begins from the atlas where its own searches held less than
     the target: the entry there, or both neighbours when each holds less; nothing elsewhere."""
-    assert atlas.outlook("ball", 19.0) == (
+    assert atlas_notes.outlook("ball", 19.0) == (
         "the atlas's ball entry at 19 cm holds F 0.0: its searches found no pose that holds "
         "F = 1 there, so this run may end without one")
-    assert "entries at 19 and 20 cm hold F 0.0 and 0.0" in atlas.outlook("ball", 19.5)
-    assert "entry at 18.625 cm holds F 0.8" in atlas.outlook("ball", 18.625)
-    assert "entries at 18.625 and 18.75 cm hold F 0.8 and 0.0" in atlas.outlook("ball", 18.6875)
+    assert "entries at 19 and 20 cm hold F 0.0 and 0.0" in atlas_notes.outlook("ball", 19.5)
+    assert "entry at 18.625 cm holds F 0.8" in atlas_notes.outlook("ball", 18.625)
+    assert "entries at 18.625 and 18.75 cm hold F 0.8 and 0.0" in atlas_notes.outlook(
+        "ball", 18.6875)
     for obj, height_cm in (("ball", 17.3), ("ball", 17.5), ("ball", 17.7), ("ball", 18.0),
                            ("ball", 18.3), ("ball", 18.4375), ("ball", 18.5), ("ball", 18.5625),
                            ("ball", 15.0), ("box", 18.0), ("box", 12.1)):
-        assert atlas.outlook(obj, height_cm) is None
+        assert atlas_notes.outlook(obj, height_cm) is None
 
 
 def test_an_entry_checked_again_under_other_settings_drops_its_world_shares():

@@ -321,8 +321,26 @@ def test_noslip_checks_row_of_a_box_entry():
     e = atlas.nearest(data["entries"], "box", 15.0, atlas.SAME_HEIGHT_CM)
     row = noslip_checks.check_noslip(e, base, 20)
     assert row["stated_F"] == 1.0 and row["noslip20_F"] == 1.0  # as measured 2026-12-20
-    assert noslip_checks.model_name(0, "elliptic") == "elliptic"
     assert row["worlds_holding_stated"] == "17/17"
+    assert noslip_checks.model_name(0, "elliptic") == "elliptic"
+
+
+def test_noslip_checks_annotates_a_copy_of_the_atlas(tmp_path, capsys):
+    """``--annotate`` writes each entry's F under the model into the atlas file it read."""
+    import json
+
+    import noslip_checks
+    from nao_mjx import atlas, atlas_notes
+
+    data = json.loads(atlas.SHIPPED.read_text())
+    data["entries"] = [atlas.nearest(data["entries"], "box", 15.0, atlas.SAME_HEIGHT_CM)]
+    data["entries"][0].pop(atlas_notes.OTHER_MODELS, None)
+    path = tmp_path / "atlas.json"
+    path.write_text(json.dumps(data, indent=1) + "\n")
+    assert noslip_checks.main(["--atlas", str(path), "--objects", "box", "--annotate"]) == 0
+    written = json.loads(path.read_text())["entries"][0]
+    assert written[atlas_notes.OTHER_MODELS] == {"noslip20": 1.0}
+    assert "1 of 1 entries hold their stated level under noslip20" in capsys.readouterr().out
 
 
 def test_share_of_results_screens_f1_results_and_skips_the_rest(tmp_path, monkeypatch, capsys):
