@@ -13,7 +13,7 @@ then: F over all worlds and the worlds that hold the stated level each on its ow
   PYTHONPATH=. python benchmarks/noslip_checks.py --objects box ball --csv noslip.csv
   PYTHONPATH=. python benchmarks/noslip_checks.py --noslip 0 --cone elliptic --iterations 100
 
-``--annotate`` writes each F into its entry of ``--atlas`` (``atlas_notes.OTHER_MODELS``:
+``--annotate`` writes each F into its entry of ``--atlas`` (``contact_models.OTHER_MODELS``:
 the model's name -> F), which the CLI's start note reads (``atlas_notes.contact_note``).
 """
 
@@ -27,33 +27,20 @@ import sys
 import time
 from pathlib import Path
 
-from nao_mjx import atlas, atlas_entry, atlas_notes, verification
+from nao_mjx import atlas, contact_models
 from nao_mjx import config as config_lib
-from nao_mjx import scene as scene_lib
 
 
-def model_name(noslip: int, cone: str | None = None) -> str:
-    """The contact model's column name: ``noslip20``, ``elliptic``, ``elliptic_noslip20``."""
-    return "_".join(filter(None, (cone, f"noslip{noslip}" if noslip else None))) or "protocol"
+model_name = contact_models.model_name
 
 
 def check_noslip(entry: dict, base, iterations: int, cone: str | None = None,
                  solver_iterations: int | None = None) -> dict:
     """One row: the entry's run's check with ``iterations`` noslip iterations, on the ``cone``
     (the protocol's where None) with ``solver_iterations`` (and as many line-search ones)."""
-    cfg = atlas_entry.config_for(entry, base)
-    physics = {"cone": cone} if cone else {}
-    if solver_iterations:
-        physics.update(iterations=solver_iterations, ls_iterations=solver_iterations)
-    cfg = config_lib.merge(cfg, {"physics": physics}) if physics else cfg
-    scene = scene_lib.build_scene(entry["object"], entry["height_cm"], physics=cfg.physics,
-                                  config=cfg.scene)
-    scene.c_model.opt.noslip_iterations = iterations  # the C engine's worlds copy this model
     t0 = time.perf_counter()
-    v = verification.verify(scene, cfg, atlas.start_pose(entry), entry["verified_fitness"],
-                            verification.verification_key(entry["seed"], entry["check"]),
-                            seat_height_cm=entry["discovered_height_cm"],
-                            world_levels=entry["verified_levels"])
+    v = contact_models.check_under(entry, base, contact_models.Model(cone, solver_iterations,
+                                                                     iterations))
     held = v["world_holds"]["worlds"]
     return {"object": entry["object"], "height_cm": entry["height_cm"],
             "stated_F": round(entry["verified_fitness"], 1),
@@ -85,7 +72,7 @@ def main(argv=None) -> int:
             rows.append(check_noslip(e, base, args.noslip, args.cone, args.iterations))
             print(rows[-1], file=sys.stderr, flush=True)
             if args.annotate:
-                e.setdefault(atlas_notes.OTHER_MODELS, {})[name] = rows[-1][f"{name}_F"]
+                e.setdefault(contact_models.OTHER_MODELS, {})[name] = rows[-1][f"{name}_F"]
     if not rows:
         print("error: no entry holding a level", file=sys.stderr)
         return 2

@@ -10,7 +10,9 @@ held-out worlds), for an F = 1 entry the verdict of the independent check
 (``nao_mjx.independent``: a harsher test written apart from the protocol; ``--tries`` go on
 until an F = 1 entry is also seated there and holds in every single world of its world
 shares, 49 at its height and 49 each with its pose carried 0.125 cm down and up: a start that
-fails a world in 25 fails a run's check of 17 worlds about half the time), its margins, the
+fails a world in 25 fails a run's check of 17 worlds about half the time), what its run's
+check holds under the other contact models (``contact_models``: among entries of one level
+the atlas keeps one that holds under them, where a try finds one), its margins, the
 sustained servo load at rest (each servo's torque holding the pose after the final hold, over
 its limit: what heats a real NAO's servos), the evaluations, seed, engine and versions. It
 writes ``atlas.json``, ``atlas.csv``, ``atlas.png`` (the verified level against the height,
@@ -24,13 +26,12 @@ neighbours' poses and checked before it is returned: never an unchecked interpol
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 import time
 from pathlib import Path
 
-from nao_mjx import placement
+from nao_mjx import atlas_flags, contact_models, placement
 from nao_mjx.atlas_entry import (better, checked_before, checks_words, entry_of, found_from,
                                  holds_every_level, improvable, independent_verdict,
                                  settled, share_of, side_shares, start_pose, with_share)
@@ -58,10 +59,13 @@ def nearest(entries: list[dict], obj: str, height_cm: float, max_cm: float = mat
 
 
 def build_entry(obj: str, height_cm: float, config, *, seed: int, engine: str = "c",
-                start=None, callbacks=None, shares: bool = True) -> dict:
+                start=None, callbacks=None, shares: bool = True,
+                other_models: bool = False) -> dict:
     """Discover the height, search (from ``start``: ``start.Start`` values, carried to the
     discovered height, checked first) and record the entry; with ``shares`` its world
-    shares too (own and ``side_shares``: about a minute of MuJoCo C on 2 cores)."""
+    shares too (own and ``side_shares``: about a minute of MuJoCo C on 2 cores), with
+    ``other_models`` what its run's check holds under the other contact models
+    (``contact_models.annotate``: 5-30 s)."""
     from nao_mjx import discover as discover_lib
     from nao_mjx import loop
     from nao_mjx import scene as scene_lib
@@ -81,6 +85,8 @@ def build_entry(obj: str, height_cm: float, config, *, seed: int, engine: str = 
         entry = with_share(entry, config)
         entry["side_shares"] = side_shares(entry, config)
     entry["independent_check"] = independent_verdict(entry)
+    if other_models:
+        entry = contact_models.annotate(entry, config)
     return entry
 
 
@@ -194,78 +200,30 @@ def lookup(obj: str, height_cm: float, *, path=SHIPPED, config=None, seed: int =
                        shares=False)
 
 
-def _heights(text: str, step: float) -> list[float]:
-    lo, _, hi = text.partition(":")
-    lo = float(lo)
-    hi = float(hi) if hi else lo
-    if step <= 0 or hi < lo:
-        raise ValueError(f"--heights {text}: LOW:HIGH with HIGH >= LOW, --step > 0")
-    n = int(round((hi - lo) / step))
-    return [round(lo + i * step, 4) for i in range(n + 1)]
-
-
-def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python -m nao_mjx.atlas", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--objects", nargs="+", default=["box", "ball"])
-    ap.add_argument("--heights", default="12:20", help="LOW:HIGH [cm] (inclusive)")
-    ap.add_argument("--step", type=float, default=1.0, help="cm between heights")
-    ap.add_argument("--preset", default=None, help="settings (default: cpu on a CPU)")
-    ap.add_argument("--config", default=None, help="TOML over the preset")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--tries", type=int, default=1,
-                    help="searches per entry until one verifies at F = 1, is seated in the "
-                         "independent check and holds in every world of its world shares "
-                         "(seeds seed, seed+1, ...; from the neighbouring entries, then from "
-                         "random poses and back in turn); the best is kept (more levels held, "
-                         "then seated in the independent check, then the larger world shares, "
-                         "then the lower servo load, then symmetric)")
-    ap.add_argument("--improve-below", type=float, default=None, metavar="F",
-                    help="with --resume: search again for the entries that hold less than F, "
-                         "that benchmarks/recheck_atlas.py --annotate saw fall in the "
-                         "independent check, or that hold F = 1 but not in every world of "
-                         "their world shares (measured first where missing); the better of "
-                         "the old and the new is kept")
-    ap.add_argument("--time-budget", type=float, default=None, help="minutes per search")
-    ap.add_argument("--engine", default="c", choices=("c", "mjx"))
-    ap.add_argument("--no-continuation", action="store_true",
-                    help="every entry from random poses (no start from the neighbouring entries)")
-    ap.add_argument("--start", nargs="+", default=[], metavar="RESULT.json",
-                    help="poses of earlier runs (evolve's result.json), checked first in the "
-                         "first search of each entry of their object, carried to its height")
-    ap.add_argument("--no-grid", action="store_true", help="skip atlas_grid.png")
-    ap.add_argument("--out", default="runs/atlas")
-    ap.add_argument("--resume", action="store_true", help="keep the entries already in --out")
-    return ap
-
-
-def _settings(args):
-    """(heights, config, output folder) of the flags, checked, and ``args.given`` set: the
-    ``--start`` results as (object, ``start.Start``); ValueError (and the config's, the
-    scene's and the run folder's errors) for a user mistake."""
-    from nao_mjx import config as config_lib
+def _untried(starts: list, tried: list, obj: str, h: float, cfg) -> list:
+    """``starts`` less those whose pose, carried to this height's seat, is the pose of one of
+    ``tried`` (entries already checked here, None skipped): step 0 would check that pose
+    again, and ``checked_before`` never keeps it (at ball 17.75 cm the neighbour the kept
+    entry was carried from held step 0 first, every try)."""
     from nao_mjx import scene as scene_lib
     from nao_mjx import start as start_lib
+    from nao_mjx.record import same_pose
 
-    heights = _heights(args.heights, args.step)
-    for obj in args.objects:
-        scene_lib.check_object(obj)
-    for h in heights:
-        scene_lib.check_height_cm(h)
-    cfg = config_lib.load_preset(args.preset or "cpu")
-    if args.config:
-        cfg = config_lib.load_toml(args.config, cfg)
-    if args.time_budget is not None:
-        cfg = config_lib.merge(cfg, {"ga": {"time_budget_min": args.time_budget}})
-    if not 1 <= args.tries <= 64:
-        raise ValueError("--tries must be in 1..64")
-    if args.improve_below is not None and not args.resume:
-        raise ValueError("--improve-below needs --resume (an atlas to improve)")
-    args.given = [start_lib.from_result(path, args.objects) for path in args.start]
-    out = Path(args.out)
-    if (out / ATLAS_FILE).exists() and not args.resume:
-        raise ValueError(f"{out} holds an atlas: pass --resume to continue it")
-    return heights, cfg, out
+    tried = [e for e in tried if e is not None]
+    if not starts or not tried:
+        return starts
+    scene = scene_lib.build_scene(obj, h, physics=cfg.physics, config=cfg.scene)
+    left = []
+    for s in starts:
+        carried = start_lib.carry(scene, [s], tried[0]["discovered_height_cm"])[0]
+        same = next((e for e in tried if placement.of(e) == (s.seat_offset_x_m or 0.0)
+                     and same_pose(start_pose(e), carried.genome)), None)
+        if same is None:
+            left.append(s)
+        else:
+            print(f"atlas: {obj} {h:g} cm: not offered again: {s.source} is the pose checked "
+                  "here before", file=sys.stderr, flush=True)
+    return left
 
 
 def _search_entry(args, cfg, obj: str, h: float, entries: list[dict], kept: dict | None):
@@ -279,8 +237,8 @@ def _search_entry(args, cfg, obj: str, h: float, entries: list[dict], kept: dict
     given = [s for o, s in args.given if o == obj]
     tried = [kept]
     for t in range(args.tries):
-        start = continued if t % 2 == 0 else None
-        first = given if t == 0 else []
+        start = _untried(continued if t % 2 == 0 else [], tried, obj, h, cfg) or None
+        first = _untried(given if t == 0 else [], tried, obj, h, cfg)
         words = [s.source for s in first] + (
             ["the " + " and ".join(f"{s.height_cm:g}" for s in start) + " cm poses"]
             if start else [])
@@ -288,11 +246,15 @@ def _search_entry(args, cfg, obj: str, h: float, entries: list[dict], kept: dict
         print(f"atlas: {obj} {h:g} cm, search {t + 1}/{args.tries}"
               + (" from " + " and ".join(words) if words else "") + "...",
               file=sys.stderr, flush=True)
-        e = build_entry(obj, h, cfg, seed=args.seed + t, engine=args.engine, start=start)
+        e = build_entry(obj, h, cfg, seed=args.seed + t, engine=args.engine, start=start,
+                        other_models=True)
         bettered = better(kept, e)
         keep = bettered and not checked_before(e, tried)
+        fell = str(e.get("independent_check") or "").startswith("fell")
         verdict = ("kept" if keep else "not kept: its pose was checked here before"
-                   if bettered else "not kept: the one kept holds as much")
+                   if bettered else f"not kept: in the independent check it "
+                   f"{e['independent_check']}" if fell else "not kept: the one kept holds "
+                   "as much")
         print(f"atlas: {obj} {h:g} cm, search {t + 1}/{args.tries} found: {checks_words(e)}, "
               f"{e['seconds']:.0f} s{found_from(e)}; {verdict}", file=sys.stderr,
               flush=True)
@@ -320,9 +282,12 @@ def _build(args, heights, cfg, out: Path, entries: list[dict], meta: dict,
         for h in heights:
             done = nearest(entries, obj, h, SAME_HEIGHT_CM)
             if done is not None and args.improve_below is not None and not (
-                    "worlds_holding" in done and "side_shares" in done):
+                    "worlds_holding" in done and "side_shares" in done
+                    and contact_models.OTHER_MODELS in done):
                 measured = with_share(done, cfg)
                 measured.setdefault("side_shares", side_shares(measured, cfg))
+                if contact_models.OTHER_MODELS not in measured:
+                    measured = contact_models.annotate(measured, cfg)
                 entries = [measured if e is done else e for e in entries]
                 done = measured
                 write_atlas(out, entries, meta)
@@ -342,14 +307,14 @@ def main(argv=None) -> int:
     from nao_mjx import runtime
 
     runtime.default_gl_backend()
-    args = _parser().parse_args(argv)
+    args = atlas_flags.parser(__doc__).parse_args(argv)
     runtime.prepare_xla_env()
     from nao_mjx import config as config_lib
     from nao_mjx import rundir
     from nao_mjx import scene as scene_lib
 
     try:
-        heights, cfg, out = _settings(args)
+        heights, cfg, out = atlas_flags.settings(args)
         folder = rundir.claim(out, resume=False, overwrite=False)  # marker and lock
     except (ValueError, config_lib.ConfigError, scene_lib.SceneError,
             rundir.RunDirError) as err:

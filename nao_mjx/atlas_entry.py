@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from nao_mjx import placement
+from nao_mjx import contact_models, placement
 from nao_mjx.record import same_pose
 
 # The check number of an entry's second check (``second_check``): beyond any run's checks.
@@ -281,10 +281,13 @@ def reverify(entry: dict, config) -> dict:
 
 def better(a: dict | None, b: dict) -> bool:
     """Is entry ``b`` better than ``a``: more levels held everywhere, then (the same level)
-    not seen to fall in the independent check, then (where both are measured) the larger
-    share of single worlds holding that level at its height and carried ``SIDE_CM`` either
-    way (``band_share``: a pose that holds in every world is a surer claim and a surer start
-    for the heights around it), then the lower sustained servo load, then symmetric."""
+    not seen to fall in the independent check, then (where both record them) holding that
+    level under more of the other contact models (``contact_models.standing``: a pose whose
+    level does not hang on MuJoCo's pyramidal cone is likelier to hold on a real seat), then
+    (where both are measured) the larger share of single worlds holding that level at its
+    height and carried ``SIDE_CM`` either way (``band_share``: a pose that holds in every
+    world is a surer claim and a surer start for the heights around it), then the lower
+    sustained servo load, then symmetric."""
     if a is None:
         return True
     if b["verified_levels"] != a["verified_levels"]:
@@ -292,6 +295,11 @@ def better(a: dict | None, b: dict) -> bool:
     fell_a, fell_b = (str(e.get("independent_check") or "").startswith("fell") for e in (a, b))
     if fell_a != fell_b:  # one seen to fall outside the project's protocol
         return fell_a
+    names = sorted(set(a.get(contact_models.OTHER_MODELS) or {})
+                   & set(b.get(contact_models.OTHER_MODELS) or {}))
+    ca, cb = contact_models.standing(a, names), contact_models.standing(b, names)
+    if ca is not None and cb is not None and ca != cb:
+        return cb > ca
     sa, sb = band_share(a), band_share(b)
     if sa is not None and sb is not None and abs(sa - sb) > 1e-9:
         return sb > sa
@@ -303,8 +311,9 @@ def better(a: dict | None, b: dict) -> bool:
 
 def improvable(entry: dict, below: float) -> bool:
     """Does ``atlas --improve-below below`` search again for ``entry``: it holds less than
-    ``below``, was seen to fall in the independent check, or holds F = 1 but not in every
-    world of its world shares (``band_share``)."""
+    ``below``, was seen to fall in the independent check, or holds F = 1 but not under every
+    other contact model it records or not in every world of its world shares
+    (``band_share``)."""
     if entry["verified_fitness"] < below - 1e-6:
         return True
     return str(entry.get("independent_check") or "").startswith("fell") or (
@@ -322,13 +331,16 @@ def found_from(entry: dict) -> str:
 
 
 def checks_words(entry: dict) -> str:
-    """An entry's checks in words: "verified F 0.8 (run's check F 1.0, second check F 0.8)"."""
+    """An entry's checks in words: "verified F 0.8 (run's check F 1.0, second check F 0.8;
+    under elliptic F 0.6, noslip20 F 0.8)"."""
     held = entry.get("checks_held") or {}
     each = [f"{name} F {held[key][0]:.1f}" for key, name in (("run", "run's check"),
                                                              ("second", "second check"))
             if key in held]
-    return f"verified F {entry['verified_fitness']:.1f}" + (f" ({', '.join(each)})"
-                                                           if each else "")
+    other = entry.get(contact_models.OTHER_MODELS) or {}
+    words = ", ".join(each) + ("; under " if each and other else "under " if other else "")
+    words += ", ".join(f"{name} F {f:.1f}" for name, f in sorted(other.items()))
+    return f"verified F {entry['verified_fitness']:.1f}" + (f" ({words})" if words else "")
 
 
 def holds_every_level(entry: dict) -> bool:
@@ -367,8 +379,10 @@ def independent_verdict(entry: dict) -> str | None:
 
 def settled(entry: dict) -> bool:
     """An entry no further try can better: F = 1, seated in the independent check and, where
-    measured, holding in every world of its ``band_share``."""
+    measured, holding under every other contact model it records and in every world of its
+    ``band_share``."""
     share = band_share(entry)
     return (holds_every_level(entry)
             and not str(entry.get("independent_check") or "").startswith("fell")
+            and contact_models.holds_under_all(entry)
             and (share is None or share >= 1.0 - 1e-9))

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from nao_mjx.atlas import REACH_CM, SAME_HEIGHT_CM, _sides, nearest
 from nao_mjx.atlas_files import SHIPPED, load_atlas
+from nao_mjx.contact_models import OTHER_MODELS
 
 
 def outlook(obj: str, height_cm: float, path=SHIPPED, target: float = 1.0) -> str | None:
@@ -26,10 +27,6 @@ def outlook(obj: str, height_cm: float, path=SHIPPED, target: float = 1.0) -> st
             f"holds F = {target:g} there, so this run may end without one")
 
 
-# An entry's key: what its pose holds when its run's check runs again under other contact
-# models (model name -> F; ``benchmarks/noslip_checks.py --annotate``). A sensitivity test,
-# never a check: the entry's ``verified_fitness`` is what the protocol's checks hold.
-OTHER_MODELS = "other_contact_models"
 _MODEL_WORDS = {"elliptic": "on MuJoCo's elliptic friction cone", "noslip20": "with noslip"}
 
 

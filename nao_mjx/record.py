@@ -105,8 +105,13 @@ class Callbacks(NamedTuple):
     should_stop: Callable[[], bool] | None = None
 
 
-# Two poses within this of each other in every joint [rad] (0.06 deg) are one pose.
-SAME_POSE_RAD = 1e-3
+# Two poses within this of each other in every joint [rad] (0.57 deg) are one pose. Why not
+# less: a pose carried to another height and back (``transfer.to_height``) comes back up to
+# 3.1e-3 rad off where a joint sits at its limit (ball 17 -> 17.25 -> 17 cm; the shipped
+# atlas's other round trips 1e-5 to 9.6e-4), and at 1e-3 such a pose passed for a new one and
+# was checked again on fresh worlds (thirty-first session). Distinct atlas poses differ by
+# 0.24 rad or more.
+SAME_POSE_RAD = 1e-2
 
 
 def same_pose(a, b) -> bool:

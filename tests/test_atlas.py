@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from nao_mjx import atlas, atlas_entry, atlas_files, atlas_notes
+from nao_mjx import atlas, atlas_entry, atlas_files, atlas_notes, contact_models
 from nao_mjx import config as config_lib
 from nao_mjx import genome as genome_lib
 from nao_mjx import rundir
@@ -59,6 +59,25 @@ def test_the_larger_world_share_comes_before_servo_load_and_settles_an_entry():
     assert atlas_entry.with_share(nothing, config_lib.Config())["worlds_holding"] is None
 
 
+def test_holding_under_the_other_contact_models_comes_before_the_world_share():
+    """Among entries of one level the atlas keeps the one whose level holds under more of the
+    other contact models (``contact_models.standing``), before the larger world share; one
+    that fails under one is not settled, so ``--improve-below`` searches again for it."""
+    key = contact_models.OTHER_MODELS
+    both = {**_entry(load=0.9, share=[45, 49]), key: {"elliptic": 1.0, "noslip20": 1.0}}
+    one = {**_entry(load=0.1, share=[49, 49]), key: {"elliptic": 0.6, "noslip20": 1.0}}
+    less = {**_entry(load=0.1, share=[49, 49]), key: {"elliptic": 0.0, "noslip20": 0.8}}
+    assert atlas.better(one, both) and not atlas.better(both, one)
+    assert atlas.better(less, one) and not atlas.better(one, less)  # same count: the sum
+    # More levels, and a fall in the independent check, still come first.
+    assert atlas.better(both, {**_entry(levels=7, share=[1, 49]), key: {"elliptic": 0.0}})
+    assert atlas.better({**both, "independent_check": "fell at level 2"}, one)
+    # Where one of the two records no model, the world share decides as before.
+    assert atlas.better(_entry(load=0.9, share=[45, 49]), one)
+    assert not atlas.settled(one) and atlas_entry.improvable(one, 1.0)
+    assert atlas.settled({**both, "worlds_holding": [49, 49]})
+
+
 @pytest.mark.slow
 def test_world_share_of_a_shipped_entry_that_held_every_fresh_world():
     """The box 15 cm entry held all 101 worlds of its third check: it holds every world of
@@ -85,7 +104,7 @@ def test_a_pose_checked_again_at_its_height_is_not_kept_over_its_earlier_check(m
     nudged = {k: {"rad": v["rad"] + 1e-4} for k, v in old["pose"].items()}
     again = {**old, "pose": nudged, "verified_levels": 6, "verified_fitness": 1.0,
              "worlds_holding": [49, 49], "side_shares": {"below": [49, 49], "above": [49, 49]}}
-    other = {**again, "pose": {k: {"rad": v["rad"] + 0.01} for k, v in old["pose"].items()}}
+    other = {**again, "pose": {k: {"rad": v["rad"] + 0.05} for k, v in old["pose"].items()}}
     elsewhere = {**again, "seat_offset_x_m": old.get("seat_offset_x_m", 0.0) + 0.01}
     assert atlas_entry.checked_before(again, [None, old])
     assert not atlas_entry.checked_before(other, [old])
@@ -94,6 +113,21 @@ def test_a_pose_checked_again_at_its_height_is_not_kept_over_its_earlier_check(m
         monkeypatch.setattr(atlas, "build_entry", lambda *a, found=found, **k: found)
         args = argparse.Namespace(no_continuation=True, given=[], tries=1, seed=0, engine="c")
         assert atlas._search_entry(args, None, "ball", 18.625, [], old) is kept
+
+
+def test_a_start_that_is_the_pose_checked_here_is_not_offered_again(capsys):
+    """The box 15.5 cm entry is the 15 cm entry's pose carried up, held at step 0: a further
+    try there offers the 15 cm pose no more (its step 0 would check the kept pose again), and
+    still offers the 16 cm one."""
+    here, low, high = (_shipped("box", h) for h in (15.5, 15.0, 16.0))
+    assert here["evaluations"] == 0 and here["started_from_cm"] == 15.0
+    cfg = config_lib.load_preset("cpu")
+    starts = [atlas.as_start(low), atlas.as_start(high)]
+    assert atlas._untried(starts, [None, here], "box", 15.5, cfg) == starts[1:]
+    assert "not offered again: atlas: box 15 cm" in capsys.readouterr().err
+    assert atlas._untried(starts, [None], "box", 15.5, cfg) == starts
+    moved = {**here, "seat_offset_x_m": 0.01}  # the same pose set down elsewhere is another
+    assert atlas._untried(starts, [moved], "box", 15.5, cfg) == starts
 
 
 def test_nearest_entry_of_the_object():
@@ -127,6 +161,10 @@ def test_a_tiny_atlas_is_built_resumed_and_drawn(tmp_path, capsys):
     for e in entries:
         assert 0.0 <= e["verified_fitness"] <= 1.0 and e["holds"].startswith("holds")
         assert set(e["pose"]) >= set(genome_lib.GENE_NAMES) and e["symmetric"]
+        # What its run's check holds under the other contact models, where it holds a level.
+        other = e.get(contact_models.OTHER_MODELS)
+        assert (sorted(other) == sorted(contact_models.MODELS) if e["verified_levels"] > 0
+                else other is None)
     # Continued from a neighbour that holds something (as ``--init atlas`` starts a run).
     usable = entries[0]["verified_fitness"] > 0
     assert entries[0]["started_from_cm"] is None
@@ -199,15 +237,16 @@ def _shipped(obj, height_cm):
 def test_the_shipped_atlas_covers_box_and_ball_over_12_to_20_cm():
     """Every centimetre 12-20 for both objects, every half centimetre between where a
     neighbour holds something to start from (box 12.5-19.5, ball 12.5-17.5), the ball's
-    quarter centimetres where it holds (12.25-17.25), and its eighths 17.625-18.75."""
+    quarter centimetres where it holds (12.25-17.25), 17.375 (where the neighbours carried
+    held less: 2026-12-24) and its eighths 17.625-18.75."""
     data = json.loads(atlas.SHIPPED.read_text())
     entries = data["entries"]
     whole = [(obj, float(h)) for obj in ("box", "ball") for h in range(12, 21)]
     half = ([("box", h + 0.5) for h in range(12, 20)]
             + [("ball", h + 0.5) for h in range(12, 18)])
     quarter = [("ball", h + q) for h in range(12, 18) for q in (0.25, 0.75) if h + q < 17.5]
-    eighth = [("ball", h) for h in (17.625, 17.75, 17.875, 18.125, 18.25, 18.375, 18.5, 18.625,
-                                      18.75)]  # 3 cm ahead
+    eighth = [("ball", h) for h in (17.375, 17.625, 17.75, 17.875, 18.125, 18.25, 18.375, 18.5,
+                                      18.625, 18.75)]  # 17.625 cm and up: 3 cm ahead
     assert sorted((e["object"], e["height_cm"]) for e in entries) == sorted(
         whole + half + quarter + eighth)
     for e in entries:
@@ -332,6 +371,9 @@ def test_every_f1_entry_is_seated_in_the_independent_check():
     # Each states its world share: in how many of 49 single worlds it holds F = 1.
     assert all(e["worlds_holding"][1] == 1 + atlas_entry.SHARE_WORLDS
                and 0 < e["worlds_holding"][0] <= e["worlds_holding"][1] for e in f1)
+    # Each entry that holds a level records what it holds under the other contact models.
+    assert all(sorted(e[contact_models.OTHER_MODELS]) == sorted(contact_models.MODELS)
+               for e in atlas.load_atlas() if e["verified_levels"] > 0)
     for obj, height_cm in (("box", 18.0), ("ball", 16.0)):
         assert atlas.independent_verdict(_shipped(obj, height_cm)) == "seated at rest"
     below = {**_shipped("ball", 19.0)}
@@ -348,19 +390,20 @@ def test_the_picture_grid_puts_each_object_in_rows_of_its_own_in_height_order():
 
 def test_contact_note_says_where_another_contact_model_holds_less(tmp_path):
     """The CLI's note when the atlas's entry at a height holds less under another contact
-    model than it states (``benchmarks/noslip_checks.py --annotate``, 2026-12-24); nothing
-    where it holds as much, where the entry records no other model, or off the entries."""
+    model than it states (``contact_models.annotate``, the 17 cm entry of 2026-12-24's
+    second pass); nothing where it holds as much, where the entry records no other model, or
+    off the entries."""
     import json
 
     assert atlas_notes.contact_note("ball", 17.0) == (
-        "the atlas's ball 17 cm pose holds F 1.0 in these checks but F 0.6 on MuJoCo's "
-        "elliptic friction cone and F 0.4 with noslip (README, \"Other contact models\"): "
+        "the atlas's ball 17 cm pose holds F 1.0 in these checks but F 0.8 on MuJoCo's "
+        "elliptic friction cone and F 0.6 with noslip (README, \"Other contact models\"): "
         "on a real ball it may hold less")
     for obj, height_cm in (("ball", 15.0), ("box", 15.0), ("ball", 19.0), ("ball", 17.1)):
         assert atlas_notes.contact_note(obj, height_cm) is None
     data = json.loads(atlas.SHIPPED.read_text())
     for e in data["entries"]:
-        e.pop(atlas_notes.OTHER_MODELS, None)
+        e.pop(contact_models.OTHER_MODELS, None)
     bare = tmp_path / "atlas.json"
     bare.write_text(json.dumps(data))
     assert atlas_notes.contact_note("ball", 17.0, path=bare) is None

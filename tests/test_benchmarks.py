@@ -309,37 +309,21 @@ def test_hold_still_holds_a_run_result_where_its_run_set_it_down(tmp_path, capsy
     assert capsys.readouterr().err.startswith("error:")
 
 
-def test_noslip_checks_row_of_a_box_entry():
-    import json
-
-    import noslip_checks
-    from nao_mjx import atlas
-    from nao_mjx import config as config_lib
-
-    data = json.loads(atlas.SHIPPED.read_text())
-    base = config_lib.from_dict(config_lib.Config, data["config"])
-    e = atlas.nearest(data["entries"], "box", 15.0, atlas.SAME_HEIGHT_CM)
-    row = noslip_checks.check_noslip(e, base, 20)
-    assert row["stated_F"] == 1.0 and row["noslip20_F"] == 1.0  # as measured 2026-12-20
-    assert row["worlds_holding_stated"] == "17/17"
-    assert noslip_checks.model_name(0, "elliptic") == "elliptic"
-
-
 def test_noslip_checks_annotates_a_copy_of_the_atlas(tmp_path, capsys):
     """``--annotate`` writes each entry's F under the model into the atlas file it read."""
     import json
 
     import noslip_checks
-    from nao_mjx import atlas, atlas_notes
+    from nao_mjx import atlas, contact_models
 
     data = json.loads(atlas.SHIPPED.read_text())
     data["entries"] = [atlas.nearest(data["entries"], "box", 15.0, atlas.SAME_HEIGHT_CM)]
-    data["entries"][0].pop(atlas_notes.OTHER_MODELS, None)
+    data["entries"][0].pop(contact_models.OTHER_MODELS, None)
     path = tmp_path / "atlas.json"
     path.write_text(json.dumps(data, indent=1) + "\n")
     assert noslip_checks.main(["--atlas", str(path), "--objects", "box", "--annotate"]) == 0
     written = json.loads(path.read_text())["entries"][0]
-    assert written[atlas_notes.OTHER_MODELS] == {"noslip20": 1.0}
+    assert written[contact_models.OTHER_MODELS] == {"noslip20": 1.0}  # as measured 2026-12-20
     assert "1 of 1 entries hold their stated level under noslip20" in capsys.readouterr().out
 
 

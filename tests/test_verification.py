@@ -34,20 +34,21 @@ def test_verification_on_held_out_worlds(box_scene):
 
 
 def test_a_check_stopped_at_its_first_failure_reaches_the_same_verdict():
-    """The 17 cm ball entry carried down to 16.83 cm fails level 5 in some of check 1's worlds:
-    stopped at the first failure, the check states the same verified F, the same rank among
-    checked poses and the same words for what holds, and marks the worlds it left unfinished
-    (none of them reported as failing)."""
-    from nao_mjx import atlas, record, start
+    """The ball 18.625 cm entry fails level 5 (the 25 N push) in one world of its second
+    check: stopped at the first failure, the check states the same verified F, the same rank
+    among checked poses and the same words for what holds, and marks the worlds it left
+    unfinished (none of them reported as failing). (Until 2026-12-24 the 17 cm entry carried
+    down to 16.83 cm; today's 17 cm entry holds every level there.)"""
+    from nao_mjx import atlas, atlas_entry, record
     from nao_mjx import scene as scene_lib
 
-    seat = 16.8287
-    scene = scene_lib.build_scene("ball", 16.875)
-    entry = [s for s in atlas.starts_for("ball", 16.875) if s.height_cm == 17.0]
-    genome = start.carry(scene, entry, seat)[0].genome
-    cfg = dataclasses.replace(Config(), verify=dataclasses.replace(Config().verify,
-                                                                   final_hold_s=3.0))
-    key = verification.verification_key(0, 1)
+    e = atlas.nearest(atlas.load_atlas(), "ball", 18.625, atlas.SAME_HEIGHT_CM)
+    seat = e["discovered_height_cm"]
+    cfg = atlas_entry.config_for(e, dataclasses.replace(
+        Config(), verify=dataclasses.replace(Config().verify, final_hold_s=3.0)))
+    scene = scene_lib.build_scene("ball", 18.625, physics=cfg.physics, config=cfg.scene)
+    genome = atlas.start_pose(e)
+    key = verification.verification_key(e["seed"], atlas_entry.SECOND_CHECK)
     full, stopped = (verification.verify(scene, cfg, genome, 1.0, key, seat_height_cm=seat,
                                          stop_at_first_failure=stop) for stop in (False, True))
     for name in ("verified", "verified_fitness", "verified_levels", "pushed_levels",
