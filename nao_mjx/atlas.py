@@ -34,7 +34,8 @@ from pathlib import Path
 from nao_mjx import atlas_flags, contact_models, placement
 from nao_mjx.atlas_entry import (better, checked_before, checks_words, entry_of, found_from,
                                  holds_every_level, improvable, independent_verdict,
-                                 settled, share_of, side_shares, start_pose, with_share)
+                                 is_pose_of, settled, share_of, side_shares, start_pose,
+                                 with_share)
 from nao_mjx.atlas_files import (ATLAS_FILE, SHIPPED, load_atlas, picture_grid, plot_atlas,
                                  resumed_meta, write_atlas)
 
@@ -207,7 +208,6 @@ def _untried(starts: list, tried: list, obj: str, h: float, cfg) -> list:
     entry was carried from held step 0 first, every try)."""
     from nao_mjx import scene as scene_lib
     from nao_mjx import start as start_lib
-    from nao_mjx.record import same_pose
 
     tried = [e for e in tried if e is not None]
     if not starts or not tried:
@@ -216,9 +216,7 @@ def _untried(starts: list, tried: list, obj: str, h: float, cfg) -> list:
     left = []
     for s in starts:
         carried = start_lib.carry(scene, [s], tried[0]["discovered_height_cm"])[0]
-        same = next((e for e in tried if placement.of(e) == (s.seat_offset_x_m or 0.0)
-                     and same_pose(start_pose(e), carried.genome)), None)
-        if same is None:
+        if not any(is_pose_of(e, carried.genome, s.seat_offset_x_m or 0.0) for e in tried):
             left.append(s)
         else:
             print(f"atlas: {obj} {h:g} cm: not offered again: {s.source} is the pose checked "
@@ -275,9 +273,9 @@ def _build(args, heights, cfg, out: Path, entries: list[dict], meta: dict,
            settings: dict) -> list[dict]:
     """Every object and height in order, the atlas's files written after each entry; an
     entry already there is kept unless ``--improve-below`` asks for a better one (its
-    world shares, own and ``side_shares``, measured first where it has none, and kept in the
-    atlas). A new entry records ``settings`` (where this run's differ from ``meta``'s) as its
-    ``search_settings``."""
+    world shares, own and ``side_shares``, and its other contact models, measured first
+    where it has none, and kept in the atlas). A new entry records ``settings`` (where this
+    run's differ from ``meta``'s) as its ``search_settings``."""
     for obj in args.objects:
         for h in heights:
             done = nearest(entries, obj, h, SAME_HEIGHT_CM)

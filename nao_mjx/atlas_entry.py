@@ -355,10 +355,14 @@ def checked_before(entry: dict, tried: list) -> bool:
     skipped)? Such a search result (a start carried back to where it came from, verified at
     step 0) is not kept over them: a pose holds what its worst check held, and checking one
     pose on fresh worlds until a check passes is the winner's curse once more."""
-    genome = start_pose(entry)
-    return any(e is not None and placement.of(e) == placement.of(entry)
-               and same_pose(start_pose(e), genome)
-               for e in tried)
+    genome, offset = start_pose(entry), placement.of(entry)
+    return any(e is not None and is_pose_of(e, genome, offset) for e in tried)
+
+
+def is_pose_of(entry: dict, genome, offset_m: float) -> bool:
+    """Is ``genome`` (f32[22] rad), set down ``offset_m`` [m] ahead, ``entry``'s pose
+    (``same_pose``, the same placement)?"""
+    return placement.of(entry) == offset_m and same_pose(start_pose(entry), genome)
 
 
 def start_pose(entry: dict) -> np.ndarray:
