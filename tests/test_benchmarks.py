@@ -444,3 +444,64 @@ def test_bench_heights_rows_kept_folders_and_a_used_keep_folder(tmp_path, monkey
                                str(keep)]) == 2
     assert "--keep needs a fresh folder" in capsys.readouterr().err
     assert len(ran) == 4
+
+
+def test_joint_offsets_offsets_every_joint_within_its_limits_and_one_hip_motor(tmp_path, capsys):
+    """``offset_genome`` moves every gene, the two HipYawPitch hinges by one offset, never past
+    a limit; the sigma 0 row is the entry's own pose; the rows say why the failing worlds
+    failed."""
+    import csv
+
+    import joint_offsets
+    from nao_mjx import atlas
+    from nao_mjx import genome as genome_lib
+
+    pose = atlas.start_pose(atlas.nearest(atlas.load_atlas(), "box", 15.0, atlas.SAME_HEIGHT_CM))
+    moved = joint_offsets.offset_genome(pose, np.deg2rad(1.0), np.random.default_rng(0))
+    inside = (pose > genome_lib.LOWER + 0.1) & (pose < genome_lib.UPPER - 0.1)
+    assert np.all(moved[inside] != pose[inside]) and np.all(np.abs(moved - pose) < np.deg2rad(6))
+    assert moved[genome_lib.L_HIP_YAW_PITCH] == moved[genome_lib.R_HIP_YAW_PITCH]
+    far = joint_offsets.offset_genome(pose, 10.0, np.random.default_rng(1))
+    assert np.all(far >= genome_lib.LOWER) and np.all(far <= genome_lib.UPPER)
+    assert np.any(far == genome_lib.LOWER) and np.any(far == genome_lib.UPPER)
+    rows_path = tmp_path / "rows.csv"
+    assert joint_offsets.main(["--objects", "box", "--heights", "15", "--sigmas-deg", "20",
+                               "--draws", "1", "--worlds", "2", "--csv", str(rows_path)]) == 0
+    own, off = list(csv.DictReader(rows_path.open()))
+    # box 15 cm holds 101 of 101 fresh worlds (recheck_atlas.py): its own pose holds both
+    assert (own["sigma_deg"], own["worlds_holding"], own["worlds"]) == ("0.0", "2", "2")
+    assert off["sigma_deg"] == "20.0" and off["worlds_holding"] == "0"  # 20 deg: no pose left
+    assert off["failures"].startswith("2 ")
+    assert joint_offsets.main(["--objects", "box", "--heights", "12.1"]) == 2
+    assert "no F = 1 entry there" in capsys.readouterr().err
+
+
+def test_refine_share_keeps_the_parent_unless_a_child_holds_as_many(tmp_path, monkeypatch):
+    """One generation over 2 training worlds from the main command's ball 18.5 cm seed 5
+    result: the best never holds fewer training worlds than the start, the log has the
+    generation and a summary with the fresh-world share, and the refined pose reads back as a
+    ``--start`` of that object, height and placement."""
+    import json
+
+    import refine_share
+    from nao_mjx import atlas_entry
+    from nao_mjx import results as results_lib
+
+    monkeypatch.setattr(atlas_entry, "SHARE_WORLDS", 1)
+    logs = Path(__file__).resolve().parents[1] / "benchmarks" / "logs"
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "result.json").write_text((logs / "result_ball185_seed5_2026-12-22.json").read_text())
+    (run / "config.toml").write_text("[fitness]\nseat_offset_x_m = 0.03\n")
+    out = tmp_path / "out"
+    assert refine_share.main([str(run), "--worlds", "2", "--chunk", "2", "--children", "1",
+                              "--generations", "1", "--out", str(out)]) == 0
+    lines = [json.loads(line) for line in (out / "refine.jsonl").read_text().splitlines()]
+    assert [line.get("generation") for line in lines] == [1, None]
+    summary = lines[-1]
+    assert summary["training_holds_best"] >= summary["training_holds_start"]
+    assert summary["share_best"][1] == 2 and summary["evaluations"] == 2
+    _, obj, _, height, ahead = results_lib.read_start_file(out / "best" / "result.json")
+    assert (obj, height, ahead) == ("ball", 18.5, 0.03)
+    assert refine_share.main([str(run), "--worlds", "1"]) == 2
+    assert refine_share.main([str(tmp_path / "nothing")]) == 2
