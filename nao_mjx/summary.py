@@ -72,6 +72,18 @@ def short_of_target_line(result: dict, config) -> str:
             f"F = {result['verification']['verified_fitness']:.1f} everywhere")
 
 
+# What the atlas's F = 1 poses held with every joint off its angle by a draw from N(0, sigma),
+# each draw in 8 worlds on its own (benchmarks/joint_offsets.py, 2026-12-24): the protocol's
+# worlds never move a joint, and a real NAO's joints sit a little off (README, "Joints a
+# little off"). The summary's "on a real NAO" row.
+JOINT_TOLERANCE = {
+    "ball": "set its joints within about 0.25° of these angles (the atlas's ball poses with "
+            "every joint off by N(0, 0.5°) held 90 % of worlds, at 1° 60 %: README, \"Joints "
+            "a little off\")",
+    "box": "the atlas's box poses with every joint off by N(0, 1°) held 95 % of worlds "
+           "(README, \"Joints a little off\")"}
+
+
 def summary_table(result: dict, names: list[str], out: Path):
     """The rich summary table printed at the end of a run."""
     from rich.table import Table
@@ -90,6 +102,8 @@ def summary_table(result: dict, names: list[str], out: Path):
 
         table.add_row("independent check", f"{result['independent_check']} "
                                            f"({independent.describe(result['object'])})")
+    if v["verified_fitness"] > 0 and result["object"] in JOINT_TOLERANCE:
+        table.add_row("on a real NAO", JOINT_TOLERANCE[result["object"]])
     if result.get("result_is_start_pose"):
         table.add_row("in the search", "the starting pose itself, checked before the search "
                                        "drew any pose")

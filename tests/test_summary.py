@@ -30,3 +30,33 @@ def test_holds_line_says_what_held_everywhere_and_what_failed_next():
                     "worlds (head low)")
     one = summary.holds_line(_verification([1, 3], ["tilted", "tilted"]), "box", cfg)
     assert one.startswith("holds level 0 (no shake) in the nominal world")
+
+
+def test_the_summary_says_how_near_a_real_robot_must_hold_the_angles():
+    """Every object has its measured joint tolerance; the summary shows it under a pose that
+    holds a level, and not under one that holds none."""
+    import io
+
+    from rich.console import Console
+
+    from nao_mjx import scene
+
+    assert set(summary.JOINT_TOLERANCE) == set(scene.OBJECTS)
+    assert "0.25°" in summary.JOINT_TOLERANCE["ball"]
+
+    def table_text(obj, fitness):
+        result = {"object": obj, "true_height_cm": 15.0, "discovered_height_cm": 14.98,
+                  "discovery_error_mm": -0.2, "levels_survived": [True] * 6,
+                  "verification": {"verified_fitness": fitness}, "holds": "holds",
+                  "result_is_start_pose": True, "rejected_by_verification": 0, "checks": 1,
+                  "time_budget_min": 2.5, "generations": 0, "config_generations": 200,
+                  "stop_reason": "verified", "evaluations": 0, "preset": "cpu",
+                  "strategy": "cmaes", "seed": 0, "engine_detail": "MuJoCo C",
+                  "wall_time_s": 9.0, "search_time_s": 0.0}
+        console = Console(file=io.StringIO(), width=400)
+        console.print(summary.summary_table(result, ["result.json"], "runs/x"))
+        return console.file.getvalue()
+
+    assert "on a real NAO" in table_text("ball", 1.0) and "0.25°" in table_text("ball", 1.0)
+    assert "N(0, 1°)" in table_text("box", 0.4)
+    assert "on a real NAO" not in table_text("ball", 0.0)
