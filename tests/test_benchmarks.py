@@ -476,6 +476,37 @@ def test_joint_offsets_offsets_every_joint_within_its_limits_and_one_hip_motor(t
     assert "no F = 1 entry there" in capsys.readouterr().err
 
 
+def test_joint_offsets_one_joint_moves_that_joint_alone_either_way():
+    """``--one-joint``: a row a motor (the HipYawPitch pair as one), each the pose with that
+    joint alone off by the offset, up and down, inside its limits (here a stand-in check that
+    records what it was asked)."""
+    import joint_offsets
+    from nao_mjx import atlas
+    from nao_mjx import genome as genome_lib
+
+    entry = atlas.nearest(atlas.load_atlas(), "ball", 15.0, atlas.SAME_HEIGHT_CM)
+    pose = atlas.start_pose(entry)
+    asked = []
+
+    def held(genome):
+        asked.append(np.asarray(genome) - pose)
+        return (1 if asked[-1].sum() > 0 else 0), ["off the seat"]
+
+    rows = joint_offsets._joint_rows(entry, pose, held, np.deg2rad(1.0), worlds=8)
+    assert len(rows) == genome_lib.NUM_GENES - 1 == len(asked) // 2
+    assert [r["joint"] for r in rows].count("HipYawPitch") == 1
+    assert not {"LHipYawPitch", "RHipYawPitch"} & {r["joint"] for r in rows}
+    for moved, row in zip(asked[::2], rows):
+        i = genome_lib.GENE_NAMES.index(row["joint"]) if row["joint"] != "HipYawPitch" else (
+            genome_lib.L_HIP_YAW_PITCH)
+        others = np.delete(moved, [i, genome_lib.R_HIP_YAW_PITCH])
+        assert np.all(others == 0) and 0 <= moved[i] <= np.deg2rad(1.0) + 1e-6
+    coupled = asked[2 * [r["joint"] for r in rows].index("HipYawPitch")]
+    assert coupled[genome_lib.L_HIP_YAW_PITCH] == coupled[genome_lib.R_HIP_YAW_PITCH] != 0
+    assert all(p + pose[i] <= genome_lib.UPPER[i] + 1e-6 for d in asked for i, p in enumerate(d))
+    assert rows[0]["worlds"] == 16 and rows[0]["failures"].startswith("2 off the seat")
+
+
 def test_refine_share_keeps_the_parent_unless_a_child_holds_as_many(tmp_path, monkeypatch):
     """One generation over 2 training worlds from the main command's ball 18.5 cm seed 5
     result: the best never holds fewer training worlds than the start, the log has the
