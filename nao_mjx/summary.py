@@ -77,9 +77,9 @@ def short_of_target_line(result: dict, config) -> str:
 # worlds never move a joint, and a real NAO's joints sit a little off (README, "Joints a
 # little off"). The summary's "on a real NAO" row.
 JOINT_TOLERANCE = {
-    "ball": "set its joints within about 0.25° of these angles (the atlas's ball poses with "
-            "every joint off by N(0, 0.5°) held 90 % of worlds, at 1° 60 %: README, \"Joints "
-            "a little off\")",
+    "ball": "set its joints within about 0.25° of these angles, the hip pitches above all "
+            "(the atlas's ball poses with every joint off by N(0, 0.5°) held 90 % of worlds, "
+            "at 1° 60 %: README, \"Joints a little off\")",
     "box": "the atlas's box poses with every joint off by N(0, 1°) held 95 % of worlds "
            "(README, \"Joints a little off\")"}
 
