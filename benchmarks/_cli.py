@@ -140,3 +140,24 @@ def print_markdown(rows: list[dict], keys=None) -> None:
     print("\n| " + " | ".join(keys) + " |\n|" + "---|" * len(keys))
     for r in rows:
         print("| " + " | ".join(str(r.get(k, "")) for k in keys) + " |")
+
+
+def read_run(run_dir):
+    """(pose ``f32[22]``, object, seat height [cm], object height [cm], config set down where
+    the run was, its ``verification``) of an ``evolve`` output folder: its ``result.json``'s
+    checked pose as ``--start`` reads it, and its ``config.toml`` (OSError, ValueError or
+    KeyError where either is missing or damaged)."""
+    import json
+    from pathlib import Path
+
+    from nao_mjx import config as config_lib
+    from nao_mjx import placement
+    from nao_mjx import results as results_lib
+
+    d = Path(run_dir)
+    genome, obj, seat, height, ahead = results_lib.read_start_file(d / "result.json")
+    held = json.loads((d / "result.json").read_text())["verification"]
+    cfg = config_lib.load_toml(d / "config.toml")
+    if ahead is not None:
+        cfg = placement.with_placement(cfg, ahead)
+    return genome, obj, seat, height, cfg, held

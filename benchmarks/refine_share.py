@@ -34,6 +34,8 @@ import sys
 import time
 from pathlib import Path
 
+from _cli import read_run
+
 # Training worlds: a check number of the seed's verification stream no run or atlas uses (a
 # run's checks count up from 0; the atlas's world shares use ``atlas_entry.SHARE_CHECK``).
 TRAIN_CHECK = 1 << 22
@@ -42,7 +44,7 @@ TRAIN_CHECK = 1 << 22
 def main(argv=None) -> int:
     import numpy as np
 
-    from nao_mjx import atlas_entry, placement, verification
+    from nao_mjx import atlas_entry, verification
     from nao_mjx import config as config_lib
     from nao_mjx import genome as genome_lib
     from nao_mjx import results as results_lib
@@ -69,13 +71,10 @@ def main(argv=None) -> int:
         return 2
     run = Path(args.run)
     try:
-        genome, obj, seat, height, ahead = results_lib.read_start_file(run / "result.json")
-        cfg = config_lib.load_toml(run / "config.toml")
+        genome, obj, seat, height, cfg, _ = read_run(run)
     except (OSError, ValueError, KeyError) as err:
         print(f"error: {run}: {err}", file=sys.stderr)
         return 2
-    if ahead is not None:
-        cfg = placement.with_placement(cfg, ahead)
     left = genome[genome_lib.SYMMETRIC_SOURCE]
     if not np.allclose(genome_lib.symmetric_genome(left), genome, atol=1e-5):
         print("error: the pose is not left-right symmetric", file=sys.stderr)

@@ -25,18 +25,16 @@ are sensitivity tests of the contact model, never an entry's check.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
 
-from _cli import print_markdown, write_csv
+from _cli import print_markdown, read_run, write_csv
 
 
 def main(argv=None) -> int:
-    from nao_mjx import atlas, atlas_entry, placement
+    from nao_mjx import atlas, atlas_entry
     from nao_mjx import config as config_lib
-    from nao_mjx import results as results_lib
     from nao_mjx import scene as scene_lib
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -54,17 +52,13 @@ def main(argv=None) -> int:
     poses = []  # (name, object, height, config, genome, seat height)
     for d in map(Path, args.runs):
         try:  # the run's checked pose and where it was found, read as ``--start`` reads it
-            genome, obj, seat, height, ahead = results_lib.read_start_file(d / "result.json")
-            held = json.loads((d / "result.json").read_text())["verification"]
-            cfg = config_lib.load_toml(d / "config.toml")
+            genome, obj, seat, height, cfg, held = read_run(d)
         except (OSError, ValueError, KeyError) as err:
             print(f"error: {d}: {err}", file=sys.stderr)
             return 2
         if not atlas_entry.holds_every_level(held):
             print(f"{d}: verified F {held['verified_fitness']:.1f}, skipped", file=sys.stderr)
             continue
-        if ahead is not None:
-            cfg = placement.with_placement(cfg, ahead)
         poses.append((str(d), obj, height, cfg, genome, seat))
     if args.entry and poses:
         obj, _, h = args.entry.partition(":")
