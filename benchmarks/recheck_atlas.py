@@ -9,12 +9,14 @@ besides the nominal one): the level it holds there, and in how many of those wor
 the stated level holds (for an F = 1 entry: every level, then the minute's still hold);
 (3) for F = 1 entries, ``independent_check.py`` (none of the project's protocol code).
 ``--annotate`` writes (2) and (3) into each entry (``third_check_fitness``,
-``independent_check``). ``--reverify`` runs (1) under the current verification settings
-(``VerifyConfig``'s defaults, not the atlas's own: a check made stricter since the atlas was
-computed) and, with ``--annotate``, rewrites each entry with what holds now
-(``atlas_entry.reverify``). ``--joint-offset-deg D``: every check's worlds (not the nominal
-one) with each joint up to D off its commanded angle (``variation.joint_offsets``): what the
-entries would hold under that protocol, on the same worlds otherwise (not with ``--annotate``).
+``independent_check``). ``--reverify`` runs (1) under the current protocol (``VerifyConfig``'s
+defaults and ``VariationConfig``'s joint offsets, not the atlas's own: a protocol made stricter
+since the atlas was computed) and, with ``--annotate``, rewrites each entry with what holds now
+and the atlas's config with that protocol (``atlas_entry.reverify``; the fresh worlds are then
+asked about the level it holds now). ``--joint-offset-deg D``: every check's worlds (not the
+nominal one) with each joint up to D off its commanded angle (``variation.joint_offsets``):
+what the entries would hold under that protocol, on the same worlds otherwise (not with
+``--annotate``).
 One row per entry; exit 1 when an entry does not reproduce its stated level or an F = 1 entry
 fails the independent check.
 
@@ -53,8 +55,9 @@ def main(argv=None) -> int:
     ap.add_argument("--annotate", action="store_true",
                     help="write each entry's independent check and third check into the atlas")
     ap.add_argument("--reverify", action="store_true",
-                    help="check under the current verification settings (with --annotate: "
-                         "rewrite the entries and the atlas's config with the outcome)")
+                    help="check under the current protocol (verification settings, joint "
+                         "offsets; with --annotate: rewrite the entries and the atlas's "
+                         "config with the outcome)")
     ap.add_argument("--joint-offset-deg", type=float, default=None, metavar="D",
                     help="every check's worlds with the joints up to D deg off (a protocol "
                          "that varies them): what each entry holds then")
@@ -68,8 +71,10 @@ def main(argv=None) -> int:
     cfg = config_lib.from_dict(config_lib.Config, data["config"])
     if args.joint_offset_deg is not None:
         cfg = config_lib.merge(cfg, {"variation": {"joint_offset_max_deg": args.joint_offset_deg}})
-    if args.reverify:
-        cfg = config_lib.merge(cfg, {"verify": config_lib.to_dict(config_lib.Config())["verify"]})
+    if args.reverify:  # the protocol of today: its verification and its joint offsets
+        now = config_lib.to_dict(config_lib.Config())
+        cfg = config_lib.merge(cfg, {"verify": now["verify"], "variation": {
+            "joint_offset_max_deg": now["variation"]["joint_offset_max_deg"]}})
         data["config"] = config_lib.to_dict(cfg)
     atlas_cfg = cfg
     rows, bad = [], 0
@@ -85,9 +90,11 @@ def main(argv=None) -> int:
         genome = atlas.start_pose(e)
         seat = e["discovered_height_cm"]
         stated = e["verified_fitness"]
+        levels = e["verified_levels"]  # the level the fresh worlds are asked about
         if args.reverify:
             new = atlas_entry.reverify(e, cfg)
             own = {"verified_fitness": new["verified_fitness"]}
+            levels = new["verified_levels"]  # what it holds now, not what it stated
         else:
             run_check = verification.verify(scene, cfg, genome, e["search_fitness"],
                                             verification.verification_key(e["seed"], e["check"]),
@@ -97,14 +104,16 @@ def main(argv=None) -> int:
             own = min(run_check, second, key=lambda v: v["verified_levels"])
         fresh = verification.verify(scene, fresh_cfg, genome, e["search_fitness"],
                                     verification.verification_key(e["seed"], args.fresh_check),
-                                    seat_height_cm=seat, world_levels=e["verified_levels"])
-        independent = atlas.independent_verdict(e) or "-"  # of the stated F = 1
+                                    seat_height_cm=seat, world_levels=levels)
+        # Of an F = 1 entry (reverify: of what it holds now, checked there already)
+        independent = (new["independent_check"] if args.reverify
+                       else atlas.independent_verdict(e)) or "-"
         bad += independent.startswith("fell")
         e["independent_check"] = independent if independent != "-" else None
         e["third_check_fitness"] = fresh["verified_fitness"]
         # Worlds where the stated level holds, each on its own (at F = 1 with the minute's
         # hold; below it, then at rest: verification.world_holds).
-        e["third_check_worlds"] = atlas_entry.holding(fresh, e["verified_levels"])
+        e["third_check_worlds"] = atlas_entry.holding(fresh, levels)
         if args.reverify:  # what holds now (its own independent verdict: None below F = 1)
             for key in atlas_entry.SHARE_KEYS:  # measured under the old settings
                 e.pop(key, None)
@@ -123,7 +132,8 @@ def main(argv=None) -> int:
         print(f"{e['object']} {e['height_cm']:g} cm: stated {stated:.1f}, own "
               f"check {own['verified_fitness']:.1f}, fresh worlds {fresh['verified_fitness']:.1f}"
               f" ({e['third_check_worlds'][0]}/{e['third_check_worlds'][1]} hold"
-              f" {stated:.1f}), independent: {independent}", file=sys.stderr, flush=True)
+              f" {max(0.0, (levels - 1) / 5):.1f}), independent: {independent}",
+              file=sys.stderr, flush=True)
     if args.annotate:
         atlas_files.write_atlas(Path(args.atlas).parent, data["entries"],
                           {k: v for k, v in data.items() if k != "entries"})

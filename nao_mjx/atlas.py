@@ -274,12 +274,13 @@ def _build(args, heights, cfg, out: Path, entries: list[dict], meta: dict,
     """Every object and height in order, the atlas's files written after each entry; an
     entry already there is kept unless ``--improve-below`` asks for a better one (its
     world shares, own and ``side_shares``, and its other contact models, measured first
-    where it has none, and kept in the atlas). A new entry records ``settings`` (where this
-    run's differ from ``meta``'s) as its ``search_settings``."""
+    where it has none, and kept in the atlas; ``--measure-only``: that alone). A new entry
+    records ``settings`` (where this run's differ from ``meta``'s) as its ``search_settings``."""
+    measure = args.improve_below is not None or args.measure_only
     for obj in args.objects:
         for h in heights:
             done = nearest(entries, obj, h, SAME_HEIGHT_CM)
-            if done is not None and args.improve_below is not None and not (
+            if done is not None and measure and not (
                     "worlds_holding" in done and "side_shares" in done
                     and contact_models.OTHER_MODELS in done):
                 measured = with_share(done, cfg)
@@ -289,8 +290,8 @@ def _build(args, heights, cfg, out: Path, entries: list[dict], meta: dict,
                 entries = [measured if e is done else e for e in entries]
                 done = measured
                 write_atlas(out, entries, meta)
-            if done is not None and (args.improve_below is None
-                                     or not improvable(done, args.improve_below)):
+            if args.measure_only or done is not None and (
+                    args.improve_below is None or not improvable(done, args.improve_below)):
                 continue
             kept = _search_entry(args, cfg, obj, h, entries, done)
             if kept is not done and settings:

@@ -249,17 +249,19 @@ def entry_of(scene, config, outcome, seed: int, engine: str, seconds: float,
     return recorded_checks(entry, scene, config, genome, v, second)
 
 
-# An entry's world shares (``with_share``, ``side_shares``): measured under the settings the
-# entry was checked with, so a check under others (``reverify``) drops them.
-SHARE_KEYS = ("worlds_holding", "side_shares")
+# What an entry holds beyond its two checks, measured under the protocol it was checked with:
+# its world shares (``with_share``, ``side_shares``) and its run's check under the other
+# contact models (``contact_models.annotate``). A check under another protocol (``reverify``)
+# drops them; ``atlas --resume --measure-only`` measures them again.
+SHARE_KEYS = ("worlds_holding", "side_shares", contact_models.OTHER_MODELS)
 
 
 def reverify(entry: dict, config) -> dict:
     """``entry`` checked again under ``config`` (its fitness and verification settings: a
     protocol made stricter since the entry was found) on the same held-out worlds as before
     (its run's check and ``second_check``), with the independent check's verdict again, and
-    without its world shares (``SHARE_KEYS``: they held under the old settings; ``with_share``
-    and ``side_shares`` measure them again)."""
+    without its world shares and other contact models (``SHARE_KEYS``: they held under the old
+    settings; ``atlas --resume --measure-only`` measures them again)."""
     from nao_mjx import scene as scene_lib
     from nao_mjx import verification
 

@@ -46,6 +46,10 @@ def parser(description: str) -> argparse.ArgumentParser:
                          "contact model or not in every world of their world shares (both "
                          "measured first where missing); the better of the old and the new "
                          "is kept")
+    ap.add_argument("--measure-only", action="store_true",
+                    help="with --resume: measure what the entries lack (world shares, the "
+                         "other contact models: dropped by recheck_atlas.py --reverify under a "
+                         "new protocol) and search nothing")
     ap.add_argument("--time-budget", type=float, default=None, help="minutes per search")
     ap.add_argument("--engine", default="c", choices=("c", "mjx"))
     ap.add_argument("--no-continuation", action="store_true",
@@ -79,8 +83,10 @@ def settings(args):
         cfg = config_lib.merge(cfg, {"ga": {"time_budget_min": args.time_budget}})
     if not 1 <= args.tries <= 64:
         raise ValueError("--tries must be in 1..64")
-    if args.improve_below is not None and not args.resume:
-        raise ValueError("--improve-below needs --resume (an atlas to improve)")
+    for flag, on in (("--improve-below", args.improve_below is not None),
+                     ("--measure-only", args.measure_only)):
+        if on and not args.resume:
+            raise ValueError(f"{flag} needs --resume (an atlas to improve)")
     args.given = [start_lib.from_result(path, args.objects) for path in args.start]
     out = Path(args.out)
     if (out / ATLAS_FILE).exists() and not args.resume:

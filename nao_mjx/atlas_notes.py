@@ -23,8 +23,8 @@ def outlook(obj: str, height_cm: float, path=SHIPPED, target: float = 1.0) -> st
     what = " and ".join(f"{e['height_cm']:g}" for e in around)
     held = " and ".join(f"{e['verified_fitness']:.1f}" for e in around)
     return (f"the atlas's {obj} entr{'y' if len(around) == 1 else 'ies'} at {what} cm "
-            f"hold{'s' if len(around) == 1 else ''} F {held}: its searches found no pose that "
-            f"holds F = {target:g} there, so this run may end without one")
+            f"hold{'s' if len(around) == 1 else ''} F {held}: the atlas has no pose that holds "
+            f"F = {target:g} there, so this run may end without one")
 
 
 _MODEL_WORDS = {"elliptic": "on MuJoCo's elliptic friction cone", "noslip20": "with noslip"}

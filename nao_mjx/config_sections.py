@@ -209,7 +209,7 @@ class VariationConfig:
     servo_kp_max: float = 1.0
     object_mass_min: float = 0.5  # box or ball mass scale (log-uniform)
     object_mass_max: float = 2.0
-    joint_offset_max_deg: float = 0.0  # each joint +- this off its commanded angle [deg]
+    joint_offset_max_deg: float = 0.5  # each joint +- this off its commanded angle [deg]
     # The search's worlds only (``fitness.search_variation``); a check draws its own, always
     # independent and in the ranges above. ``common_worlds``: the poses of one evaluation
     # share their K worlds (common random numbers), so a generation is ranked on one set of

@@ -95,11 +95,12 @@ def test_world_share_of_a_shipped_entry_that_held_every_fresh_world():
 
 
 def test_a_pose_checked_again_at_its_height_is_not_kept_over_its_earlier_check(monkeypatch):
-    """The ball 18.625 cm entry held 0.8 in its checks; carried down to 18.5 cm and back it is
-    the same pose, and fresh worlds may pass it at F = 1: the atlas keeps the 0.8."""
+    """The ball 17.5 cm entry holds 0.8 in its checks; the same pose found there again (carried
+    away and back), which fresh worlds may pass at F = 1, is the pose checked before: the atlas
+    keeps the 0.8."""
     import argparse
 
-    old = _shipped("ball", 18.625)
+    old = _shipped("ball", 17.5)
     assert old["verified_levels"] == 5
     nudged = {k: {"rad": v["rad"] + 1e-4} for k, v in old["pose"].items()}
     again = {**old, "pose": nudged, "verified_levels": 6, "verified_fitness": 1.0,
@@ -112,7 +113,7 @@ def test_a_pose_checked_again_at_its_height_is_not_kept_over_its_earlier_check(m
     for found, kept in [(again, old), (other, other)]:
         monkeypatch.setattr(atlas, "build_entry", lambda *a, found=found, **k: found)
         args = argparse.Namespace(no_continuation=True, given=[], tries=1, seed=0, engine="c")
-        assert atlas._search_entry(args, None, "ball", 18.625, [], old) is kept
+        assert atlas._search_entry(args, None, "ball", 17.5, [], old) is kept
 
 
 def test_a_start_that_is_the_pose_checked_here_is_not_offered_again(capsys):
@@ -175,6 +176,20 @@ def test_a_tiny_atlas_is_built_resumed_and_drawn(tmp_path, capsys):
     assert "pass --resume" in capsys.readouterr().err
     assert atlas.main(args + ["--resume"]) == 0  # nothing left to do: the same entries
     assert json.loads((out / atlas.ATLAS_FILE).read_text())["entries"] == entries
+    # --measure-only (after recheck_atlas.py --reverify dropped what a new protocol voids): the
+    # world shares and other contact models measured again, nothing searched (13 cm, where
+    # there is no entry, gets none).
+    bare = [{k: v for k, v in e.items() if k not in atlas_entry.SHARE_KEYS} for e in entries]
+    atlas_files.write_atlas(out, bare, {k: v for k, v in data.items() if k != "entries"})
+    assert atlas.main(["--objects", "box", "--heights", "13:15", "--config", str(TINY),
+                       "--out", str(out), "--no-grid", "--resume", "--measure-only"]) == 0
+    measured = json.loads((out / atlas.ATLAS_FILE).read_text())["entries"]
+    assert [e["height_cm"] for e in measured] == [14.0, 15.0]
+    for e, old in zip(measured, entries):
+        assert e["pose"] == old["pose"] and "worlds_holding" in e and "side_shares" in e
+        assert (contact_models.OTHER_MODELS in e) == (e["verified_levels"] > 0)
+    assert atlas.main(["--objects", "box", "--heights", "14", "--out", str(out),
+                       "--measure-only"]) == 2  # --measure-only needs --resume
     # A height between two entries starts from both (the shipped box 14 and 15 cm entries),
     # the nearer first (the lower at a tie), and the entry names the one its search went on
     # from.
@@ -261,8 +276,8 @@ def test_the_shipped_atlas_covers_box_and_ball_over_12_to_20_cm():
 @pytest.mark.parametrize("obj,height_cm", [
     ("box", 15.0), ("ball", 15.0), ("box", 12.5),
     pytest.param("ball", 16.25, marks=pytest.mark.slow),  # a quarter centimetre
-    pytest.param("ball", 18.0, marks=pytest.mark.slow),  # set down 3 cm ahead of the top
-    pytest.param("ball", 18.5, marks=pytest.mark.slow)])  # a main command's result, admitted
+    pytest.param("ball", 17.75, marks=pytest.mark.slow),  # set down 3 cm ahead of the top
+    pytest.param("ball", 18.0, marks=pytest.mark.slow)])  # F = 0 since the joints are offset
 def test_a_shipped_entry_holds_what_it_states_in_mujoco_c(obj, height_cm):
     """The entry's two checks, re-run in MuJoCo C with the atlas's settings and the entry's
     placement (its run's check: the worlds of its seed and check number; its second check):
@@ -413,15 +428,15 @@ def test_outlook_says_where_the_atlas_found_nothing_that_holds():
     """The CLI's note when a run begins from the atlas where its own searches held less than
     the target: the entry there, or both neighbours when each holds less; nothing elsewhere."""
     assert atlas_notes.outlook("ball", 19.0) == (
-        "the atlas's ball entry at 19 cm holds F 0.0: its searches found no pose that holds "
+        "the atlas's ball entry at 19 cm holds F 0.0: the atlas has no pose that holds "
         "F = 1 there, so this run may end without one")
     assert "entries at 19 and 20 cm hold F 0.0 and 0.0" in atlas_notes.outlook("ball", 19.5)
-    assert "entry at 18.625 cm holds F 0.8" in atlas_notes.outlook("ball", 18.625)
-    assert "entries at 18.625 and 18.75 cm hold F 0.8 and 0.0" in atlas_notes.outlook(
-        "ball", 18.6875)
-    for obj, height_cm in (("ball", 17.3), ("ball", 17.5), ("ball", 17.7), ("ball", 18.0),
-                           ("ball", 18.3), ("ball", 18.4375), ("ball", 18.5), ("ball", 18.5625),
-                           ("ball", 15.0), ("box", 18.0), ("box", 12.1)):
+    assert "entry at 17.5 cm holds F 0.8" in atlas_notes.outlook("ball", 17.5)
+    assert "entries at 18.125 and 18.25 cm hold F 0.0 and 0.0" in atlas_notes.outlook(
+        "ball", 18.1875)
+    # Where the entry or a neighbour holds F = 1 (ball 13.1 cm: 13 cm does, 13.25 cm 0.2)
+    for obj, height_cm in (("ball", 13.1), ("ball", 17.7), ("ball", 17.625), ("ball", 15.0),
+                           ("box", 18.0), ("box", 12.1)):
         assert atlas_notes.outlook(obj, height_cm) is None
 
 

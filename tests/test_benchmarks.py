@@ -149,8 +149,9 @@ def test_bench_search_runs_the_loop_and_summarises(tmp_path):
 
 def test_bench_search_sets_an_atlas_start_down_where_the_entries_were():
     """``start=atlas`` as ``evolve --init atlas``: at the ball's frontier the entries are set
-    down 3 cm ahead, so the run is too, from the 18.625 and 18.5 cm poses; only a placement
-    the variant names is kept (then only entries set down there are offered). Every job's
+    down 3 cm ahead, so the run is too, from the 18 and 17.75 cm poses (the nearest that hold
+    a level: 18.125-18.75 cm hold nothing with the joints offset); only a placement the
+    variant names is kept (then only entries set down there are offered). Every job's
     config names every key, so the named placement must come from the variant itself."""
     import bench_search
     from nao_mjx import config as config_lib
@@ -163,8 +164,8 @@ def test_bench_search_sets_an_atlas_start_down_where_the_entries_were():
         cfg = config_lib.merge(config_lib.load_preset(job["preset"]), job["overrides"])
         starts, cfg = bench_search.atlas_starts(job, cfg)
         got[job["variant"]] = ([s.height_cm for s in starts], cfg.fitness.seat_offset_x_m)
-    assert got["main"] == ([18.625, 18.5], pytest.approx(0.03))
-    assert got["top"][1] == 0.0 and 18.625 not in got["top"][0]
+    assert got["main"] == ([18.0, 17.75], pytest.approx(0.03))
+    assert got["top"][1] == 0.0 and not {18.0, 17.75} & set(got["top"][0])
 
 
 def test_engines_agree_c_only():
@@ -565,3 +566,25 @@ def test_refine_share_keeps_the_parent_unless_a_child_holds_as_many(tmp_path, mo
     assert (obj, height, ahead) == ("ball", 18.5, 0.03)
     assert refine_share.main([str(run), "--worlds", "1"]) == 2
     assert refine_share.main([str(tmp_path / "nothing")]) == 2
+
+
+def test_atlas_table_has_a_row_a_height_and_bolds_f1_alone(tmp_path, capsys):
+    """``atlas_table.py``: README's table from the shipped atlas, a row for each height of
+    either object, F = 1 in bold and nothing else; a missing file is one line and exit 2."""
+    import json
+
+    import atlas_table
+    from nao_mjx import atlas
+
+    entries = json.loads(atlas.SHIPPED.read_text())["entries"]
+    assert atlas_table.main([]) == 0
+    rows = capsys.readouterr().out.strip().splitlines()[2:]
+    assert len(rows) == len({e["height_cm"] for e in entries})
+    for e in entries:
+        row = next(r for r in rows if r.startswith(f"| {e['height_cm']:g} "))
+        cells = [c.strip() for c in row.split("|")[1:-1]]
+        f = cells[1 if e["object"] == "ball" else 4]
+        assert f == (f"**{e['verified_fitness']:.1f}**" if e["verified_fitness"] >= 1 - 1e-6
+                     else f"{e['verified_fitness']:.1f}")
+    assert atlas_table.main(["--atlas", str(tmp_path / "none.json")]) == 2
+    assert capsys.readouterr().err.startswith("error: ")

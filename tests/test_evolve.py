@@ -78,8 +78,11 @@ def test_end_to_end_writes_every_output_consistently(full_run):
     v = result["verification"]
     assert v["engine"] == "mujoco-c float64" and v["held_out_worlds"] == 2
     assert len(v["held_out_fitness"]) == 2 and "picture_qpos" not in v
-    assert v["verified"] == (v["nominal"]["fitness"] >= result["best_fitness"]
-                             and v["held_out_survived"] == 2)
+    # Verified: what holds everywhere (the still test included) reaches the search's claim;
+    # then every world survived the claimed levels' pushes.
+    assert v["verified"] == (v["verified_fitness"] >= result["best_fitness"] - 1e-6)
+    assert not v["verified"] or (v["nominal"]["fitness"] >= result["best_fitness"]
+                                 and v["held_out_survived"] == 2)
     # The result is the best checked pose; what it holds: the levels every world survived,
     # lowered where a world did not then sit still (the still test).
     lowest = min([v["nominal"]["fitness"]] + v["held_out_fitness"])

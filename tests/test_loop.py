@@ -301,8 +301,12 @@ def test_verified_fitness_is_what_every_checked_world_reaches(box_scene):
     from nao_mjx import verification
 
     cfg = config_lib.Config()
+    # The worlds these levels were read on: the joints as commanded (the default offsets them,
+    # and the hand-made poses hold other levels there).
     cfg = dataclasses.replace(cfg, verify=dataclasses.replace(cfg.verify, num_worlds=2,
-                                                              final_hold_s=1.0))
+                                                              final_hold_s=1.0),
+                              variation=dataclasses.replace(cfg.variation,
+                                                            joint_offset_max_deg=0.0))
     check = loop.make_check(box_scene, cfg, seed=0)
     demo = check(genome_lib.genome_from_degrees(genome_lib.SEATED_DEMO_DEG), 1.0, 0)
     assert demo["verified"] and demo["verified_fitness"] == pytest.approx(1.0)

@@ -141,7 +141,12 @@ def test_early_exit_scores_like_the_full_rollout(name, request):
                                                        np.deg2rad(45)))
     mutants = [np.asarray(operators.repair(jnp.asarray(
         DEMO + rng.normal(0, 0.05, 22).astype(np.float32)))) for _ in range(6)]
-    genomes = list(random) + mutants + [DEMO, SIT, OLD_BALL_F1]
+    # The shipped atlas's 15 cm pose of this object: one that holds in worlds whose joints
+    # sit off their angles (the default's), where the hand-made poses may hold nothing.
+    from nao_mjx import atlas
+
+    shipped = atlas.start_pose(atlas.nearest(atlas.load_atlas(), name, 15.0))
+    genomes = list(random) + mutants + [DEMO, SIT, OLD_BALL_F1, shipped]
     fast = _detail(scene, genomes, num_worlds=2, early_exit=True)
     full = _detail(scene, genomes, num_worlds=2, early_exit=False)
     np.testing.assert_array_equal(fast[0], full[0])

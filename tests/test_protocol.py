@@ -222,11 +222,13 @@ def test_variation_world0_nominal_same_key_same_worlds_in_range():
     assert np.all((rest.link_mass >= 0.9) & (rest.link_mass <= 1.1))
     assert np.all((rest.servo_kp >= 0.7) & (rest.servo_kp <= 1.0))
     assert np.all((rest.object_mass >= 0.5) & (rest.object_mass <= 2.0))
-    assert np.all(rest.joint_offset_rad == 0.0)  # off by default
+    # each joint up to the default's 0.5 deg off its commanded angle (variation.joint_offsets)
+    assert np.all(np.abs(rest.joint_offset_rad) <= np.deg2rad(0.5) + 1e-7)
+    assert np.abs(rest.joint_offset_rad).max() > np.deg2rad(0.4)
 
 
 def test_joint_offsets_in_range_one_motor_for_hip_yaw_pitch_and_nothing_else_moves():
-    off = VariationConfig(num_worlds=64)
+    off = VariationConfig(num_worlds=64, joint_offset_max_deg=0.0)
     on = VariationConfig(num_worlds=64, joint_offset_max_deg=0.5)
     a = V.draw_variation(jax.random.PRNGKey(3), 64, 25, 23, off)
     b = V.draw_variation(jax.random.PRNGKey(3), 64, 25, 23, on)
