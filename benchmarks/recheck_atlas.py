@@ -38,7 +38,7 @@ FRESH_CHECK = 1_000_000  # the check number of the fresh worlds: far from any ru
 
 
 def main(argv=None) -> int:
-    from nao_mjx import atlas, atlas_entry, atlas_files, verification
+    from nao_mjx import atlas, atlas_entry, atlas_files, scoring, verification
     from nao_mjx import config as config_lib
     from nao_mjx import scene as scene_lib
 
@@ -132,7 +132,8 @@ def main(argv=None) -> int:
         print(f"{e['object']} {e['height_cm']:g} cm: stated {stated:.1f}, own "
               f"check {own['verified_fitness']:.1f}, fresh worlds {fresh['verified_fitness']:.1f}"
               f" ({e['third_check_worlds'][0]}/{e['third_check_worlds'][1]} hold"
-              f" {max(0.0, (levels - 1) / 5):.1f}), independent: {independent}",
+              f" {scoring.fitness_of_levels(levels, cfg.fitness.num_levels):.1f}), "
+              f"independent: {independent}",
               file=sys.stderr, flush=True)
     if args.annotate:
         atlas_files.write_atlas(Path(args.atlas).parent, data["entries"],
