@@ -9,7 +9,8 @@
 #   3. each entry of OBJECTS (default ball) at MAX_CM (default 18.5) or below that now holds less
 #      than F = 1 searched again (atlas --improve-below 1, TRIES tries, default 2, of BUDGET
 #      minutes, default 1.5), one height a time through gpu_session.sh's atlas stage, whole
-#      centimetres first; a height whose atlas call ended is listed in .searched, not tried again.
+#      centimetres first; a height whose atlas call ended is listed in .searched, not tried again;
+#      CONFIG: a TOML over the cpu preset for these searches (e.g. benchmarks/configs/worlds8.toml).
 # ATLAS_DIR: the folder on the machine (default /tmp/atlas-rv); ATLAS_FROM: a folder whose
 # atlas.json (and .reverified, .searched) a fresh machine resumes from (default: the shipped
 # atlas, nao_mjx/data). atlas.json, .reverified, .searched and the logs come back under $OUT.
@@ -61,7 +62,7 @@ for case in $todo; do
   before=$(grep -c '^wrote' "$OUT/atlas.log" 2>/dev/null || true)
   STAGES=atlas ATLAS_DIR=$o ATLAS_LIMIT=$left ATLAS_TRIES=${TRIES:-2} ATLAS_OBJECTS=${case%%:*} \
     ATLAS_HEIGHTS=${case##*:}:${case##*:} ATLAS_EXTRA="--preset cpu --engine c --improve-below 1 \
---time-budget ${BUDGET:-1.5}" bash benchmarks/gpu_session.sh >/dev/null
+--time-budget ${BUDGET:-1.5}${CONFIG:+ --config $CONFIG}" bash benchmarks/gpu_session.sh >/dev/null
   [ "$(grep -c '^wrote' "$OUT/atlas.log")" -gt "${before:-0}" ] && echo "$case" >> "$o/.searched"
   grep "the entry:" "$OUT/atlas.log" | tail -1
   back

@@ -277,7 +277,7 @@ def test_the_shipped_atlas_covers_box_and_ball_over_12_to_20_cm():
     ("box", 15.0), ("ball", 15.0), ("box", 12.5),
     pytest.param("ball", 16.25, marks=pytest.mark.slow),  # a quarter centimetre
     pytest.param("ball", 17.75, marks=pytest.mark.slow),  # set down 3 cm ahead of the top
-    pytest.param("ball", 18.0, marks=pytest.mark.slow)])  # F = 0 since the joints are offset
+    pytest.param("ball", 18.0, marks=pytest.mark.slow)])  # searched again under the offsets
 def test_a_shipped_entry_holds_what_it_states_in_mujoco_c(obj, height_cm):
     """The entry's two checks, re-run in MuJoCo C with the atlas's settings and the entry's
     placement (its run's check: the worlds of its seed and check number; its second check):
@@ -432,10 +432,10 @@ def test_outlook_says_where_the_atlas_found_nothing_that_holds():
         "F = 1 there, so this run may end without one")
     assert "entries at 19 and 20 cm hold F 0.0 and 0.0" in atlas_notes.outlook("ball", 19.5)
     assert "entry at 17.5 cm holds F 0.8" in atlas_notes.outlook("ball", 17.5)
-    assert "entries at 18.125 and 18.25 cm hold F 0.0 and 0.0" in atlas_notes.outlook(
-        "ball", 18.1875)
-    # Where the entry or a neighbour holds F = 1 (ball 13.1 cm: 13 cm does, 13.25 cm 0.2)
-    for obj, height_cm in (("ball", 13.1), ("ball", 17.7), ("ball", 17.625), ("ball", 15.0),
+    assert "entries at 17.375 and 17.5 cm hold F 0.8 and 0.8" in atlas_notes.outlook(
+        "ball", 17.4375)
+    # Where the entry or a neighbour holds F = 1 (ball 17.3 cm: 17.25 cm does, 17.375 cm 0.8)
+    for obj, height_cm in (("ball", 17.3), ("ball", 17.7), ("ball", 17.625), ("ball", 15.0),
                            ("box", 18.0), ("box", 12.1)):
         assert atlas_notes.outlook(obj, height_cm) is None
 

@@ -149,8 +149,8 @@ def test_bench_search_runs_the_loop_and_summarises(tmp_path):
 
 def test_bench_search_sets_an_atlas_start_down_where_the_entries_were():
     """``start=atlas`` as ``evolve --init atlas``: at the ball's frontier the entries are set
-    down 3 cm ahead, so the run is too, from the 18 and 17.75 cm poses (the nearest that hold
-    a level: 18.125-18.75 cm hold nothing with the joints offset); only a placement the
+    down 3 cm ahead, so the run is too, from the 18.5 and 18.375 cm poses (the nearest that
+    hold a level: 18.625 and 18.75 cm hold nothing with the joints offset); only a placement the
     variant names is kept (then only entries set down there are offered). Every job's
     config names every key, so the named placement must come from the variant itself."""
     import bench_search
@@ -164,8 +164,8 @@ def test_bench_search_sets_an_atlas_start_down_where_the_entries_were():
         cfg = config_lib.merge(config_lib.load_preset(job["preset"]), job["overrides"])
         starts, cfg = bench_search.atlas_starts(job, cfg)
         got[job["variant"]] = ([s.height_cm for s in starts], cfg.fitness.seat_offset_x_m)
-    assert got["main"] == ([18.0, 17.75], pytest.approx(0.03))
-    assert got["top"][1] == 0.0 and not {18.0, 17.75} & set(got["top"][0])
+    assert got["main"] == ([18.5, 18.375], pytest.approx(0.03))
+    assert got["top"][1] == 0.0 and not {18.5, 18.375} & set(got["top"][0])
 
 
 def test_engines_agree_c_only():
