@@ -359,8 +359,9 @@ def test_recheck_atlas_joint_offsets_reach_every_check(tmp_path, monkeypatch, ca
 
 def test_share_of_results_screens_f1_results_and_skips_the_rest(tmp_path, monkeypatch, capsys):
     """A run that verified F = 1 gets a row (here the main command's ball 18.5 cm seed 5
-    result, the atlas's entry there since 2026-12-22, and that entry: both hold every world
-    of a 3-world screen); one below F = 1 is skipped; nothing to screen is an error."""
+    result, and the atlas's F = 1 entry at 18.375 cm, set down 3 cm ahead too: both hold
+    every world of a 3-world screen); one below F = 1 is skipped; nothing to screen is an
+    error."""
     import json
 
     import share_of_results
@@ -376,7 +377,7 @@ def test_share_of_results_screens_f1_results_and_skips_the_rest(tmp_path, monkey
         (d / "result.json").write_text(json.dumps(r))
         (d / "config.toml").write_text("[fitness]\nseat_offset_x_m = 0.03\n")
     csv_path, worlds_path = tmp_path / "rows.csv", tmp_path / "worlds.csv"
-    assert share_of_results.main([str(held), str(fell), "--entry", "ball:18.5",
+    assert share_of_results.main([str(held), str(fell), "--entry", "ball:18.375",
                                   "--csv", str(csv_path), "--per-world", str(worlds_path)]) == 0
     rows = csv_path.read_text().splitlines()
     assert len(rows) == 3 and all(r.endswith(",3,3," + r.split(",")[-1]) for r in rows[1:])
