@@ -10,7 +10,8 @@
 #      than F = 1 searched again (atlas --improve-below 1, TRIES tries, default 2, of BUDGET
 #      minutes, default 1.5), one height a time through gpu_session.sh's atlas stage, whole
 #      centimetres first; a height whose atlas call ended is listed in .searched, not tried again;
-#      CONFIG: a TOML over the cpu preset for these searches (e.g. benchmarks/configs/worlds8.toml).
+#      CONFIG: TOML files over the cpu preset for these searches, layered in order (e.g.
+#      "benchmarks/configs/ahead3cm.toml benchmarks/configs/worlds8.toml").
 # ATLAS_DIR: the folder on the machine (default /tmp/atlas-rv); ATLAS_FROM: a folder whose
 # atlas.json (and .reverified, .searched) a fresh machine resumes from (default: the shipped
 # atlas, nao_mjx/data). atlas.json, .reverified, .searched and the logs come back under $OUT.

@@ -29,7 +29,8 @@ def parser(description: str) -> argparse.ArgumentParser:
     ap.add_argument("--heights", default="12:20", help="LOW:HIGH [cm] (inclusive)")
     ap.add_argument("--step", type=float, default=1.0, help="cm between heights")
     ap.add_argument("--preset", default=None, help="settings (default: cpu on a CPU)")
-    ap.add_argument("--config", default=None, help="TOML over the preset")
+    ap.add_argument("--config", default=None, nargs="+", action="extend", metavar="PATH.toml",
+                    help="TOML over the preset, one file after another (B's keys over A's)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--tries", type=int, default=1,
                     help="searches per entry until one verifies at F = 1, is seated in the "
@@ -77,8 +78,10 @@ def settings(args):
     for h in heights:
         scene_lib.check_height_cm(h)
     cfg = config_lib.load_preset(args.preset or "cpu")
-    if args.config:
-        cfg = config_lib.load_toml(args.config, cfg)
+    for path in args.config or ():
+        if not path:
+            raise ValueError("--config: an empty path names no file")
+        cfg = config_lib.load_toml(path, cfg)
     if args.time_budget is not None:
         cfg = config_lib.merge(cfg, {"ga": {"time_budget_min": args.time_budget}})
     if not 1 <= args.tries <= 64:

@@ -38,8 +38,9 @@ def build_parser(description: str | None = None) -> argparse.ArgumentParser:
                         "(the robot discovers it; this builds the world)")
     p.add_argument("--preset", default=None, metavar="{" + ",".join(PRESETS) + "}",
                    help="named settings in configs/ (default: cpu on a CPU, gpu on a GPU)")
-    p.add_argument("--config", default=None, metavar="PATH.toml",
-                   help="TOML overrides applied over the preset (unknown keys are errors)")
+    p.add_argument("--config", default=None, nargs="+", action="extend", metavar="PATH.toml",
+                   help="TOML overrides applied over the preset, one file after another "
+                        "(--config A.toml B.toml: B's keys over A's; unknown keys are errors)")
     p.add_argument("--seed", default="0", metavar="INT",
                    help=f"PRNG seed, 0 to {MAX_SEED} (default 0)")
     p.add_argument("--engine", default="auto", metavar="{" + ",".join(ENGINES) + "}",
@@ -158,10 +159,10 @@ def resolve(args, backend: str) -> RunSpec:
     preset = config_lib.default_preset(backend) if args.preset is None else args.preset
     try:
         cfg = config_lib.load_preset(preset)  # an empty --preset is an unknown one
-        if args.config is not None:
-            if not args.config:
+        for path in args.config or ():
+            if not path:
                 raise config_lib.ConfigError("--config: an empty path names no file")
-            cfg = config_lib.load_toml(args.config, cfg)
+            cfg = config_lib.load_toml(path, cfg)
         ga = {}
         if args.strategy is not None:
             ga["strategy"] = args.strategy
@@ -190,18 +191,19 @@ def resolve(args, backend: str) -> RunSpec:
     return RunSpec(cfg, preset, height, seed, out, every, args.engine, starts, started_from)
 
 
-def _names_placement(path) -> bool:
-    """Does the ``--config`` TOML (already read and checked) set where the hips go
+def _names_placement(paths) -> bool:
+    """Does a ``--config`` TOML (already read and checked) set where the hips go
     (``fitness.seat_offset_x_m``)? Then the run keeps it; else it is set down where its
     starting poses were (``nao_mjx.placement``)."""
     import tomllib
 
     from nao_mjx import placement
 
-    if not path:
-        return False
-    with open(path, "rb") as f:
-        return placement.KEY in tomllib.load(f).get("fitness", {})
+    def names(path):
+        with open(path, "rb") as f:
+            return placement.KEY in tomllib.load(f).get("fitness", {})
+
+    return any(names(path) for path in paths or ())
 
 
 def _starts(args, cfg, height_cm: float, keep: bool):

@@ -236,7 +236,9 @@ def test_bad_atlas_arguments_are_one_line(tmp_path, capsys):
                           (["--heights", "9:12"], "outside the accepted range"),
                           (["--objects", "chair"], "unknown object"),
                           (["--tries", "0"], "--tries"),
-                          (["--improve-below", "1"], "needs --resume")):
+                          (["--improve-below", "1"], "needs --resume"),
+                          (["--config", str(ball.with_suffix(".toml"))], "not found"),
+                          (["--config", ""], "an empty path names no file")):
         assert atlas.main(args + ["--out", str(tmp_path / "a")]) == 2
         err = capsys.readouterr().err
         assert message in err and err.count("\n") == 1
@@ -432,10 +434,10 @@ def test_outlook_says_where_the_atlas_found_nothing_that_holds():
         "F = 1 there, so this run may end without one")
     assert "entries at 19 and 20 cm hold F 0.0 and 0.0" in atlas_notes.outlook("ball", 19.5)
     assert "entry at 17.5 cm holds F 0.8" in atlas_notes.outlook("ball", 17.5)
-    assert "entries at 17.375 and 17.5 cm hold F 0.8 and 0.8" in atlas_notes.outlook(
-        "ball", 17.4375)
-    # Where the entry or a neighbour holds F = 1 (ball 17.3 cm: 17.25 cm does, 17.375 cm 0.8)
-    for obj, height_cm in (("ball", 17.3), ("ball", 17.7), ("ball", 17.625), ("ball", 15.0),
+    assert "entries at 18.75 and 19 cm hold F 0.0 and 0.0" in atlas_notes.outlook(
+        "ball", 18.875)
+    # Where the entry or a neighbour holds F = 1 (ball 17.4375 cm: 17.375 cm does, 17.5 cm 0.8)
+    for obj, height_cm in (("ball", 17.4375), ("ball", 17.7), ("ball", 17.625), ("ball", 15.0),
                            ("box", 18.0), ("box", 12.1)):
         assert atlas_notes.outlook(obj, height_cm) is None
 

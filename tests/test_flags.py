@@ -36,6 +36,26 @@ def test_a_start_from_another_height_is_carried_from_the_height_it_was_found_at(
         _spec("--object", "ball", "--height", "15", "--start", str(path), "--strategy", "paper")
 
 
+def test_config_files_layer_in_order_and_any_of_them_names_the_placement(tmp_path):
+    """``--config A B`` (or ``--config A --config B``): B's keys over A's over the preset's;
+    the run keeps the placement where any of the files names it (at 18 cm the atlas's entry
+    is set down ahead of the ball's top: named, the centre holds); an empty path is an error."""
+    centre, worlds = tmp_path / "centre.toml", tmp_path / "worlds.toml"
+    centre.write_text("[fitness]\nseat_offset_x_m = 0.0\n[variation]\nnum_worlds = 6\n")
+    worlds.write_text("[variation]\nnum_worlds = 8\n")
+    assert _spec("--object", "ball", "--height", "18").config.fitness.seat_offset_x_m > 0
+    for args in (("--config", str(centre), str(worlds)),
+                 ("--config", str(centre), "--config", str(worlds))):
+        spec = _spec("--object", "ball", "--height", "18", *args)
+        assert spec.config.variation.num_worlds == 8
+        assert spec.config.fitness.seat_offset_x_m == 0.0
+        assert spec.starts and {s.seat_offset_x_m for s in spec.starts} == {0.0}
+    spec = _spec("--object", "ball", "--height", "18", "--config", str(worlds), str(centre))
+    assert spec.config.variation.num_worlds == 6
+    with pytest.raises(flags.UsageError, match="an empty path names no file"):
+        _spec("--object", "ball", "--height", "15", "--config", str(centre), "")
+
+
 def test_a_run_is_set_down_where_its_starting_pose_was(tmp_path):
     """``--init atlas``: where the atlas's entry at the height was found with its hips ahead of
     the ball's top, the run is set down there too (its checks, its result); a ``--config``

@@ -34,7 +34,7 @@ def test_verification_on_held_out_worlds(box_scene):
 
 
 def test_a_check_stopped_at_its_first_failure_reaches_the_same_verdict():
-    """The ball 18.625 cm entry fails level 5 (the 25 N push) in one world of its second
+    """The ball 18.5 cm entry fails level 5 (the 25 N push) in one world of its second
     check: stopped at the first failure, the check states the same verified F, the same rank
     among checked poses and the same words for what holds, and marks the worlds it left
     unfinished (none of them reported as failing). (Until 2026-12-24 the 17 cm entry carried
@@ -42,11 +42,11 @@ def test_a_check_stopped_at_its_first_failure_reaches_the_same_verdict():
     from nao_mjx import atlas, atlas_entry, record
     from nao_mjx import scene as scene_lib
 
-    e = atlas.nearest(atlas.load_atlas(), "ball", 18.625, atlas.SAME_HEIGHT_CM)
+    e = atlas.nearest(atlas.load_atlas(), "ball", 18.5, atlas.SAME_HEIGHT_CM)
     seat = e["discovered_height_cm"]
     cfg = atlas_entry.config_for(e, dataclasses.replace(
         Config(), verify=dataclasses.replace(Config().verify, final_hold_s=3.0)))
-    scene = scene_lib.build_scene("ball", 18.625, physics=cfg.physics, config=cfg.scene)
+    scene = scene_lib.build_scene("ball", 18.5, physics=cfg.physics, config=cfg.scene)
     genome = atlas.start_pose(e)
     key = verification.verification_key(e["seed"], atlas_entry.SECOND_CHECK)
     full, stopped = (verification.verify(scene, cfg, genome, 1.0, key, seat_height_cm=seat,
