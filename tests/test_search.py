@@ -92,6 +92,10 @@ class _HostFitness:
 @pytest.mark.parametrize("strategy", ["paper", "cmaes"])
 def test_a_host_fitness_search_compiles_unoptimised_and_runs_the_same_search(strategy):
     assert jit_for(_HostFitness()) is host_jit and jit_for(analytic_fitness) is jax.jit
+    # CMA-ES amplifies round-off from its second generation on (the two compiles differ by
+    # 2.4e-7 at init, 6e-7 after one generation, 1.7e-4 after two: 2-core AMD EPYC dev CPU,
+    # jax 0.10.2, 2026-12-24), so it is compared after one, at round-off's tolerance.
+    steps, atol = (1, 1e-5) if strategy == "cmaes" else (2, 1e-4)
     runs = []
     for fitness in (analytic_fitness, _HostFitness()):
         search = make_search(fitness, _cfg(strategy), DELTA)
@@ -99,12 +103,12 @@ def test_a_host_fitness_search_compiles_unoptimised_and_runs_the_same_search(str
         template = jax.eval_shape(search.init, jax.random.PRNGKey(4))
         state = search.init(jax.random.PRNGKey(4))
         assert jax.tree.map(lambda a: a.shape, template) == jax.tree.map(jnp.shape, state)
-        for _ in range(2):
+        for _ in range(steps):
             state, _ = search.step(state)
         runs.append(state)
-    # The same search to float32 round-off (level 0 fuses otherwise; CMA-ES amplifies it,
-    # test above): the same poses, the same number of evaluations.
-    _equal(runs[1], runs[0], atol=1e-4)
+    # The same search to float32 round-off (level 0 fuses otherwise): the same poses, the
+    # same number of evaluations.
+    _equal(runs[1], runs[0], atol=atol)
     assert int(runs[1].evaluations) == int(runs[0].evaluations)
 
 
