@@ -78,10 +78,7 @@ def settings(args):
     for h in heights:
         scene_lib.check_height_cm(h)
     cfg = config_lib.load_preset(args.preset or "cpu")
-    for path in args.config or ():
-        if not path:
-            raise ValueError("--config: an empty path names no file")
-        cfg = config_lib.load_toml(path, cfg)
+    cfg = config_lib.load_tomls(args.config, cfg)
     if args.time_budget is not None:
         cfg = config_lib.merge(cfg, {"ga": {"time_budget_min": args.time_budget}})
     if not 1 <= args.tries <= 64:

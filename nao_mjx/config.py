@@ -117,6 +117,17 @@ def load_toml(path: str | Path, base: Config | None = None) -> Config:
     return merge(base or Config(), data)
 
 
+def load_tomls(paths, base: Config | None = None) -> Config:
+    """``paths`` (``--config A.toml B.toml``) read over ``base`` one after another, each file's
+    keys over the ones before; an empty path is a ``ConfigError``."""
+    config = base or Config()
+    for path in paths or ():
+        if not path:
+            raise ConfigError("--config: an empty path names no file")
+        config = load_toml(path, config)
+    return config
+
+
 def to_dict(config) -> dict:
     """Plain nested dict (for writing the resolved config next to results)."""
     return dataclasses.asdict(config)

@@ -159,10 +159,7 @@ def resolve(args, backend: str) -> RunSpec:
     preset = config_lib.default_preset(backend) if args.preset is None else args.preset
     try:
         cfg = config_lib.load_preset(preset)  # an empty --preset is an unknown one
-        for path in args.config or ():
-            if not path:
-                raise config_lib.ConfigError("--config: an empty path names no file")
-            cfg = config_lib.load_toml(path, cfg)
+        cfg = config_lib.load_tomls(args.config, cfg)
         ga = {}
         if args.strategy is not None:
             ga["strategy"] = args.strategy
