@@ -38,7 +38,7 @@ FRESH_CHECK = 1_000_000  # the check number of the fresh worlds: far from any ru
 
 
 def main(argv=None) -> int:
-    from nao_mjx import atlas, atlas_entry, atlas_files, scoring, verification
+    from nao_mjx import atlas, atlas_entry, atlas_files, scoring, shares, verification
     from nao_mjx import config as config_lib
     from nao_mjx import scene as scene_lib
 
@@ -113,7 +113,7 @@ def main(argv=None) -> int:
         e["third_check_fitness"] = fresh["verified_fitness"]
         # Worlds where the stated level holds, each on its own (at F = 1 with the minute's
         # hold; below it, then at rest: verification.world_holds).
-        e["third_check_worlds"] = atlas_entry.holding(fresh, levels)
+        e["third_check_worlds"] = shares.holding(fresh, levels)
         if args.reverify:  # what holds now (its own independent verdict: None below F = 1)
             for key in atlas_entry.SHARE_KEYS:  # measured under the old settings
                 e.pop(key, None)

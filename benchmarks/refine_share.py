@@ -10,7 +10,7 @@ the 11 genes of a symmetric pose (``genome.symmetric_genome``) whose fitness is 
 the pose holds every level (``verification.verify``'s ``world_holds``). A child that holds as
 many training worlds as the parent replaces it (drift on the plateau), one that holds more
 also widens the step (x 1.5), else the step narrows (x 0.85, to ``--sigma-min-deg``). The best
-pose is then screened on ``atlas_entry.world_share``'s 49 worlds of ``--share-seed``, worlds
+pose is then screened on ``shares.world_share``'s 49 worlds of ``--share-seed``, worlds
 the training never saw: the winner's curse of picking among many children on the same worlds
 shows as the gap between the two shares. Nothing here is an atlas entry: a pose it finds
 becomes one only through ``atlas --start`` (two fresh checks, the independent check).
@@ -37,14 +37,14 @@ from pathlib import Path
 from _cli import read_run
 
 # Training worlds: a check number of the seed's verification stream no run or atlas uses (a
-# run's checks count up from 0; the atlas's world shares use ``atlas_entry.SHARE_CHECK``).
+# run's checks count up from 0; the atlas's world shares use ``shares.SHARE_CHECK``).
 TRAIN_CHECK = 1 << 22
 
 
 def main(argv=None) -> int:
     import numpy as np
 
-    from nao_mjx import atlas_entry, verification
+    from nao_mjx import shares, verification
     from nao_mjx import config as config_lib
     from nao_mjx import genome as genome_lib
     from nao_mjx import results as results_lib
@@ -142,7 +142,7 @@ def main(argv=None) -> int:
               f"{sorted(ks, reverse=True)[:6]}..., sigma {np.rad2deg(sigma):.2f} deg, "
               f"{line['generation_s']} s", flush=True)
     g = genome_lib.symmetric_genome(best.astype(np.float32))
-    share = atlas_entry.world_share(scene, cfg, g, levels, args.share_seed, seat)
+    share = shares.world_share(scene, cfg, g, levels, args.share_seed, seat)
     moved = float(np.rad2deg(np.max(np.abs(best - left))))
     summary = {"summary": True, "run": str(run), "object": obj, "height_cm": height,
                "seat_height_cm": seat, "training_worlds": args.worlds,

@@ -2,8 +2,8 @@
 candidates for an atlas entry before ``atlas --start`` checks them.
 
 For each run folder (``evolve``'s ``result.json`` and ``config.toml``) whose result verified F = 1:
-``atlas_entry.world_share`` of its pose at every level (the nominal world and
-``atlas_entry.SHARE_WORLDS`` held-out worlds, each on its own: every level, then the minute's
+``shares.world_share`` of its pose at every level (the nominal world and
+``shares.SHARE_WORLDS`` held-out worlds, each on its own: every level, then the minute's
 still hold), at the run's seat height and placement, on the worlds of ``--seed`` (a stream of
 its own: pick a seed no atlas entry or run of these poses used, so the atlas's later checks are
 on worlds the screen never saw). ``--entry OBJECT:HEIGHT`` adds the shipped entry's pose at that
@@ -33,7 +33,7 @@ from _cli import print_markdown, read_run, write_csv
 
 
 def main(argv=None) -> int:
-    from nao_mjx import atlas, atlas_entry
+    from nao_mjx import atlas, atlas_entry, shares
     from nao_mjx import config as config_lib
     from nao_mjx import scene as scene_lib
 
@@ -81,7 +81,7 @@ def main(argv=None) -> int:
         if args.impratio is not None:  # the C engine's world models are copies of c_model
             scene.c_model.opt.impratio = args.impratio
         t0 = time.perf_counter()
-        holds = atlas_entry.world_holds(scene, cfg, genome, cfg.fitness.num_levels, args.seed,
+        holds = shares.world_holds(scene, cfg, genome, cfg.fitness.num_levels, args.seed,
                                         seat)
         k, n = int(sum(holds)), len(holds)
         if args.per_world:
@@ -101,12 +101,12 @@ def main(argv=None) -> int:
 
 
 def _world_rows(scene, cfg, seed, name, holds):
-    """One row per world of ``atlas_entry.world_holds``'s draw: its variation and the result."""
+    """One row per world of ``shares.world_holds``'s draw: its variation and the result."""
     import numpy as np
 
-    from nao_mjx import atlas_entry, nao, verification
+    from nao_mjx import nao, shares, verification
 
-    w = verification.verification_worlds(scene, *atlas_entry.share_worlds(cfg, seed))
+    w = verification.verification_worlds(scene, *shares.share_worlds(cfg, seed))
     names = [nao.ACTUATED_JOINTS[int(a)] for a in scene.ids.variation.servos]
     legs = [i for i, j in enumerate(names) if any(p in j for p in ("Hip", "Knee", "Ankle"))]
     rows = []

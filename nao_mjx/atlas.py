@@ -34,10 +34,10 @@ from pathlib import Path
 from nao_mjx import atlas_flags, contact_models, placement
 from nao_mjx.atlas_entry import (better, checked_before, checks_words, entry_of, found_from,
                                  holds_every_level, improvable, independent_verdict,
-                                 is_pose_of, settled, share_of, side_shares, start_pose,
-                                 with_share)
+                                 is_pose_of, settled, side_shares, start_pose, with_share)
 from nao_mjx.atlas_files import (ATLAS_FILE, SHIPPED, load_atlas, picture_grid, plot_atlas,
                                  resumed_meta, write_atlas)
+from nao_mjx.shares import below_floor, floor_words, share_of
 
 # Heights closer than this are the same entry [cm].
 SAME_HEIGHT_CM = 0.05
@@ -250,9 +250,9 @@ def _search_entry(args, cfg, obj: str, h: float, entries: list[dict], kept: dict
         keep = bettered and not checked_before(e, tried)
         fell = str(e.get("independent_check") or "").startswith("fell")
         verdict = ("kept" if keep else "not kept: its pose was checked here before"
-                   if bettered else f"not kept: in the independent check it "
-                   f"{e['independent_check']}" if fell else "not kept: the one kept holds "
-                   "as much")
+                   if bettered else floor_words(e) if below_floor(e) else
+                   f"not kept: in the independent check it {e['independent_check']}"
+                   if fell else "not kept: the one kept holds as much")
         print(f"atlas: {obj} {h:g} cm, search {t + 1}/{args.tries} found: {checks_words(e)}, "
               f"{e['seconds']:.0f} s{found_from(e)}; {verdict}", file=sys.stderr,
               flush=True)
@@ -266,6 +266,11 @@ def _search_entry(args, cfg, obj: str, h: float, entries: list[dict], kept: dict
              if kept.get("independent_check") else "")
           + f", servo load max {kept['servo_load_max']}, {kept['seconds']:.0f} s",
           file=sys.stderr, flush=True)
+    if below_floor(kept):  # kept only for want of any other: say it is no pose to hand on
+        print(f"atlas: {obj} {h:g} cm: warning: the entry holds its level in only "
+              f"{kept['worlds_holding'][0]} of {kept['worlds_holding'][1]} single worlds; "
+              "search again (--resume --improve-below 1) before handing it on",
+              file=sys.stderr, flush=True)
     return kept
 
 

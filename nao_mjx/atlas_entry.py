@@ -1,9 +1,9 @@
 """One atlas entry: built from a finished search (``entry_of``), held to two MuJoCo C checks
 (its run's and ``second_check``: ``recorded_checks``, ``combine_checks``; ``reverify`` under a
 stricter protocol), the servo load that holds it at rest (``servo_load``), the independent
-check's verdict (``independent_verdict``), the share of single held-out worlds it holds in
-(``world_share``), its pose (``start_pose``), and the order of two entries for one height
-(``better``, ``settled``), and what it holds and came from in words (``checks_words``,
+check's verdict (``independent_verdict``), its pose (``start_pose``), and the order of two
+entries for one height (``better``, ``settled``: by the checks, then its world shares,
+``nao_mjx.shares``), and what it holds and came from in words (``checks_words``,
 ``found_from``). The atlas of entries: ``nao_mjx.atlas``."""
 
 from __future__ import annotations
@@ -12,20 +12,12 @@ import math
 
 import numpy as np
 
-from nao_mjx import contact_models, placement
+from nao_mjx import contact_models, placement, shares
 from nao_mjx.record import same_pose
+from nao_mjx.shares import band_share, below_floor
 
 # The check number of an entry's second check (``second_check``): beyond any run's checks.
 SECOND_CHECK = 1 << 20
-# The check number of an entry's world share (``world_share``): beyond the second check, and
-# apart from ``benchmarks/recheck_atlas.py``'s fresh worlds, which stay a test no choice of
-# entry has seen.
-SHARE_CHECK = 1 << 21
-# Held-out worlds of ``world_share``, besides the nominal one. A run's check is the nominal
-# world and 16 more, each to hold every level: a start holding a share p of single worlds
-# passes it about p ** 17 of the time (0.96 ** 17 = 0.5, 0.99 ** 17 = 0.84), so step 0 between
-# entries needs p near 1, and 48 worlds tell 0.96 from 1 (2 fail where 0.96 holds).
-SHARE_WORLDS = 48
 
 
 def servo_load(scene, genome, qpos) -> dict:
@@ -64,53 +56,6 @@ def second_check(scene, config, genome, fitness: float, seed: int,
                                seat_height_cm=seat_height_cm)
 
 
-def world_share(scene, config, genome, levels: int, seed: int,
-                seat_height_cm: float) -> list[int]:
-    """[k, n]: of the nominal world and ``SHARE_WORLDS`` held-out worlds (``world_holds``),
-    the k worlds in which ``genome`` holds ``levels`` levels. What ``better`` prefers among
-    entries of one level: a pose that fails some worlds of the variation ranges fails a run's
-    check now and then."""
-    held = world_holds(scene, config, genome, levels, seed, seat_height_cm)
-    return [int(sum(held)), len(held)]
-
-
-def world_holds(scene, config, genome, levels: int, seed: int,
-                seat_height_cm: float) -> list[bool]:
-    """Whether ``genome`` holds ``levels`` levels in each world of ``share_worlds`` (nominal
-    first), each world on its own (``verification.world_holds``: at the full ladder every
-    level and the final hold; below it the levels and then at rest)."""
-    from nao_mjx import scoring, verification
-
-    wide, key = share_worlds(config, seed)
-    fitness = scoring.fitness_of_levels(levels, config.fitness.num_levels)
-    v = verification.verify(scene, wide, genome, fitness, key,
-                            seat_height_cm=seat_height_cm, world_levels=levels)
-    holding(v, levels)  # raises where the check was not asked about these levels
-    return list(v["world_holds"]["worlds"])
-
-
-def share_worlds(config, seed: int):
-    """(config, key) of ``world_share``'s check: ``SHARE_WORLDS`` held-out worlds, the check
-    number ``SHARE_CHECK`` of the run's stream (``verification.verification_worlds`` draws
-    them)."""
-    from nao_mjx import config as config_lib
-    from nao_mjx import verification
-
-    wide = config_lib.merge(config, {"verify": {"num_worlds": SHARE_WORLDS}})
-    return wide, verification.verification_key(seed, SHARE_CHECK)
-
-
-def holding(v: dict, levels: int) -> list[int]:
-    """[k, n]: of a check's worlds (``verification.verify``'s report ``v``, asked for
-    ``world_levels=levels``: the nominal and the held-out ones), the k that hold ``levels``
-    levels, each world on its own."""
-    held = v.get("world_holds")
-    if held is None or held["levels"] != levels:
-        raise ValueError(f"the check was not asked which worlds hold {levels} levels "
-                         "(verification.verify(..., world_levels=...))")
-    return [int(sum(held["worlds"])), len(held["worlds"])]
-
-
 def config_for(entry: dict, config):
     """``config`` with the entry's placement (where its hips were set down when it was found
     and checked: ``nao_mjx.placement``): what every later check of the entry runs under."""
@@ -118,8 +63,8 @@ def config_for(entry: dict, config):
 
 
 def with_share(entry: dict, config) -> dict:
-    """``entry`` with its ``world_share`` (``worlds_holding``), measured where it has none and
-    it holds a level (an entry at F = 0 holds nothing to share: None)."""
+    """``entry`` with its ``shares.world_share`` (``worlds_holding``), measured where it has
+    none and it holds a level (an entry at F = 0 holds nothing to share: None)."""
     if "worlds_holding" in entry:
         return entry
     config = config_for(entry, config)
@@ -129,62 +74,36 @@ def with_share(entry: dict, config) -> dict:
 
         scene = scene_lib.build_scene(entry["object"], entry["height_cm"],
                                       physics=config.physics, config=config.scene)
-        share = world_share(scene, config, start_pose(entry), entry["verified_levels"],
-                            entry["seed"], entry["discovered_height_cm"])
+        share = shares.world_share(scene, config, start_pose(entry),
+                                   entry["verified_levels"], entry["seed"],
+                                   entry["discovered_height_cm"])
     return {**entry, "worlds_holding": share}
 
 
-def share_of(entry: dict, side: str | None = None) -> float | None:
-    """The fraction of ``world_share``'s worlds an entry holds in at its own height, or with
-    ``side`` ("below", "above") its pose carried ``SIDE_CM`` that way (``side_shares``):
-    None where not measured."""
-    k_n = entry.get("worlds_holding") if side is None else (
-        entry.get("side_shares") or {}).get(side)
-    return None if not k_n else k_n[0] / k_n[1]
-
-
-def band_share(entry: dict) -> float | None:
-    """The fraction of worlds an entry holds in over its own height and its measured
-    ``side_shares`` pooled (what a start for the heights around it is worth; None: its own
-    share not measured)."""
-    parts = [entry.get("worlds_holding")] + list((entry.get("side_shares") or {}).values())
-    if not parts[0]:
-        return None
-    parts = [p for p in parts if p]
-    return sum(k for k, _ in parts) / sum(n for _, n in parts)
-
-
-# How far an entry's ``side_shares`` carry its pose from its height [cm]: half the ball's
-# quarter-centimetre spacing, the farthest a ball height is from its nearest entry. A pose
-# that holds every world at its own height can still fail carried an eighth of a centimetre
-# on (one carried on from a neighbour's height sits near the edge of what it holds).
-SIDE_CM = 0.125
-
-
 def side_shares(entry: dict, config) -> dict:
-    """{"below": [k, n], "above": [k, n]}: the ``world_share`` of the entry's pose carried
-    ``SIDE_CM`` below and above its height (the seat discovered there, as a run discovers it;
-    ``start.carry``); None for a side outside the accepted heights or an entry that holds no
-    level. What step 0 orders two equally near starts by (``atlas.neighbours``)."""
+    """{"below": [k, n], "above": [k, n]}: the ``shares.world_share`` of the entry's pose
+    carried ``shares.SIDE_CM`` below and above its height (the seat discovered there, as a run
+    discovers it; ``start.carry``); None for a side outside the accepted heights or an entry
+    that holds no level. What step 0 orders two equally near starts by (``atlas.neighbours``)."""
     from nao_mjx import discover, start
     from nao_mjx import scene as scene_lib
 
     config = config_for(entry, config)
-    shares = {}
+    sides = {}
     for side, sign in (("below", -1.0), ("above", 1.0)):
-        h = round(entry["height_cm"] + sign * SIDE_CM, 4)
+        h = round(entry["height_cm"] + sign * shares.SIDE_CM, 4)
         lo, hi = scene_lib.HEIGHT_RANGE_CM
         if entry["verified_levels"] <= 0 or not lo <= h <= hi:
-            shares[side] = None
+            sides[side] = None
             continue
         scene = scene_lib.build_scene(entry["object"], h, physics=config.physics,
                                       config=config.scene)
         seat = discover.discover_c(scene, config.discovery)[0].height_cm
         pose = start.Start(start_pose(entry), "", float(entry["discovered_height_cm"]))
         carried = start.carry(scene, [pose], seat)[0].genome
-        shares[side] = world_share(scene, config, carried, entry["verified_levels"],
-                                   entry["seed"], seat)
-    return shares
+        sides[side] = shares.world_share(scene, config, carried, entry["verified_levels"],
+                                         entry["seed"], seat)
+    return sides
 
 
 def combine_checks(entry: dict, first: dict, second: dict, obj: str, fitness_cfg) -> dict:
@@ -282,7 +201,9 @@ def reverify(entry: dict, config) -> dict:
 
 
 def better(a: dict | None, b: dict) -> bool:
-    """Is entry ``b`` better than ``a``: more levels held everywhere, then (the same level)
+    """Is entry ``b`` better than ``a``: not ``below_floor`` (a level held in its checks but,
+    measured, in fewer than ``SHARE_FLOOR`` of single worlds ranks behind any entry that is
+    not, even one holding nothing), then more levels held everywhere, then (the same level)
     not seen to fall in the independent check, then (where both record them) holding that
     level under more of the other contact models (``contact_models.standing``: a pose whose
     level does not hang on MuJoCo's pyramidal cone is likelier to hold on a real seat), then
@@ -292,6 +213,9 @@ def better(a: dict | None, b: dict) -> bool:
     sustained servo load, then symmetric."""
     if a is None:
         return True
+    floor_a, floor_b = below_floor(a), below_floor(b)
+    if floor_a != floor_b:
+        return floor_a
     if b["verified_levels"] != a["verified_levels"]:
         return b["verified_levels"] > a["verified_levels"]
     fell_a, fell_b = (str(e.get("independent_check") or "").startswith("fell") for e in (a, b))
@@ -313,10 +237,10 @@ def better(a: dict | None, b: dict) -> bool:
 
 def improvable(entry: dict, below: float) -> bool:
     """Does ``atlas --improve-below below`` search again for ``entry``: it holds less than
-    ``below``, was seen to fall in the independent check, or holds F = 1 but not under every
-    other contact model it records or not in every world of its world shares
-    (``band_share``)."""
-    if entry["verified_fitness"] < below - 1e-6:
+    ``below``, is ``below_floor``, was seen to fall in the independent check, or holds F = 1
+    but not under every other contact model it records or not in every world of its world
+    shares (``band_share``)."""
+    if entry["verified_fitness"] < below - 1e-6 or below_floor(entry):
         return True
     return str(entry.get("independent_check") or "").startswith("fell") or (
         holds_every_level(entry) and not settled(entry))

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from nao_mjx import atlas, atlas_entry, atlas_files, atlas_notes, contact_models
+from nao_mjx import atlas, atlas_entry, atlas_files, atlas_notes, contact_models, shares
 from nao_mjx import config as config_lib
 from nao_mjx import genome as genome_lib
 from nao_mjx import rundir
@@ -38,13 +38,13 @@ def test_the_larger_world_share_comes_before_servo_load_and_settles_an_entry():
     assert atlas.better(_entry(load=0.1, share=most), _entry(load=0.9, share=every))
     assert not atlas.better(_entry(load=0.9, share=every), _entry(load=0.1, share=most))
     # More levels still come first; an unmeasured share leaves the servo load to decide.
-    assert atlas.better(_entry(levels=5, share=every), _entry(levels=6, share=[1, 49]))
+    assert atlas.better(_entry(levels=5, share=every), _entry(levels=6, share=[45, 49]))
     assert atlas.better(_entry(load=0.6), _entry(load=0.4, share=most))
     assert atlas.settled(_entry(share=every)) and not atlas.settled(_entry(share=most))
     # The share is pooled over the entry's height and its pose carried either way.
     edge = {**_entry(load=0.1, share=every), "side_shares": {"below": [40, 49], "above": every}}
     wide = {**_entry(load=0.9, share=every), "side_shares": {"below": every, "above": None}}
-    assert atlas_entry.band_share(edge) == (49 + 40 + 49) / 147
+    assert shares.band_share(edge) == (49 + 40 + 49) / 147
     assert atlas.better(edge, wide) and not atlas.better(wide, edge)
     assert atlas.settled(wide) and not atlas.settled(edge)
     assert not atlas.settled(_entry(levels=5, share=every))
@@ -59,6 +59,28 @@ def test_the_larger_world_share_comes_before_servo_load_and_settles_an_entry():
     assert atlas_entry.with_share(nothing, config_lib.Config())["worlds_holding"] is None
 
 
+def test_a_level_held_in_fewer_than_nine_worlds_in_ten_ranks_behind_every_other_entry():
+    """``shares.SHARE_FLOOR``: an entry whose world share at its level is below the floor
+    (the thirty-sixth session's ball 18.625 cm pose: F = 1 in both checks, 41 of 49 single
+    worlds) is not kept over any entry that is not below it, even one holding no level, and
+    ``--improve-below`` searches again for it whatever level it states."""
+    weak, nothing = _entry(levels=6, share=[41, 49]), _entry(levels=0)
+    assert shares.below_floor(weak) and not shares.below_floor(nothing)
+    assert atlas.better(weak, nothing) and not atlas.better(nothing, weak)
+    assert not shares.below_floor(_entry(levels=6, share=[45, 49]))  # 0.918
+    assert not shares.below_floor(_entry(levels=6))  # not measured: its level stands
+    # Two entries below the floor: the usual order (more levels first).
+    assert atlas.better(_entry(levels=5, share=[30, 49]), weak)
+    assert atlas_entry.improvable(weak, 0.8) and not atlas.settled(weak)
+    assert "41 of 49 single worlds" in shares.floor_words(weak)
+
+
+def test_no_shipped_entry_is_below_the_share_floor():
+    entries = atlas.load_atlas(atlas.SHIPPED)
+    assert all(not shares.below_floor(e) for e in entries)
+    assert sum(e.get("worlds_holding") is not None for e in entries) > 40
+
+
 def test_holding_under_the_other_contact_models_comes_before_the_world_share():
     """Among entries of one level the atlas keeps the one whose level holds under more of the
     other contact models (``contact_models.standing``), before the larger world share; one
@@ -70,7 +92,7 @@ def test_holding_under_the_other_contact_models_comes_before_the_world_share():
     assert atlas.better(one, both) and not atlas.better(both, one)
     assert atlas.better(less, one) and not atlas.better(one, less)  # same count: the sum
     # More levels, and a fall in the independent check, still come first.
-    assert atlas.better(both, {**_entry(levels=7, share=[1, 49]), key: {"elliptic": 0.0}})
+    assert atlas.better(both, {**_entry(levels=7, share=[45, 49]), key: {"elliptic": 0.0}})
     assert atlas.better({**both, "independent_check": "fell at level 2"}, one)
     # Where one of the two records no model, the world share decides as before.
     assert atlas.better(_entry(load=0.9, share=[45, 49]), one)
@@ -88,10 +110,10 @@ def test_world_share_of_a_shipped_entry_that_held_every_fresh_world():
     data = json.loads(atlas.SHIPPED.read_text())
     cfg = config_lib.from_dict(config_lib.Config, data["config"])
     scene = scene_lib.build_scene("box", 15.0, physics=cfg.physics, config=cfg.scene)
-    share = atlas_entry.world_share(scene, cfg, atlas.start_pose(e), cfg.fitness.num_levels,
+    share = shares.world_share(scene, cfg, atlas.start_pose(e), cfg.fitness.num_levels,
                                     e["seed"],
                                     e["discovered_height_cm"])
-    assert share == [1 + atlas_entry.SHARE_WORLDS] * 2
+    assert share == [1 + shares.SHARE_WORLDS] * 2
 
 
 def test_a_pose_checked_again_at_its_height_is_not_kept_over_its_earlier_check(monkeypatch):
@@ -372,10 +394,10 @@ def test_side_shares_carry_the_pose_an_eighth_of_a_centimetre_each_way():
     data = json.loads(atlas.SHIPPED.read_text())
     cfg = config_lib.from_dict(config_lib.Config, data["config"])
     entry = _shipped("ball", 12.0)
-    shares = atlas_entry.side_shares(entry, cfg)
-    assert shares["below"] is None
-    assert shares["above"][1] == 1 + atlas_entry.SHARE_WORLDS
-    assert shares == entry["side_shares"]
+    sides = atlas_entry.side_shares(entry, cfg)
+    assert sides["below"] is None
+    assert sides["above"][1] == 1 + shares.SHARE_WORLDS
+    assert sides == entry["side_shares"]
 
 
 def test_every_f1_entry_is_seated_in_the_independent_check():
@@ -386,7 +408,7 @@ def test_every_f1_entry_is_seated_in_the_independent_check():
     assert len(f1) >= 14
     assert all(e["independent_check"] == "seated at rest" for e in f1)
     # Each states its world share: in how many of 49 single worlds it holds F = 1.
-    assert all(e["worlds_holding"][1] == 1 + atlas_entry.SHARE_WORLDS
+    assert all(e["worlds_holding"][1] == 1 + shares.SHARE_WORLDS
                and 0 < e["worlds_holding"][0] <= e["worlds_holding"][1] for e in f1)
     # Each entry that holds a level records what it holds under the other contact models.
     assert all(sorted(e[contact_models.OTHER_MODELS]) == sorted(contact_models.MODELS)

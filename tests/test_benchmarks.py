@@ -365,9 +365,9 @@ def test_share_of_results_screens_f1_results_and_skips_the_rest(tmp_path, monkey
     import json
 
     import share_of_results
-    from nao_mjx import atlas_entry
+    from nao_mjx import shares
 
-    monkeypatch.setattr(atlas_entry, "SHARE_WORLDS", 2)
+    monkeypatch.setattr(shares, "SHARE_WORLDS", 2)
     logs = Path(__file__).resolve().parents[1] / "benchmarks" / "logs"
     result = json.loads((logs / "result_ball185_seed5_2026-12-22.json").read_text())
     held, fell = tmp_path / "held", tmp_path / "fell"
@@ -546,10 +546,10 @@ def test_refine_share_keeps_the_parent_unless_a_child_holds_as_many(tmp_path, mo
     import json
 
     import refine_share
-    from nao_mjx import atlas_entry
     from nao_mjx import results as results_lib
+    from nao_mjx import shares
 
-    monkeypatch.setattr(atlas_entry, "SHARE_WORLDS", 1)
+    monkeypatch.setattr(shares, "SHARE_WORLDS", 1)
     logs = Path(__file__).resolve().parents[1] / "benchmarks" / "logs"
     run = tmp_path / "run"
     run.mkdir()
