@@ -240,7 +240,9 @@ class VerifyConfig:
 
     RANGES: typing.ClassVar[dict] = {
         "num_worlds": (1, 1024, "held-out worlds a check"),
-        "final_hold_s": (0.1, 600.0, "seconds still after the strongest level")}
+        "final_hold_s": (0.1, 600.0, "seconds still after the strongest level"),
+        "screen_worlds": (0, 1024, "fresh worlds a pose that holds every level is screened "
+                                   "on (0: none)")}
 
     num_worlds: int = 16  # held-out variation worlds, besides the nominal one
     # Still after the strongest level, and after the verified level (verification.still_levels):
@@ -250,6 +252,11 @@ class VerifyConfig:
     # kept at what held in every world of its check, and the search goes on (fresh held-out
     # worlds for each pose checked: verification.verification_key).
     confirm_target: bool = True
+    # A pose that holds every level in its check is screened on this many fresh worlds more
+    # (besides the nominal one), each on its own, and must hold every level in 90 % of them
+    # (``shares.screened``, ``shares.SHARE_FLOOR``): a 17-world check alone passes a pose
+    # failing one world in ten 17 % of the time. 48, as the atlas's world share.
+    screen_worlds: int = 48
 
     def __post_init__(self):
         _check_numbers(self)

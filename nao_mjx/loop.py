@@ -233,16 +233,18 @@ def _stop_reason(host: GAState, record: Record, cfg, time_budget_s, began: float
 def make_check(scene, config, seed: int, seat_height_cm: float | None = None,
                nthread: int | None = None):
     """``check(genome, claimed F, k)``: ``verification.verify`` of one pose on the k-th fresh set
-    of held-out worlds of a run with ``seed``. It stops at the first failing world: a run
-    needs what holds everywhere (the same verified F), not how the other worlds would end,
-    and most checked poses fail one."""
-    from nao_mjx import verification
+    of held-out worlds of a run with ``seed``, and where it holds every level its screen
+    (``shares.screened``). It stops at the first failing world: a run needs what holds
+    everywhere (the same verified F), not how the other worlds would end, and most checked
+    poses fail one."""
+    from nao_mjx import shares, verification
 
     def check(genome, fitness: float, k: int) -> dict:
-        return verification.verify(scene, config, genome, fitness,
-                                   verification.verification_key(seed, k),
-                                   seat_height_cm=seat_height_cm, nthread=nthread,
-                                   stop_at_first_failure=True)
+        v = verification.verify(scene, config, genome, fitness,
+                                verification.verification_key(seed, k),
+                                seat_height_cm=seat_height_cm, nthread=nthread,
+                                stop_at_first_failure=True)
+        return shares.screened(scene, config, genome, v, seed, k, seat_height_cm)
 
     return check
 

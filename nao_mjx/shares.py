@@ -52,15 +52,16 @@ def world_holds(scene, config, genome, levels: int, seed: int,
     return list(v["world_holds"]["worlds"])
 
 
-def share_worlds(config, seed: int):
-    """(config, key) of ``world_share``'s check: ``SHARE_WORLDS`` held-out worlds, the check
-    number ``SHARE_CHECK`` of the run's stream (``verification.verification_worlds`` draws
-    them)."""
+def share_worlds(config, seed: int, check: int = SHARE_CHECK, worlds: int | None = None):
+    """(config, key) of ``world_share``'s check: ``worlds`` (default ``SHARE_WORLDS``)
+    held-out worlds, the check number ``check`` of the run's stream
+    (``verification.verification_worlds`` draws them)."""
     from nao_mjx import config as config_lib
     from nao_mjx import verification
 
-    wide = config_lib.merge(config, {"verify": {"num_worlds": SHARE_WORLDS}})
-    return wide, verification.verification_key(seed, SHARE_CHECK)
+    worlds = SHARE_WORLDS if worlds is None else worlds
+    wide = config_lib.merge(config, {"verify": {"num_worlds": worlds}})
+    return wide, verification.verification_key(seed, check)
 
 
 def holding(v: dict, levels: int) -> list[int]:
@@ -119,3 +120,38 @@ def band_share(entry: dict) -> float | None:
 # that holds every world at its own height can still fail carried an eighth of a centimetre
 # on (one carried on from a neighbour's height sits near the edge of what it holds).
 SIDE_CM = 0.125
+
+
+# The check numbers of a run's screens (``screened``): the k-th check's screen is number
+# ``SCREEN_CHECK + k``, beyond the atlas's second check and world share, so a run never meets
+# worlds any of its own checks or its atlas entry's measurements drew.
+SCREEN_CHECK = 1 << 22
+
+
+def screened(scene, config, genome, v: dict, seed: int, k: int,
+             seat_height_cm: float | None = None) -> dict:
+    """A run's check ``v`` of ``genome`` (the k-th, of a run with ``seed``) with its screen:
+    where ``v`` holds every level and ``config.verify.screen_worlds`` > 0, the pose on that
+    many fresh worlds besides the nominal one (check number ``SCREEN_CHECK + k``), each on its
+    own, every level and the final hold. It passes at ``SHARE_FLOOR`` of them: ``v`` with
+    ``screen`` ({"holding": [k, n]}). Below it, what the pose holds is what held in every
+    world of the screen: its report, with ``screen`` ({"holding", "below_floor": True, "check":
+    what ``v`` held}), so the loop records, demotes and says that. Why: a pose holding a share
+    p of single worlds passes a 17-world check p ** 17 of the time, so a search that stops at
+    the first pose to pass hands on poses that fail one set-down in four (the ball's frontier,
+    NOTES); the atlas holds its entries to the same floor (``below_floor``)."""
+    from nao_mjx import scoring, verification
+
+    levels, n_worlds = v["verified_levels"], config.verify.screen_worlds
+    if n_worlds <= 0 or levels < config.fitness.num_levels:
+        return v
+    wide, key = share_worlds(config, seed, SCREEN_CHECK + k, n_worlds)
+    fitness = scoring.fitness_of_levels(levels, config.fitness.num_levels)
+    screen = verification.verify(scene, wide, genome, fitness, key,
+                                 seat_height_cm=seat_height_cm, world_levels=levels)
+    held = holding(screen, levels)
+    if held[0] >= SHARE_FLOOR * held[1] - 1e-9:
+        return {**v, "screen": {"holding": held}}
+    return {**screen, "screen": {"holding": held, "below_floor": True,
+                                 "check": {"verified_levels": levels,
+                                           "held_out_worlds": v["held_out_worlds"]}}}

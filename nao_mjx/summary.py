@@ -25,6 +25,17 @@ def holds_line(v: dict, obj: str, fitness_cfg) -> str:
     the next level where."""
     from collections import Counter
 
+    screen = v.get("screen")
+    if screen:  # the screen of a pose that held every level in its check (shares.screened)
+        k, m = screen["holding"]
+        rest = holds_line({key: x for key, x in v.items() if key != "screen"}, obj,
+                          fitness_cfg)
+        if not screen.get("below_floor"):
+            return rest + f"; on their own, {k} of {m} fresh worlds of its screen hold it too"
+        worlds = 1 + screen["check"]["held_out_worlds"]
+        return (f"held every level in the {worlds} worlds of its check, but on their own only "
+                f"{k} of {m} fresh worlds of its screen hold it (fewer than 90 %); the "
+                f"screen's worlds together: {rest}")
     n, num_levels = v["verified_levels"], fitness_cfg.num_levels
     worlds = 1 + v["held_out_worlds"]
     levels = [v["nominal"]["levels_passed"]] + v["held_out_levels_passed"]
