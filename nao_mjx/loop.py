@@ -244,7 +244,7 @@ def make_check(scene, config, seed: int, seat_height_cm: float | None = None,
                                 verification.verification_key(seed, k),
                                 seat_height_cm=seat_height_cm, nthread=nthread,
                                 stop_at_first_failure=True)
-        return shares.screened(scene, config, genome, v, seed, k, seat_height_cm)
+        return shares.screened(scene, config, genome, v, seed, k, seat_height_cm, nthread)
 
     return check
 

@@ -129,29 +129,33 @@ SCREEN_CHECK = 1 << 22
 
 
 def screened(scene, config, genome, v: dict, seed: int, k: int,
-             seat_height_cm: float | None = None) -> dict:
+             seat_height_cm: float | None = None, nthread: int | None = None) -> dict:
     """A run's check ``v`` of ``genome`` (the k-th, of a run with ``seed``) with its screen:
     where ``v`` holds every level and ``config.verify.screen_worlds`` > 0, the pose on that
     many fresh worlds besides the nominal one (check number ``SCREEN_CHECK + k``), each on its
-    own, every level and the final hold. It passes at ``SHARE_FLOOR`` of them: ``v`` with
-    ``screen`` ({"holding": [k, n]}). Below it, what the pose holds is what held in every
-    world of the screen: its report, with ``screen`` ({"holding", "below_floor": True, "check":
-    what ``v`` held}), so the loop records, demotes and says that. Why: a pose holding a share
-    p of single worlds passes a 17-world check p ** 17 of the time, so a search that stops at
-    the first pose to pass hands on poses that fail one set-down in four (the ball's frontier,
-    NOTES); the atlas holds its entries to the same floor (``below_floor``)."""
+    own, every level and the final hold (``verification.holds_every_level``: one run). It
+    passes at ``SHARE_FLOOR`` of them: ``v`` with ``screen`` ({"holding": [k, n]}). Below it,
+    what the pose holds is what holds in every world of the screen (``verification.verify``
+    of the same worlds, stopping at the first failure): its report, with ``screen``
+    ({"holding", "below_floor": True, "check": what ``v`` held}), so the loop records, demotes
+    and says that. Why: a pose holding a share p of single worlds passes a 17-world check
+    p ** 17 of the time, so a search that stops at the first pose to pass hands on poses that
+    fail one set-down in four (the ball's frontier, NOTES); the atlas holds its entries to the
+    same floor (``below_floor``)."""
     from nao_mjx import scoring, verification
 
     levels, n_worlds = v["verified_levels"], config.verify.screen_worlds
     if n_worlds <= 0 or levels < config.fitness.num_levels:
         return v
     wide, key = share_worlds(config, seed, SCREEN_CHECK + k, n_worlds)
-    fitness = scoring.fitness_of_levels(levels, config.fitness.num_levels)
-    screen = verification.verify(scene, wide, genome, fitness, key,
-                                 seat_height_cm=seat_height_cm, world_levels=levels)
-    held = holding(screen, levels)
+    worlds = verification.holds_every_level(scene, wide, genome, key, seat_height_cm, nthread)
+    held = [sum(worlds), len(worlds)]
     if held[0] >= SHARE_FLOOR * held[1] - 1e-9:
         return {**v, "screen": {"holding": held}}
-    return {**screen, "screen": {"holding": held, "below_floor": True,
+    fitness = scoring.fitness_of_levels(levels, config.fitness.num_levels)
+    report = verification.verify(scene, wide, genome, fitness, key,
+                                 seat_height_cm=seat_height_cm, nthread=nthread,
+                                 stop_at_first_failure=True)
+    return {**report, "screen": {"holding": held, "below_floor": True,
                                  "check": {"verified_levels": levels,
                                            "held_out_worlds": v["held_out_worlds"]}}}

@@ -126,11 +126,10 @@ def world_holds(engine: CEngine, genomes, worlds, params, schedule, fitness, lev
     return (np.asarray(levels_passed) >= levels) & (np.asarray(still) >= 1.0 - TOLERANCE)
 
 
-def _run_check(engine: CEngine, scene: Scene, config, genome, key, seat_height_cm,
-               stop_at_first_failure: bool, world_levels: int | None):
-    """``verify``'s runs: (first run's fitness and metrics, levels every world survived,
-    ``still_levels``' result, seconds left still after the verified levels, ``world_holds``'
-    report or None)."""
+def _first_run(engine: CEngine, scene: Scene, config, genome, key, seat_height_cm,
+               stop_at_first_failure: bool):
+    """A check's first run, the whole ladder and the final hold in every world of ``key``:
+    (fitness, metrics, genomes, worlds, params, schedule)."""
     cfg = config.fitness
     schedule = protocol.make_schedule(engine.model.opt.timestep, cfg,
                                       final_hold_s=config.verify.final_hold_s)
@@ -141,6 +140,30 @@ def _run_check(engine: CEngine, scene: Scene, config, genome, key, seat_height_c
     fitness, metrics = engine.evaluate(genomes, drawn, params, schedule, required=1,
                                        record_level_qpos=True,
                                        stop_at_first_failure=stop_at_first_failure)
+    return fitness, metrics, genomes, drawn, params, schedule
+
+
+def holds_every_level(scene: Scene, config, genome, key, seat_height_cm: float | None = None,
+                      nthread: int | None = None) -> list[bool]:
+    """``bool[1 + n]``, nominal first: the worlds of ``key``'s check that each, on its own,
+    hold every level and sit through the final hold (``world_holds`` at the full ladder),
+    from the first run alone: no ``still_levels`` re-runs, which a world share of every
+    level does not need (a run's screen: ``shares.screened``)."""
+    engine = CEngine(scene, config.fitness, nthread=nthread)
+    try:
+        fitness = _first_run(engine, scene, config, genome, key, seat_height_cm, False)[0]
+    finally:
+        engine.close()
+    return (np.asarray(fitness) >= 1.0 - TOLERANCE).tolist()
+
+
+def _run_check(engine: CEngine, scene: Scene, config, genome, key, seat_height_cm,
+               stop_at_first_failure: bool, world_levels: int | None):
+    """``verify``'s runs: (first run's fitness and metrics, levels every world survived,
+    ``still_levels``' result, seconds left still after the verified levels, ``world_holds``'
+    report or None)."""
+    fitness, metrics, genomes, drawn, params, schedule = _first_run(
+        engine, scene, config, genome, key, seat_height_cm, stop_at_first_failure)
     pushed = int(np.min(metrics["levels_passed"]))
     still = still_levels(engine, genomes, drawn, params, schedule, pushed,
                          stop_at_first_failure)
