@@ -148,8 +148,11 @@ class CheckLines:
         start = candidate.get("start")
         what = (f"the starting pose ({start if isinstance(start, str) else self.spec.started_from})"
                 if start else f"the best pose (F = {candidate['fitness']:.1f})")
+        from nao_mjx.shares import SHARE_FLOOR
+
         screen = (f"; where it holds every level, {vcfg.screen_worlds} fresh worlds more, "
-                  "each on its own (90 % must hold)" if vcfg.screen_worlds else "")
+                  f"each on its own ({SHARE_FLOOR * 100:g} % must hold)" if vcfg.screen_worlds
+                  else "")
         self.console.print(f"checking {what} in MuJoCo "
                            f"C: the nominal world and {vcfg.num_worlds} held-out worlds, "
                            f"{vcfg.final_hold_s:g} s final hold{screen}...", highlight=False,

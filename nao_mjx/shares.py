@@ -75,10 +75,6 @@ def holding(v: dict, levels: int) -> list[int]:
     return [int(sum(held["worlds"])), len(held["worlds"])]
 
 
-
-
-
-
 def share_of(entry: dict, side: str | None = None) -> float | None:
     """The fraction of ``world_share``'s worlds an entry holds in at its own height, or with
     ``side`` ("below", "above") its pose carried ``SIDE_CM`` that way (``side_shares``):
@@ -133,7 +129,7 @@ def screened(scene, config, genome, v: dict, seed: int, k: int,
     """A run's check ``v`` of ``genome`` (the k-th, of a run with ``seed``) with its screen:
     where ``v`` holds every level and ``config.verify.screen_worlds`` > 0, the pose on that
     many fresh worlds besides the nominal one (check number ``SCREEN_CHECK + k``), each on its
-    own, every level and the final hold (``verification.holds_every_level``: one run). It
+    own, every level and the final hold (``verification.every_level_worlds``: one run). It
     passes at ``SHARE_FLOOR`` of them: ``v`` with ``screen`` ({"holding": [k, n]}). Below it,
     what the pose holds is what holds in every world of the screen (``verification.verify``
     of the same worlds, stopping at the first failure): its report, with ``screen``
@@ -148,7 +144,7 @@ def screened(scene, config, genome, v: dict, seed: int, k: int,
     if n_worlds <= 0 or levels < config.fitness.num_levels:
         return v
     wide, key = share_worlds(config, seed, SCREEN_CHECK + k, n_worlds)
-    worlds = verification.holds_every_level(scene, wide, genome, key, seat_height_cm, nthread)
+    worlds = verification.every_level_worlds(scene, wide, genome, key, seat_height_cm, nthread)
     held = [sum(worlds), len(worlds)]
     if held[0] >= SHARE_FLOOR * held[1] - 1e-9:
         return {**v, "screen": {"holding": held}}

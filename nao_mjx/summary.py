@@ -32,9 +32,12 @@ def holds_line(v: dict, obj: str, fitness_cfg) -> str:
                           fitness_cfg)
         if not screen.get("below_floor"):
             return rest + f"; on their own, {k} of {m} fresh worlds of its screen hold it too"
+        from nao_mjx.shares import SHARE_FLOOR
+
         worlds = 1 + screen["check"]["held_out_worlds"]
         return (f"held every level in the {worlds} worlds of its check, but on their own only "
-                f"{k} of {m} fresh worlds of its screen hold it (fewer than 90 %); the "
+                f"{k} of {m} fresh worlds of its screen hold it (fewer than "
+                f"{SHARE_FLOOR * 100:g} %); the "
                 f"screen's worlds together: {rest}")
     n, num_levels = v["verified_levels"], fitness_cfg.num_levels
     worlds = 1 + v["held_out_worlds"]

@@ -143,18 +143,20 @@ def _first_run(engine: CEngine, scene: Scene, config, genome, key, seat_height_c
     return fitness, metrics, genomes, drawn, params, schedule
 
 
-def holds_every_level(scene: Scene, config, genome, key, seat_height_cm: float | None = None,
-                      nthread: int | None = None) -> list[bool]:
+def every_level_worlds(scene: Scene, config, genome, key, seat_height_cm: float | None = None,
+                       nthread: int | None = None) -> list[bool]:
     """``bool[1 + n]``, nominal first: the worlds of ``key``'s check that each, on its own,
     hold every level and sit through the final hold (``world_holds`` at the full ladder),
     from the first run alone: no ``still_levels`` re-runs, which a world share of every
     level does not need (a run's screen: ``shares.screened``)."""
     engine = CEngine(scene, config.fitness, nthread=nthread)
     try:
-        fitness = _first_run(engine, scene, config, genome, key, seat_height_cm, False)[0]
+        fitness, metrics, genomes, drawn, params, schedule = _first_run(
+            engine, scene, config, genome, key, seat_height_cm, False)
+        return world_holds(engine, genomes, drawn, params, schedule, fitness,
+                           metrics["levels_passed"], len(params.amplitudes)).tolist()
     finally:
         engine.close()
-    return (np.asarray(fitness) >= 1.0 - TOLERANCE).tolist()
 
 
 def _run_check(engine: CEngine, scene: Scene, config, genome, key, seat_height_cm,
