@@ -48,6 +48,10 @@ REACH_CM = 2.0
 # first; where both fail on a run's worlds the next pair is a few seconds' check more (a
 # neighbouring pose that fails in some worlds often holds a little farther on).
 RINGS = 2
+# The same after an entry at the run's height that holds F = 1 (``starts_for``): where it
+# fails a run's check, its nearest neighbours' poses carried to the height are checked
+# before the search (``benchmarks/step0_odds.py``: NOTES, "Where a run starts").
+FALLBACK_RINGS = 1
 
 
 def nearest(entries: list[dict], obj: str, height_cm: float, max_cm: float = math.inf):
@@ -154,19 +158,24 @@ def _facing_order(pair: list[dict], height_cm: float) -> list[dict]:
 
 
 def starts_for(obj: str, height_cm: float, path=SHIPPED, reach_cm: float = REACH_CM,
-               rings: int = RINGS, ahead_m: float | None = None) -> list:
+               rings: int = RINGS, ahead_m: float | None = None,
+               fallback_rings: int | None = None) -> list:
     """The atlas entries to begin a run for ``obj`` at ``height_cm`` from, as ``start.Start`` values
-    in the order step 0 checks them: the entry at that height alone where it holds F = 1, else
-    its ``neighbours`` (within ``reach_cm``: the nearest below and above, then the next pair),
-    after the entry there where one holds less (a frontier entry: a neighbour's pose carried
-    here may hold more on a run's worlds, for a few seconds' check). Only ``usable`` entries
-    are offered, and of one placement (a run is set down at one): ``ahead_m``, or where None
-    that of the first (``nao_mjx.placement``)."""
+    in the order step 0 checks them: the entry at that height, then its ``neighbours`` (within
+    ``reach_cm``: the nearest below and above, then the next pair): ``rings`` of them where
+    the entry there holds less than F = 1 or there is none (a neighbour's pose carried here
+    may hold more on a run's worlds, for a few seconds' check), ``fallback_rings`` (default
+    ``FALLBACK_RINGS``) where it holds F = 1 (a pose holding a share p of single worlds
+    fails a run's check 1 - p ** 17 of the time). Only ``usable`` entries are offered, and
+    of one placement (a run is set down at one): ``ahead_m``, or where None that of the
+    first (``nao_mjx.placement``)."""
     entries = [e for e in load_atlas(path) if ahead_m is None
                or abs(placement.of(e) - ahead_m) < 1e-9]
     here = nearest(usable(entries), obj, height_cm, SAME_HEIGHT_CM)
     found = [] if here is None else [here]
-    if here is None or not holds_every_level(here):
+    if here is not None and holds_every_level(here):
+        rings = FALLBACK_RINGS if fallback_rings is None else fallback_rings
+    if rings > 0:
         found += neighbours(entries, obj, height_cm, reach_cm, rings)
     return [as_start(e) for e in found if abs(placement.of(e) - placement.of(found[0])) < 1e-9]
 

@@ -324,19 +324,22 @@ def test_a_shipped_entry_holds_what_it_states_in_mujoco_c(obj, height_cm):
                - e["verified_fitness"]) < 1e-6
 
 
-def test_starts_for_offers_the_entry_there_or_the_neighbours_either_side(tmp_path):
-    """At an entry's height only that entry where it holds F = 1, else it and then its
-    neighbours; between entries the nearest below and above (nearer first, the lower at a
-    tie), then the next pair, as ``loop.Start`` values at their discovered heights; nothing
-    beyond reach, and never an entry seen to fall. (Over the shipped entries at whole
-    centimetres, so the heights asked are between entries whatever else the atlas holds.)"""
+def test_starts_for_offers_the_entry_there_then_the_neighbours_either_side(tmp_path):
+    """At an entry's height that entry, then its nearest neighbours (``FALLBACK_RINGS``
+    rings where it holds F = 1, ``RINGS`` where it holds less); between entries the nearest
+    below and above (nearer first, the lower at a tie), then the next pair, as ``loop.Start``
+    values at their discovered heights; nothing beyond reach, and never an entry seen to
+    fall. (Over the shipped entries at whole centimetres, so the heights asked are between
+    entries whatever else the atlas holds.)"""
     whole = tmp_path / "atlas.json"
     # Without their side shares: the order at a tie is then the lower first.
     whole.write_text(json.dumps({"entries": [
         {k: v for k, v in e.items() if k != "side_shares"} for e in atlas.load_atlas()
         if float(e["height_cm"]).is_integer()]}))
     here = atlas.starts_for("box", 15.0, whole)
-    assert [s.height_cm for s in here] == [15.0]
+    assert atlas.FALLBACK_RINGS == 1
+    assert [s.height_cm for s in here] == [15.0, 14.0, 16.0]
+    assert [s.height_cm for s in atlas.starts_for("box", 15.0, whole, fallback_rings=0)] == [15]
     assert here[0].seat_height_cm == _shipped("box", 15.0)["discovered_height_cm"]
     assert here[0].source.startswith("atlas: box 15 cm (verified F ")
     assert np.array_equal(here[0].genome, atlas.start_pose(_shipped("box", 15.0)))

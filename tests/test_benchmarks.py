@@ -589,3 +589,27 @@ def test_atlas_table_has_a_row_a_height_and_bolds_f1_alone(tmp_path, capsys):
                      else f"{e['verified_fitness']:.1f}")
     assert atlas_table.main(["--atlas", str(tmp_path / "none.json")]) == 2
     assert capsys.readouterr().err.startswith("error: ")
+
+
+def test_step0_odds_counts_each_policy_as_a_prefix_of_the_checks():
+    """``step0_odds.policy_rows``: the entry alone ends a run only where its own check held; one
+    ring more where the entry's or a neighbour's did (a start skipped as a pose already
+    checked has no check); the seconds are those of the checks each policy runs; heights
+    without an entry there are left out."""
+    import step0_odds
+
+    def run(seed, checks, here=True):
+        return {"object": "ball", "height": 17.25, "seed": seed, "entry_here": here,
+                "offered": [17.25, 17.375, 17.0],
+                "checks": [{"place": p, "held": h, "seconds": s} for p, h, s in checks]}
+
+    runs = [run(0, [(0, True, 30.0)]),
+            run(1, [(0, False, 5.0), (1, True, 28.0)]),
+            run(2, [(0, False, 4.0), (2, True, 27.0)]),  # 17.375 cm's skipped: one pose
+            run(3, [(0, False, 6.0), (1, False, 8.0), (2, False, 2.0)]),
+            run(4, [(0, True, 1.0)], here=False)]
+    (row,) = step0_odds.policy_rows(runs, 1)
+    assert row["seeds"] == 4
+    assert row["entry alone: ends"] == "1/4" and row["+1 ring: ends"] == "3/4"
+    assert row["entry alone: check s (median)"] == 5.5  # of 30, 5, 4, 6
+    assert row["+1 ring: check s (median)"] == 30.5  # of 30, 33, 31, 16

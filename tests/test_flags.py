@@ -68,7 +68,8 @@ def test_a_run_is_set_down_where_its_starting_pose_was(tmp_path):
     assert ahead > 0 and entry["verified_fitness"] == 1.0
     spec = _spec("--object", "ball", "--height", "18")
     assert spec.config.fitness.seat_offset_x_m == ahead
-    assert [(s.height_cm, s.seat_offset_x_m) for s in spec.starts] == [(18.0, ahead)]
+    assert spec.starts[0].height_cm == 18.0  # then its neighbours set down there too
+    assert {s.seat_offset_x_m for s in spec.starts} == {ahead}
     over = tmp_path / "over.toml"
     over.write_text("[fitness]\nseat_offset_x_m = 0.0\n")
     spec = _spec("--object", "ball", "--height", "18", "--config", str(over))
