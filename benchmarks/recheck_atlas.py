@@ -138,7 +138,8 @@ def main(argv=None) -> int:
     if args.annotate:
         atlas_files.write_atlas(Path(args.atlas).parent, data["entries"],
                           {k: v for k, v in data.items() if k != "entries"})
-    print_markdown(rows)
+    if rows:
+        print_markdown(rows)
     write_csv(rows, args.csv)
     held = sum(r["fresh_worlds_F"] >= r["stated_F"] - 1e-6 for r in rows)
     print(f"\n{len(rows)} entries; {len(rows) - bad} reproduce (own check, independent check of "

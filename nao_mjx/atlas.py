@@ -82,7 +82,10 @@ def build_entry(obj: str, height_cm: float, config, *, seed: int, engine: str = 
                        seat_height_cm=found.height_cm, start=start, callbacks=callbacks)
     entry = entry_of(scene, config, outcome, seed, engine, time.perf_counter() - t0,
                      found.height_cm)
-    entry["discovered_height_cm"] = round(found.height_cm, 4)
+    # Unrounded: its checks ran at this seat, and a world at the edge of what the pose holds
+    # can turn on 1e-6 cm (ball 17.25 cm's second check, thirty-ninth session), so what the
+    # entry states must be re-run at the seat it was found at.
+    entry["discovered_height_cm"] = float(found.height_cm)
     # The start the search went on from (or that held), by the height it was found for.
     entry["started_from_cm"] = None if outcome.start is None else outcome.start.height_cm
     entry["started_from"] = None if outcome.start is None else outcome.start.source

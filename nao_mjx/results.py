@@ -287,7 +287,7 @@ def run_result(spec: dict, obj: str, found, state, record, reason: str, config,
     verification = {k: v for k, v in best["verification"].items() if k != "picture_qpos"}
     return {
         "object": obj, "true_height_cm": spec["height_cm"],
-        "discovered_height_cm": round(found.height_cm, 4),
+        "discovered_height_cm": float(found.height_cm),  # unrounded: its checks' seat
         "discovery_error_mm": round(10 * found.error_cm, 3),
         # Where the robot was set down in every rollout and check (part of the pose).
         placement.KEY: config.fitness.seat_offset_x_m,

@@ -12,8 +12,8 @@ import numpy as np
 
 from nao_mjx.record import Callbacks, Record, reached, same_pose
 
-# Seat heights closer than this are one [cm]: the atlas keeps discovered heights to 4
-# decimals, so an entry at the run's own height is never carried.
+# Seat heights closer than this are one [cm]: the atlas's older entries keep discovered
+# heights to 4 decimals, so an entry at the run's own height is never carried.
 SAME_SEAT_CM = 1e-4
 
 

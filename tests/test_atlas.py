@@ -188,6 +188,15 @@ def test_a_tiny_atlas_is_built_resumed_and_drawn(tmp_path, capsys):
         other = e.get(contact_models.OTHER_MODELS)
         assert (sorted(other) == sorted(contact_models.MODELS) if e["verified_levels"] > 0
                 else other is None)
+    # Each at the seat its checks ran at, unrounded (the discovery again gives exactly it).
+    from nao_mjx import discover
+    from nao_mjx import scene as scene_lib
+
+    cfg = config_lib.from_dict(config_lib.Config, data["config"])
+    for e in entries:
+        scene = scene_lib.build_scene("box", e["height_cm"], physics=cfg.physics,
+                                      config=cfg.scene)
+        assert e["discovered_height_cm"] == discover.discover_c(scene, cfg.discovery)[0].height_cm
     # Continued from a neighbour that holds something (as ``--init atlas`` starts a run).
     usable = entries[0]["verified_fitness"] > 0
     assert entries[0]["started_from_cm"] is None

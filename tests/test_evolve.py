@@ -72,6 +72,12 @@ def test_end_to_end_writes_every_output_consistently(full_run):
     assert result["best_fitness"] == pytest.approx(0.2 * (passed - 1) if passed else 0.0)
     assert result["object"] == "box" and result["true_height_cm"] == 15.0
     assert abs(result["discovered_height_cm"] - 15.0) < 0.5
+    from nao_mjx import discover
+    from nao_mjx import scene as scene_lib
+
+    scene = scene_lib.build_scene("box", 15.0, physics=cfg.physics, config=cfg.scene)
+    # The seat its checks ran at, unrounded: a world at a pose's edge can turn on 1e-6 cm.
+    assert result["discovered_height_cm"] == discover.discover_c(scene, cfg.discovery)[0].height_cm
     assert result["preset"] == "cpu" and result["seed"] == 0
     assert result["device"].startswith("cpu") and result["versions"]["mujoco"] == "3.17.0"
     assert result["engine"] == "c" and result["worlds_per_pose"] == 2  # auto on a CPU
