@@ -61,8 +61,12 @@ def run_one(job: dict) -> dict:
     t0 = time.perf_counter()
     zero = loop.step_zero(scene, starts, cfg, check, seat, callbacks=hooks)
     here = bool(starts) and abs(starts[0].height_cm - job["height"]) < atlas.SAME_HEIGHT_CM
+    # How many starts each policy offers, from atlas.starts_for itself (fewer a ring at the
+    # atlas's ends; the same for every policy where the entry there holds less than F = 1).
+    by_ring = [len(atlas.starts_for(job["object"], job["height"], fallback_rings=r))
+               for r in range(job["rings"] + 1)]
     return {**{k: job[k] for k in ("object", "height", "seed", "rings", "threads")},
-            "seat_cm": round(seat, 4), "entry_here": here,
+            "seat_cm": round(seat, 4), "entry_here": here, "offered_by_ring": by_ring,
             "offered": [s.height_cm for s in starts], "checks": [
                 {**c, "place": [s.source for s in zero.starts].index(c["start"])} for c in checks],
             "step0_s": round(time.perf_counter() - t0, 2), "held": zero.held}
@@ -71,7 +75,8 @@ def run_one(job: dict) -> dict:
 def policy_rows(runs: list[dict], rings: int) -> list[dict]:
     """Per (object, height): step 0's end with the entry alone and with 1..``rings`` rings of
     neighbours after it (a prefix of the starts checked: step 0 stops at the first start that
-    holds), and the seconds each spends. Heights with an entry there holding F = 1 only."""
+    holds), and the seconds each spends. Heights with an entry there only. Runs logged
+    before ``offered_by_ring`` was (``--rings 1``) offered the entry, then the rest."""
     table = {}
     for r in (r for r in runs if r["entry_here"]):
         table.setdefault((r["object"], r["height"]), []).append(r)
@@ -79,10 +84,10 @@ def policy_rows(runs: list[dict], rings: int) -> list[dict]:
     for (obj, h), rs in sorted(table.items()):
         row = {"object": obj, "height_cm": h, "seeds": len(rs)}
         for ring in range(rings + 1):
-            n = 1 + 2 * ring  # the entry, then two a ring (fewer at the atlas's ends)
             ended, secs = 0, []
             for r in rs:  # the checks of the first n starts offered (a start skipped as a
-                used = [c for c in r["checks"] if c["place"] < n]  # pose checked: none)
+                n = _offered(r, ring)  # pose checked has none)
+                used = [c for c in r["checks"] if c["place"] < n]
                 ended += any(c["held"] for c in used)
                 secs.append(sum(c["seconds"] for c in used))
             name = "entry alone" if ring == 0 else f"+{ring} ring{'s' * (ring > 1)}"
@@ -90,6 +95,15 @@ def policy_rows(runs: list[dict], rings: int) -> list[dict]:
             row[f"{name}: check s (median)"] = round(statistics.median(secs), 1)
         out.append(row)
     return out
+
+
+def _offered(run: dict, ring: int) -> int:
+    """How many of ``run``'s starts the policy with ``ring`` rings offers."""
+    if "offered_by_ring" in run:
+        return run["offered_by_ring"][ring]
+    if run["rings"] != 1:
+        raise ValueError("a run logged without offered_by_ring must be of --rings 1")
+    return 1 if ring == 0 else len(run["offered"])
 
 
 def main(argv=None) -> int:

@@ -600,7 +600,7 @@ def test_step0_odds_counts_each_policy_as_a_prefix_of_the_checks():
 
     def run(seed, checks, here=True):
         return {"object": "ball", "height": 17.25, "seed": seed, "entry_here": here,
-                "offered": [17.25, 17.375, 17.0],
+                "rings": 1, "offered": [17.25, 17.375, 17.0], "offered_by_ring": [1, 3],
                 "checks": [{"place": p, "held": h, "seconds": s} for p, h, s in checks]}
 
     runs = [run(0, [(0, True, 30.0)]),
