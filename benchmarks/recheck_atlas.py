@@ -17,11 +17,12 @@ asked about the level it holds now). ``--joint-offset-deg D``: every check's wor
 nominal one) with each joint up to D off its commanded angle (``variation.joint_offsets``):
 what the entries would hold under that protocol, on the same worlds otherwise (not with
 ``--annotate``).
-One row per entry; exit 1 when an entry does not reproduce its stated level or an F = 1 entry
-fails the independent check.
+``--alternates`` re-checks the atlas's second poses (``nao_mjx.alternates``) instead of its
+entries, the same way. One row per entry; exit 1 when an entry does not reproduce its stated
+level or an F = 1 entry fails the independent check.
 
   python benchmarks/recheck_atlas.py [--atlas PATH] [--objects box ball] [--unchecked]
-      [--joint-offset-deg D] [--csv rows.csv]
+      [--alternates] [--joint-offset-deg D] [--csv rows.csv]
 """
 
 from __future__ import annotations
@@ -52,6 +53,9 @@ def main(argv=None) -> int:
     ap.add_argument("--unchecked", action="store_true",
                     help="only the entries with no third check yet (new ones)")
     ap.add_argument("--csv", default=None)
+    ap.add_argument("--alternates", action="store_true",
+                    help="the atlas's alternates (second poses at an entry's height), not its "
+                         "entries")
     ap.add_argument("--annotate", action="store_true",
                     help="write each entry's independent check and third check into the atlas")
     ap.add_argument("--reverify", action="store_true",
@@ -78,7 +82,10 @@ def main(argv=None) -> int:
         data["config"] = config_lib.to_dict(cfg)
     atlas_cfg = cfg
     rows, bad = [], 0
-    for e in sorted(data["entries"], key=lambda e: (e["object"], e["height_cm"])):
+    from nao_mjx import alternates
+
+    poses = data.get(alternates.KEY, []) if args.alternates else data["entries"]
+    for e in sorted(poses, key=lambda e: (e["object"], e["height_cm"])):
         if e["object"] not in args.objects or (args.unchecked and "third_check_worlds" in e):
             continue
         t0 = time.perf_counter()

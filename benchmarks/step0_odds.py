@@ -1,5 +1,6 @@
 """How often does step 0 end a run, and after how many starts: the atlas's entry at a height,
-then its neighbours' poses carried there (``atlas.starts_for(..., fallback_rings=R)``).
+its alternates (second poses checked there), then its neighbours' poses carried there
+(``atlas.starts_for(..., fallback_rings=R)``).
 
 For each object, height and seed it does what ``evolve --init atlas`` does before any search:
 discovers the seat height, takes the starts (``--rings`` rings of neighbours after the entry
@@ -14,6 +15,7 @@ its search).
 
 ``--jobs N`` runs N seeds at a time with ``--threads`` rollout threads each (a many-core host
 standing in for N small machines: say which in every figure; the seconds are of one job).
+``--atlas`` takes the starts from another atlas file (a candidate entry, before it is shipped).
 
   python benchmarks/step0_odds.py --objects box ball --heights 12 16.5 --seeds 16 --rings 1 \\
       --jobs 16 --threads 1 --log step0.jsonl
@@ -41,7 +43,9 @@ def run_one(job: dict) -> dict:
     scene = scene_lib.build_scene(job["object"], job["height"], physics=cfg.physics,
                                   config=cfg.scene)
     seat = discover.discover_c(scene, cfg.discovery)[0].height_cm
-    starts = atlas.starts_for(job["object"], job["height"], fallback_rings=job["rings"])
+    book = job.get("atlas") or atlas.SHIPPED
+    starts = atlas.starts_for(job["object"], job["height"], path=book,
+                              fallback_rings=job["rings"])
     cfg = placement.as_starts_were(cfg, starts)
     checks, began = [], [0.0]
 
@@ -63,34 +67,44 @@ def run_one(job: dict) -> dict:
     here = bool(starts) and abs(starts[0].height_cm - job["height"]) < atlas.SAME_HEIGHT_CM
     # How many starts each policy offers, from atlas.starts_for itself (fewer a ring at the
     # atlas's ends; the same for every policy where the entry there holds less than F = 1).
-    by_ring = [len(atlas.starts_for(job["object"], job["height"], fallback_rings=r))
+    by_ring = [len(atlas.starts_for(job["object"], job["height"], path=book, fallback_rings=r))
                for r in range(job["rings"] + 1)]
+    alone = len(atlas.starts_for(job["object"], job["height"], path=book, fallback_rings=0,
+                                 second_poses=False))
     return {**{k: job[k] for k in ("object", "height", "seed", "rings", "threads")},
+            **({"atlas": str(job["atlas"])} if job.get("atlas") else {}),
             "seat_cm": round(seat, 4), "entry_here": here, "offered_by_ring": by_ring,
+            "offered_alone": alone,
             "offered": [s.height_cm for s in starts], "checks": [
                 {**c, "place": [s.source for s in zero.starts].index(c["start"])} for c in checks],
             "step0_s": round(time.perf_counter() - t0, 2), "held": zero.held}
 
 
 def policy_rows(runs: list[dict], rings: int) -> list[dict]:
-    """Per (object, height): step 0's end with the entry alone and with 1..``rings`` rings of
-    neighbours after it (a prefix of the starts checked: step 0 stops at the first start that
-    holds), and the seconds each spends. Heights with an entry there only. Runs logged
-    before ``offered_by_ring`` was (``--rings 1``) offered the entry, then the rest."""
+    """Per (object, height): step 0's end with the entry alone, with its alternates after it
+    (where any run was offered some), and with 1..``rings`` rings of neighbours after those
+    (a prefix of the starts checked: step 0 stops at the first start that holds), and the
+    seconds each spends. Heights with an entry there only. Runs logged before
+    ``offered_by_ring`` was (``--rings 1``) offered the entry, then the rest; before
+    ``offered_alone`` was, no alternates."""
     table = {}
     for r in (r for r in runs if r["entry_here"]):
         table.setdefault((r["object"], r["height"]), []).append(r)
     out = []
     for (obj, h), rs in sorted(table.items()):
         row = {"object": obj, "height_cm": h, "seeds": len(rs)}
-        for ring in range(rings + 1):
+        policies = [("entry alone", lambda r: r.get("offered_alone", 1))]
+        if any(_offered(r, 0) > r.get("offered_alone", 1) for r in rs):
+            policies.append(("entry, alternates", lambda r: _offered(r, 0)))
+        policies += [(f"+{ring} ring{'s' * (ring > 1)}", lambda r, ring=ring: _offered(r, ring))
+                     for ring in range(1, rings + 1)]
+        for name, offered in policies:
             ended, secs = 0, []
             for r in rs:  # the checks of the first n starts offered (a start skipped as a
-                n = _offered(r, ring)  # pose checked has none)
+                n = offered(r)  # pose checked has none)
                 used = [c for c in r["checks"] if c["place"] < n]
                 ended += any(c["held"] for c in used)
                 secs.append(sum(c["seconds"] for c in used))
-            name = "entry alone" if ring == 0 else f"+{ring} ring{'s' * (ring > 1)}"
             row[f"{name}: ends"] = f"{ended}/{len(rs)}"
             row[f"{name}: check s (median)"] = round(statistics.median(secs), 1)
         out.append(row)
@@ -120,11 +134,13 @@ def main(argv=None) -> int:
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--threads", type=int, default=None, help="rollout threads a job")
     ap.add_argument("--log", default=None, help="JSON lines, one a run (appended)")
+    ap.add_argument("--atlas", default=None, metavar="ATLAS.json",
+                    help="the atlas step 0 takes its starts from (default: the shipped one)")
     args = ap.parse_args(argv)
     cases = ([(c.split(":")[0], float(c.split(":")[1])) for c in args.cases] if args.cases
              else [(o, h) for o in args.objects for h in args.heights])
     jobs = [{"object": o, "height": h, "seed": s, "rings": args.rings, "preset": args.preset,
-             "threads": args.threads}
+             "threads": args.threads, "atlas": args.atlas}
             for o, h in cases for s in range(args.first_seed, args.first_seed + args.seeds)]
     runs = []
     ctx = multiprocessing.get_context("spawn")  # no fork after JAX's threads start

@@ -15,6 +15,8 @@ check holds under the other contact models (``contact_models``: among entries of
 the atlas keeps one that holds under them, where a try finds one), its margins, the
 sustained servo load at rest (each servo's torque holding the pose after the final hold, over
 its limit: what heats a real NAO's servos), the evaluations, seed, engine and versions. It
+keeps the other tries of a height that pass every check as the entry's ``alternates``
+(second poses step 0 offers after it). It
 writes ``atlas.json``, ``atlas.csv``, ``atlas.png`` (the verified level against the height,
 per object) and ``atlas_grid.png`` (a picture per entry) after every entry: a stopped atlas
 resumes where it stopped (``--resume``).
@@ -31,7 +33,7 @@ import sys
 import time
 from pathlib import Path
 
-from nao_mjx import atlas_flags, contact_models, placement
+from nao_mjx import alternates, atlas_flags, contact_models, placement
 from nao_mjx.atlas_entry import (better, checked_before, checks_words, entry_of, found_from,
                                  holds_every_level, improvable, independent_verdict,
                                  is_pose_of, settled, side_shares, start_pose, with_share)
@@ -98,13 +100,15 @@ def build_entry(obj: str, height_cm: float, config, *, seed: int, engine: str = 
     return entry
 
 
-def as_start(entry: dict):
-    """An entry as a ``start.Start``: its pose, named, at its seat height and placement."""
+def as_start(entry: dict, second: bool = False):
+    """An entry (``second``: one of its ``alternates``) as a ``start.Start``: its pose, named,
+    at its seat height and placement."""
     from nao_mjx.start import Start
 
     ahead = placement.of(entry)
     return Start(start_pose(entry),
-                 f"atlas: {entry['object']} {entry['height_cm']:g} cm (verified F "
+                 f"atlas: {entry['object']} {entry['height_cm']:g} cm"
+                 + (", second pose" if second else "") + " (verified F "
                  f"{entry['verified_fitness']:.1f}"
                  + (f", {placement.words(entry['object'], ahead)}" if ahead else "") + ")",
                  float(entry.get("discovered_height_cm", entry["height_cm"])),
@@ -162,25 +166,29 @@ def _facing_order(pair: list[dict], height_cm: float) -> list[dict]:
 
 def starts_for(obj: str, height_cm: float, path=SHIPPED, reach_cm: float = REACH_CM,
                rings: int = RINGS, ahead_m: float | None = None,
-               fallback_rings: int | None = None) -> list:
-    """The atlas entries to begin a run for ``obj`` at ``height_cm`` from, as ``start.Start`` values
-    in the order step 0 checks them: the entry at that height, then its ``neighbours`` (within
-    ``reach_cm``: the nearest below and above, then the next pair): ``rings`` of them where
-    the entry there holds less than F = 1 or there is none (a neighbour's pose carried here
-    may hold more on a run's worlds, for a few seconds' check), ``fallback_rings`` (default
-    ``FALLBACK_RINGS``) where it holds F = 1 (a pose holding a share p of single worlds
-    fails a run's check 1 - p ** 17 of the time). Only ``usable`` entries are offered, and
-    of one placement (a run is set down at one): ``ahead_m``, or where None that of the
-    first (``nao_mjx.placement``)."""
+               fallback_rings: int | None = None, second_poses: bool = True) -> list:
+    """The atlas entries to begin a run for ``obj`` at ``height_cm`` from, as ``start.Start``
+    values in the order step 0 checks them: the entry at that height (where it holds F = 1,
+    then with ``second_poses`` its ``alternates``: poses checked there that the atlas ranked
+    below it), then its ``neighbours`` (within ``reach_cm``: the nearest below and above,
+    then the next pair): ``rings`` of them where the entry there holds less than F = 1 or
+    there is none (a neighbour's pose carried here may hold more on a run's worlds, for a
+    few seconds' check), ``fallback_rings`` (default ``FALLBACK_RINGS``) where it holds
+    F = 1 (a pose holding a share p of single worlds fails a run's check 1 - p ** 17 of the
+    time). Only ``usable`` entries are offered, and of one placement (a run is set down at
+    one): ``ahead_m``, or where None that of the first (``nao_mjx.placement``)."""
     entries = [e for e in load_atlas(path) if ahead_m is None
                or abs(placement.of(e) - ahead_m) < 1e-9]
     here = nearest(usable(entries), obj, height_cm, SAME_HEIGHT_CM)
-    found = [] if here is None else [here]
+    found, seconds = ([] if here is None else [here]), []
     if here is not None and holds_every_level(here):
+        seconds = alternates.ranked(alternates.load(path), here) if second_poses else []
         rings = FALLBACK_RINGS if fallback_rings is None else fallback_rings
+    found += seconds
     if rings > 0:
         found += neighbours(entries, obj, height_cm, reach_cm, rings)
-    return [as_start(e) for e in found if abs(placement.of(e) - placement.of(found[0])) < 1e-9]
+    return [as_start(e, any(e is a for a in seconds)) for e in found
+            if abs(placement.of(e) - placement.of(found[0])) < 1e-9]
 
 
 class AtlasError(LookupError):
@@ -239,8 +247,8 @@ def _untried(starts: list, tried: list, obj: str, h: float, cfg) -> list:
 def _search_entry(args, cfg, obj: str, h: float, entries: list[dict], kept: dict | None):
     """Up to ``--tries`` searches for one entry (from its ``neighbours`` among ``entries`` first,
     as ``evolve --init atlas`` starts, then random poses and back: a start that holds little
-    can trap the search where fresh poses would not); the best of them and ``kept`` (the entry
-    there before, or None)."""
+    can trap the search where fresh poses would not): (the best of them and ``kept``, the entry
+    there before or None; the others, the candidates for its ``alternates``)."""
     continued = None
     if not args.no_continuation:
         continued = [as_start(e) for e in neighbours(entries, obj, h)] or None
@@ -283,7 +291,7 @@ def _search_entry(args, cfg, obj: str, h: float, entries: list[dict], kept: dict
               f"{kept['worlds_holding'][0]} of {kept['worlds_holding'][1]} single worlds; "
               "search again (--resume --improve-below 1) before handing it on",
               file=sys.stderr, flush=True)
-    return kept
+    return kept, [t for t in tried if t is not None and t is not kept]
 
 
 def _build(args, heights, cfg, out: Path, entries: list[dict], meta: dict,
@@ -310,10 +318,16 @@ def _build(args, heights, cfg, out: Path, entries: list[dict], meta: dict,
             if args.measure_only or done is not None and (
                     args.improve_below is None or not improvable(done, args.improve_below)):
                 continue
-            kept = _search_entry(args, cfg, obj, h, entries, done)
-            if kept is not done and settings:
-                kept = {**kept, "search_settings": settings}
+            kept, others = _search_entry(args, cfg, obj, h, entries, done)
+            if settings:  # this run's tries record where its settings differ
+                def mark(e):
+                    return e if e is done else {**e, "search_settings": settings}
+                kept, others = mark(kept), [mark(e) for e in others]
             entries = [e for e in entries if e is not done] + [kept]
+            # The other poses checked here that pass every check, as the entry's seconds.
+            seconds = alternates.merged(meta.get(alternates.KEY, []), kept, others)
+            if seconds or alternates.KEY in meta:
+                meta = {**meta, alternates.KEY: seconds}
             write_atlas(out, entries, meta)
             plot_atlas(entries, out / "atlas.png")
     return entries

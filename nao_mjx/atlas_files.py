@@ -46,9 +46,7 @@ def write_atlas(out: Path, entries: list[dict], meta: dict) -> None:
     import csv
 
     entries = sorted(entries, key=lambda e: (e["object"], e["height_cm"]))
-    tmp = out / (ATLAS_FILE + ".tmp")
-    tmp.write_text(json.dumps({**meta, "entries": entries}, indent=1) + "\n")
-    os.replace(tmp, out / ATLAS_FILE)
+    write_json(out / ATLAS_FILE, entries, meta)
     keys = ["object", "height_cm", "verified_fitness", "verified_levels", "worlds_holding",
             "search_fitness", "servo_load_max", "symmetric", "margin_nominal",
             "margin_held_out_min", "evaluations", "checks", "seconds", "started_from_cm", "holds"]
@@ -64,6 +62,20 @@ def write_atlas(out: Path, entries: list[dict], meta: dict) -> None:
     for e in entries:
         path = out / "naoqi" / f"{e['object']}{e['height_cm']:g}cm.json"
         path.write_text(json.dumps(naoqi_of(e), indent=2) + "\n")
+
+
+def write_json(path: Path, entries: list[dict], meta: dict) -> None:
+    """An ``atlas.json`` alone: ``meta`` and the ``entries``, each list of entries in it
+    (``entries``, ``alternates``) in (object, height) order; written whole, then moved into
+    place."""
+    def ordered(es):
+        return sorted(es, key=lambda e: (e["object"], e["height_cm"]))
+
+    body = {**{k: ordered(v) if k == "alternates" else v for k, v in meta.items()},
+            "entries": ordered(entries)}
+    tmp = Path(str(path) + ".tmp")
+    tmp.write_text(json.dumps(body, indent=1) + "\n")
+    os.replace(tmp, path)
 
 
 def naoqi_of(entry: dict) -> dict:

@@ -135,7 +135,8 @@ def test_a_pose_checked_again_at_its_height_is_not_kept_over_its_earlier_check(m
     for found, kept in [(again, old), (other, other)]:
         monkeypatch.setattr(atlas, "build_entry", lambda *a, found=found, **k: found)
         args = argparse.Namespace(no_continuation=True, given=[], tries=1, seed=0, engine="c")
-        assert atlas._search_entry(args, None, "ball", 17.5, [], old) is kept
+        kept_now, others = atlas._search_entry(args, None, "ball", 17.5, [], old)
+        assert kept_now is kept and all(e is not kept for e in others)
 
 
 def test_a_start_that_is_the_pose_checked_here_is_not_offered_again(capsys):

@@ -613,3 +613,50 @@ def test_step0_odds_counts_each_policy_as_a_prefix_of_the_checks():
     assert row["entry alone: ends"] == "1/4" and row["+1 ring: ends"] == "3/4"
     assert row["entry alone: check s (median)"] == 5.5  # of 30, 5, 4, 6
     assert row["+1 ring: check s (median)"] == 30.5  # of 30, 33, 31, 16
+    assert "entry, alternates: ends" not in row  # none offered
+    # An entry with one alternate after it: a policy of its own between the two.
+    second = [{**r, "offered": [17.25, 17.25, 17.375, 17.0], "offered_by_ring": [2, 4],
+               "offered_alone": 1} for r in runs]
+    second[3]["checks"].append({"place": 3, "held": True, "seconds": 9.0})
+    (row,) = step0_odds.policy_rows(second, 1)
+    assert row["entry alone: ends"] == "1/4"
+    assert row["entry, alternates: ends"] == "2/4"  # seed 1's second start held
+    assert row["+1 ring: ends"] == "4/4"
+
+
+def test_wide_share_model_interval_and_mcnemar():
+    """``wide_share``: step 0's odds of a share p are the check's p ** n times the screen's
+    binomial tail at the floor, the nominal world counted as held (of 5 worlds at a floor of
+    one half: 2 of the 4 held-out ones); the exact McNemar p of 6 against 0 is 2 / 64."""
+    import wide_share
+
+    assert wide_share.step0_model(1.0, 16, 48, 0.9) == pytest.approx(1.0)
+    assert wide_share.step0_model(0.5, 0, 4, 0.5) == pytest.approx(11 / 16)
+    assert wide_share.step0_model(0.5, 3, 4, 0.5) == pytest.approx(11 / 16 / 8)
+    odds = [wide_share.step0_model(p, 16, 48, 0.9) for p in (0.9, 0.95, 0.98, 0.995)]
+    assert odds == sorted(odds) and odds[2] < 0.98 ** 16
+    lo, hi = wide_share.wilson(47, 48)
+    assert lo < 47 / 48 < hi <= 1.0
+    assert wide_share.wilson(0, 0) == (0.0, 1.0)
+    assert wide_share.mcnemar_p(0, 6) == pytest.approx(2 / 64)
+    assert wide_share.mcnemar_p(3, 3) == 1.0 and wide_share.mcnemar_p(0, 0) == 1.0
+
+
+def test_wide_share_pairs_entries_on_one_set_of_worlds(tmp_path, capsys):
+    """The same pose in two atlas files is rolled once and compared with itself (no world
+    only one holds); a bad case is an error and exit 2."""
+    import wide_share
+
+    from nao_mjx import atlas
+
+    csv_path = tmp_path / "rows.csv"
+    assert wide_share.main(["--cases", "box:15", "--atlas", str(atlas.SHIPPED),
+                            str(atlas.SHIPPED), "--worlds", "1", "--threads", "2",
+                            "--csv", str(csv_path)]) == 0
+    rows = csv_path.read_text().splitlines()
+    assert len(rows) == 3
+    second = dict(zip(rows[0].split(","), rows[2].split(",")))
+    assert second["same_pose_as"] == str(atlas.SHIPPED)
+    assert second["only_first"] == "0" and second["only_this"] == "0"
+    assert wide_share.main(["--cases", "box"]) == 2
+    assert "error:" in capsys.readouterr().err

@@ -1,0 +1,40 @@
+#!/usr/bin/env bash
+# New candidate poses for atlas entries, one search a host core, side by side, on a lent
+# machine's CPU cores (MuJoCo C, JAX on the CPU): what benchmarks/wide_share.py then ranks
+# against the shipped entries.
+#   JOBS: "OBJECT:HEIGHT:SEED:FROM[:CONFIG,CONFIG]" each; FROM "neighbours" (the atlas's
+#   continuation: the entries around the height, carried, then the search from the best) or
+#   "random" (--no-continuation). Each job runs `atlas --resume --tries 1` in a folder of its
+#   own holding the shipped atlas less its entry at HEIGHT, so the try is always written
+#   (with every check an entry passes: both checks, world shares, other contact models, the
+#   independent check), pinned to one core (taskset), stopped after LIMIT s (default 560;
+#   a try not done by then writes nothing). Folders' atlas.json and logs come back under
+#   $OUT as OBJECT_HEIGHT_SEED.{json,log}.
+#   JOBS="ball:14.25:100:neighbours ball:14.25:101:random" bash benchmarks/gpu_entry_candidates.sh
+set -uo pipefail
+OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
+STAGES=none bash benchmarks/gpu_session.sh >/dev/null  # the wheels into /tmp/site
+export PYTHONPATH=/tmp/site:$PWD JAX_PLATFORMS=cpu PYTHONUNBUFFERED=1
+cores=$(nproc); i=0; pids=()
+for job in ${JOBS:?JOBS names the searches}; do
+  IFS=: read -r obj h seed from configs <<<"$job"
+  d=/tmp/cand/${obj}_${h}_${seed}; rm -rf "$d"; mkdir -p "$d"; touch "$d/.nao_mjx_run"
+  python3 - "$obj" "$h" "$d/atlas.json" <<'PY' || exit 1
+import json, sys
+from nao_mjx import atlas
+obj, h, out = sys.argv[1], float(sys.argv[2]), sys.argv[3]
+data = json.loads(atlas.SHIPPED.read_text())
+data["entries"] = [e for e in data["entries"] if not (
+    e["object"] == obj and abs(e["height_cm"] - h) < atlas.SAME_HEIGHT_CM)]
+json.dump(data, open(out, "w"), indent=1)
+PY
+  extra=(); [ "$from" = random ] && extra+=(--no-continuation)
+  [ -n "${configs:-}" ] && extra+=(--config ${configs//,/ })
+  taskset -c $(( i % cores )) timeout -s INT "${LIMIT:-560}" python3 -m nao_mjx.atlas \
+    --objects "$obj" --heights "$h:$h" --step 0.125 --resume --tries 1 --seed "$seed" \
+    --no-grid --out "$d" "${extra[@]}" > "$OUT/${obj}_${h}_${seed}.log" 2>&1 &
+  pids+=($!); i=$(( i + 1 ))
+done
+wait "${pids[@]}"
+for d in /tmp/cand/*/; do n=$(basename "$d"); cp "$d/atlas.json" "$OUT/$n.json"; done
+grep "the entry:" "$OUT"/*.log
