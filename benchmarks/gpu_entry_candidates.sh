@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # New candidate poses for atlas entries, one search a host core, side by side, on a lent
-# machine's CPU cores (MuJoCo C, JAX on the CPU): what benchmarks/wide_share.py then ranks
-# against the shipped entries.
+# machine's CPU cores or this one's (MuJoCo C, JAX on the CPU): what benchmarks/merge_tries.py
+# merges into an atlas and benchmarks/wide_share.py can rank against the shipped entries.
 #   JOBS: "OBJECT:HEIGHT:SEED:FROM[:CONFIG,CONFIG]" each; FROM "neighbours" (the atlas's
 #   continuation: the entries around the height, carried, then the search from the best) or
 #   "random" (--no-continuation). Each job runs `atlas --resume --tries 1` in a folder of its
@@ -13,9 +13,10 @@
 #   JOBS="ball:14.25:100:neighbours ball:14.25:101:random" bash benchmarks/gpu_entry_candidates.sh
 set -uo pipefail
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
-STAGES=none bash benchmarks/gpu_session.sh >/dev/null  # the wheels into /tmp/site
+# On a lent machine, the wheels into /tmp/site (elsewhere the installed packages serve).
+command -v nvidia-smi >/dev/null && STAGES=none bash benchmarks/gpu_session.sh >/dev/null
 export PYTHONPATH=/tmp/site:$PWD JAX_PLATFORMS=cpu PYTHONUNBUFFERED=1
-cores=$(nproc); i=0; pids=()
+cores=$(nproc); i=0; pids=(); dirs=()
 for job in ${JOBS:?JOBS names the searches}; do
   IFS=: read -r obj h seed from configs <<<"$job"
   d=/tmp/cand/${obj}_${h}_${seed}; rm -rf "$d"; mkdir -p "$d"; touch "$d/.nao_mjx_run"
@@ -33,8 +34,8 @@ PY
   taskset -c $(( i % cores )) timeout -s INT "${LIMIT:-560}" python3 -m nao_mjx.atlas \
     --objects "$obj" --heights "$h:$h" --step 0.125 --resume --tries 1 --seed "$seed" \
     --no-grid --out "$d" "${extra[@]}" > "$OUT/${obj}_${h}_${seed}.log" 2>&1 &
-  pids+=($!); i=$(( i + 1 ))
+  pids+=($!); dirs+=("$d"); i=$(( i + 1 ))
 done
 wait "${pids[@]}"
-for d in /tmp/cand/*/; do n=$(basename "$d"); cp "$d/atlas.json" "$OUT/$n.json"; done
+for d in "${dirs[@]}"; do cp "$d/atlas.json" "$OUT/$(basename "$d").json"; done
 grep "the entry:" "$OUT"/*.log
