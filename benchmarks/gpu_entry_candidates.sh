@@ -8,8 +8,9 @@
 #   own holding the shipped atlas less its entry at HEIGHT, so the try is always written
 #   (with every check an entry passes: both checks, world shares, other contact models, the
 #   independent check), pinned to one core (taskset), stopped after LIMIT s (default 560;
-#   a try not done by then writes nothing). Folders' atlas.json and logs come back under
-#   $OUT as OBJECT_HEIGHT_SEED.{json,log}.
+#   a try not done by then writes nothing). Folders' atlas.json and logs land under $OUT as
+#   OBJECT_HEIGHT_SEED.{json,log}, and all of them in $OUT/candidates.tgz too (a lent
+#   machine sends back at most 8 files: more than 4 jobs need the bundle).
 #   JOBS="ball:14.25:100:neighbours ball:14.25:101:random" bash benchmarks/gpu_entry_candidates.sh
 set -uo pipefail
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
@@ -37,5 +38,11 @@ PY
   pids+=($!); dirs+=("$d"); i=$(( i + 1 ))
 done
 wait "${pids[@]}"
-for d in "${dirs[@]}"; do cp "$d/atlas.json" "$OUT/$(basename "$d").json"; done
-grep "the entry:" "$OUT"/*.log
+for d in "${dirs[@]}"; do
+  [ -f "$d/atlas.json" ] && cp "$d/atlas.json" "$OUT/$(basename "$d").json"
+done
+(cd "$OUT" && tar czf candidates.tgz --exclude candidates.tgz -- *.log $(ls *.json 2>/dev/null))
+grep -H "the entry:" "$OUT"/*.log
+for d in "${dirs[@]}"; do  # a try that ran out of LIMIT writes no entry line: say so
+  grep -q "the entry:" "$OUT/$(basename "$d").log" || echo "$(basename "$d"): no entry (LIMIT?)"
+done

@@ -660,3 +660,20 @@ def test_wide_share_pairs_entries_on_one_set_of_worlds(tmp_path, capsys):
     assert second["only_first"] == "0" and second["only_this"] == "0"
     assert wide_share.main(["--cases", "box"]) == 2
     assert "error:" in capsys.readouterr().err
+
+
+def test_placement_odds_counts_the_world_a_start_cannot_be_set_down_in(capsys):
+    import placement_odds
+
+    # Ball 16.5 cm's entry is set down 15.3 mm out of the ball in one world of seed 5's
+    # first check (the limit is 15 mm: that check failed at once); its second pose is not.
+    rows = placement_odds.start_odds("ball", 16.5, seeds=6, checks=1)
+    entry, second = rows[0], rows[1]
+    assert "second pose" in second["start"] and "second pose" not in entry["start"]
+    assert entry["worlds"] == second["worlds"] == 6 * 17
+    assert entry["unplaceable"] >= 1 and entry["max_shift_mm"] > 15.0
+    assert second["unplaceable"] == 0 and second["max_shift_mm"] < 15.0
+    assert placement_odds.main(["--object", "box", "--height", "12", "--seeds", "1",
+                                "--checks", "1"]) == 0
+    assert "of 17 check worlds" in capsys.readouterr().out
+    assert placement_odds.main(["--object", "box", "--height", "12", "--seeds", "0"]) == 2
