@@ -17,6 +17,10 @@ OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
 # On a lent machine, the wheels into /tmp/site (elsewhere the installed packages serve).
 command -v nvidia-smi >/dev/null && STAGES=none bash benchmarks/gpu_session.sh >/dev/null
 export PYTHONPATH=/tmp/site:$PWD JAX_PLATFORMS=cpu PYTHONUNBUFFERED=1
+# The cpu preset searches with CMA-ES (evosax): without it every job would fail at its first
+# generation, after the machine's start was paid (forty-second session: two calls lost so).
+python3 -c "import evosax" 2>/dev/null || { echo "error: evosax does not import (on a lent \
+machine: carry its wheel in .whl/, gpu_session.sh's usage lines)" >&2; exit 1; }
 cores=$(nproc); i=0; pids=(); dirs=()
 for job in ${JOBS:?JOBS names the searches}; do
   IFS=: read -r obj h seed from configs <<<"$job"

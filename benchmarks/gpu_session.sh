@@ -38,11 +38,16 @@ set -uo pipefail
 pipi() { python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --upgrade \
   --target /tmp/site "$@"; }
 # The wheels this call carried (.whl/, from shared/tools/gpu-wheels.sh); a warm machine keeps
-# /tmp/site from an earlier call. warp-lang arrives in parts (shared/tools/warp-wheels.sh):
-# once all are in /tmp/w, assemble, check and install it.
+# /tmp/site from an earlier call, and installs again only where the carried wheels differ
+# from those it installed (the marker lists them: a call that adds evosax gets it).
+# warp-lang arrives in parts (shared/tools/warp-wheels.sh): once all are in /tmp/w,
+# assemble, check and install it.
 # Once a machine: calls running side by side (gpu_atlas.sh beside a search) share /tmp/site.
-if compgen -G ".whl/*.whl" >/dev/null && [ ! -f /tmp/site/.nao_mjx_wheels ]; then
-  pipi .whl/*.whl || exit 1; touch /tmp/site/.nao_mjx_wheels
+if compgen -G ".whl/*.whl" >/dev/null; then
+  wheels=$(cd .whl && ls *.whl)
+  if [ "$wheels" != "$(cat /tmp/site/.nao_mjx_wheels 2>/dev/null)" ]; then
+    pipi .whl/*.whl || exit 1; echo "$wheels" > /tmp/site/.nao_mjx_wheels
+  fi
 fi
 for d in .wc1 .wc2 .wc3; do [ -d "$d" ] && mkdir -p /tmp/w && cp "$d"/* /tmp/w/; done
 if [ -f /tmp/w/name ] && [ -f /tmp/w/sha256 ] && [ ! -d /tmp/site/warp ]; then
