@@ -25,6 +25,7 @@ from pathlib import Path
 
 def main(argv=None) -> int:
     from nao_mjx import alternates, atlas, atlas_entry, atlas_files
+    from nao_mjx import config as config_lib
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--atlas", default=str(atlas.SHIPPED))
@@ -38,6 +39,7 @@ def main(argv=None) -> int:
     except (OSError, ValueError, KeyError) as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
+    cfg = config_lib.load_preset("cpu")  # the protocol's fitness settings (limb overlap)
     entries, alts, changed = data["entries"], data.get(alternates.KEY, []), 0
     known = entries + alts  # the atlas's own poses, as it was read
 
@@ -50,10 +52,14 @@ def main(argv=None) -> int:
             kept = atlas.nearest(entries, t["object"], t["height_cm"], atlas.SAME_HEIGHT_CM)
             if kept is None or known_pose(t):
                 continue  # a pose of the atlas already, or a height it lacks
+            if "limb_overlap_mm" not in t:  # a try from before the atlas measured it
+                t = {**t, "limb_overlap_mm": atlas_entry.limb_overlap_mm(t, cfg)}
             where = f"{path}: {t['object']} {t['height_cm']:g} cm"
             words = (f"{atlas_entry.checks_words(t)}, world share "
                      f"{'/'.join(map(str, t.get('worlds_holding') or ['-']))}, "
-                     f"independent check: {t.get('independent_check')}")
+                     f"independent check: {t.get('independent_check')}, limbs "
+                     + (f"{t['limb_overlap_mm']:.1f} mm inside each other"
+                        if atlas_entry.limbs_overlap(t) else "apart"))
             if atlas_entry.better(kept, t):
                 if not args.replace:
                     print(f"{where}: ranks above the entry, left out ({words}; --replace "

@@ -19,7 +19,8 @@ import json
 from pathlib import Path
 
 from nao_mjx import placement
-from nao_mjx.atlas_entry import better, holds_every_level, is_pose_of, start_pose
+from nao_mjx.atlas_entry import (better, holds_every_level, is_pose_of, limbs_overlap,
+                                 start_pose)
 from nao_mjx.shares import below_floor
 
 KEY = "alternates"
@@ -44,8 +45,11 @@ def same_height(a: dict, b: dict) -> bool:
 def qualifies(entry: dict, kept: dict | None) -> bool:
     """May ``entry`` (a try at ``kept``'s height) be kept as ``kept``'s second: F = 1 in both
     its checks, its own world share measured and not ``below_floor``, seated in the
-    independent check, set down where ``kept`` is, and not ``kept``'s pose?"""
+    independent check, its limbs measured apart (``limb_overlap_mm`` 0), set down where
+    ``kept`` is, and not ``kept``'s pose?"""
     if kept is None or not same_height(entry, kept) or not holds_every_level(entry):
+        return False
+    if entry.get("limb_overlap_mm") is None or limbs_overlap(entry):
         return False
     if not entry.get("worlds_holding") or below_floor(entry):
         return False

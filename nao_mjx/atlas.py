@@ -36,7 +36,8 @@ from pathlib import Path
 from nao_mjx import alternates, atlas_flags, contact_models, placement
 from nao_mjx.atlas_entry import (better, checked_before, checks_words, entry_of, found_from,
                                  holds_every_level, improvable, independent_verdict,
-                                 is_pose_of, settled, side_shares, start_pose, with_share)
+                                 is_pose_of, limb_overlap_mm, limbs_overlap, settled,
+                                 side_shares, start_pose, with_share)
 from nao_mjx.atlas_files import (ATLAS_FILE, SHIPPED, load_atlas, picture_grid, plot_atlas,
                                  resumed_meta, write_atlas)
 from nao_mjx.shares import below_floor, floor_words, share_of
@@ -88,6 +89,7 @@ def build_entry(obj: str, height_cm: float, config, *, seed: int, engine: str = 
     # can turn on 1e-6 cm (ball 17.25 cm's second check, thirty-ninth session), so what the
     # entry states must be re-run at the seat it was found at.
     entry["discovered_height_cm"] = float(found.height_cm)
+    entry["limb_overlap_mm"] = limb_overlap_mm(entry, config)
     # The start the search went on from (or that held), by the height it was found for.
     entry["started_from_cm"] = None if outcome.start is None else outcome.start.height_cm
     entry["started_from"] = None if outcome.start is None else outcome.start.source
@@ -271,6 +273,8 @@ def _search_entry(args, cfg, obj: str, h: float, entries: list[dict], kept: dict
         fell = str(e.get("independent_check") or "").startswith("fell")
         verdict = ("kept" if keep else "not kept: its pose was checked here before"
                    if bettered else floor_words(e) if below_floor(e) else
+                   f"not kept: two limbs {e['limb_overlap_mm']:.1f} mm inside each other"
+                   if limbs_overlap(e) else
                    f"not kept: in the independent check it {e['independent_check']}"
                    if fell else "not kept: the one kept holds as much")
         print(f"atlas: {obj} {h:g} cm, search {t + 1}/{args.tries} found: {checks_words(e)}, "
@@ -291,6 +295,10 @@ def _search_entry(args, cfg, obj: str, h: float, entries: list[dict], kept: dict
               f"{kept['worlds_holding'][0]} of {kept['worlds_holding'][1]} single worlds; "
               "search again (--resume --improve-below 1) before handing it on",
               file=sys.stderr, flush=True)
+    if limbs_overlap(kept):  # likewise: on a robot those limbs would press on each other
+        print(f"atlas: {obj} {h:g} cm: warning: two limbs of the entry's pose lie "
+              f"{kept['limb_overlap_mm']:.1f} mm inside each other; search again "
+              "(--resume --improve-below 1) before handing it on", file=sys.stderr, flush=True)
     return kept, [t for t in tried if t is not None and t is not kept]
 
 
@@ -298,17 +306,19 @@ def _build(args, heights, cfg, out: Path, entries: list[dict], meta: dict,
            settings: dict) -> list[dict]:
     """Every object and height in order, the atlas's files written after each entry; an
     entry already there is kept unless ``--improve-below`` asks for a better one (its
-    world shares, own and ``side_shares``, and its other contact models, measured first
-    where it has none, and kept in the atlas; ``--measure-only``: that alone). A new entry
-    records ``settings`` (where this run's differ from ``meta``'s) as its ``search_settings``."""
+    world shares, own and ``side_shares``, its other contact models and its
+    ``limb_overlap_mm``, measured first where it has none, and kept in the atlas;
+    ``--measure-only``: that alone). A new entry records ``settings`` (where this run's
+    differ from ``meta``'s) as its ``search_settings``."""
     measure = args.improve_below is not None or args.measure_only
     for obj in args.objects:
         for h in heights:
             done = nearest(entries, obj, h, SAME_HEIGHT_CM)
             if done is not None and measure and not (
                     "worlds_holding" in done and "side_shares" in done
-                    and contact_models.OTHER_MODELS in done):
+                    and contact_models.OTHER_MODELS in done and "limb_overlap_mm" in done):
                 measured = with_share(done, cfg)
+                measured.setdefault("limb_overlap_mm", limb_overlap_mm(measured, cfg))
                 measured.setdefault("side_shares", side_shares(measured, cfg))
                 if contact_models.OTHER_MODELS not in measured:
                     measured = contact_models.annotate(measured, cfg)

@@ -200,10 +200,37 @@ def reverify(entry: dict, config) -> dict:
     return checked
 
 
+def limb_overlap_mm(entry: dict, config) -> float:
+    """How deep [mm] two limbs of ``entry``'s pose (the pairs of ``nao.self_check_pairs``)
+    lie inside each other beyond what they do at the zero pose: ``geometry.self_penetration``
+    of the commanded pose, as the placement check measures it. That check lets a search pose
+    through up to ``fitness.self_penetration_max_m`` (5 mm), and self-collision is off in the
+    simulation, so two heels 5 mm inside each other sit there as if apart; on a robot they
+    would press on each other. Kinematics only (milliseconds)."""
+    from nao_mjx import protocol
+    from nao_mjx import scene as scene_lib
+    from nao_mjx.c_placement import CPlacement
+
+    config = config_for(entry, config)
+    scene = scene_lib.build_scene(entry["object"], entry["height_cm"], physics=config.physics,
+                                  config=config.scene)
+    p = protocol.params_from_config(entry["object"], config.fitness,
+                                    entry["discovered_height_cm"] / 100.0)
+    return round(1000.0 * CPlacement(scene).self_penetration(start_pose(entry), p), 3)
+
+
+def limbs_overlap(entry: dict) -> bool:
+    """Does ``entry``'s pose, measured (``limb_overlap_mm``), put two limbs inside each other?
+    Not a pose to hand a robot: ``better`` ranks it behind any entry whose limbs are apart,
+    and ``alternates.qualifies`` keeps none. Unmeasured: False."""
+    return (entry.get("limb_overlap_mm") or 0.0) > 0.0
+
+
 def better(a: dict | None, b: dict) -> bool:
     """Is entry ``b`` better than ``a``: not ``below_floor`` (a level held in its checks but,
     measured, in fewer than ``SHARE_FLOOR`` of single worlds ranks behind any entry that is
-    not, even one holding nothing), then more levels held everywhere, then (the same level)
+    not, even one holding nothing), then limbs apart (``limbs_overlap`` ranks behind, alike),
+    then more levels held everywhere, then (the same level)
     not seen to fall in the independent check, then (where both record them) holding that
     level under more of the other contact models (``contact_models.standing``: a pose whose
     level does not hang on MuJoCo's pyramidal cone is likelier to hold on a real seat), then
@@ -216,6 +243,9 @@ def better(a: dict | None, b: dict) -> bool:
     floor_a, floor_b = below_floor(a), below_floor(b)
     if floor_a != floor_b:
         return floor_a
+    over_a, over_b = limbs_overlap(a), limbs_overlap(b)
+    if over_a != over_b:
+        return over_a
     if b["verified_levels"] != a["verified_levels"]:
         return b["verified_levels"] > a["verified_levels"]
     fell_a, fell_b = (str(e.get("independent_check") or "").startswith("fell") for e in (a, b))
@@ -237,10 +267,10 @@ def better(a: dict | None, b: dict) -> bool:
 
 def improvable(entry: dict, below: float) -> bool:
     """Does ``atlas --improve-below below`` search again for ``entry``: it holds less than
-    ``below``, is ``below_floor``, was seen to fall in the independent check, or holds F = 1
-    but not under every other contact model it records or not in every world of its world
-    shares (``band_share``)."""
-    if entry["verified_fitness"] < below - 1e-6 or below_floor(entry):
+    ``below``, is ``below_floor`` or ``limbs_overlap``, was seen to fall in the independent
+    check, or holds F = 1 but not under every other contact model it records or not in every
+    world of its world shares (``band_share``)."""
+    if entry["verified_fitness"] < below - 1e-6 or below_floor(entry) or limbs_overlap(entry):
         return True
     return str(entry.get("independent_check") or "").startswith("fell") or (
         holds_every_level(entry) and not settled(entry))
@@ -308,11 +338,11 @@ def independent_verdict(entry: dict) -> str | None:
 
 
 def settled(entry: dict) -> bool:
-    """An entry no further try can better: F = 1, seated in the independent check and, where
-    measured, holding under every other contact model it records and in every world of its
-    ``band_share``."""
+    """An entry no further try can better: F = 1, seated in the independent check, its limbs
+    apart and, where measured, holding under every other contact model it records and in
+    every world of its ``band_share``."""
     share = band_share(entry)
-    return (holds_every_level(entry)
+    return (holds_every_level(entry) and not limbs_overlap(entry)
             and not str(entry.get("independent_check") or "").startswith("fell")
             and contact_models.holds_under_all(entry)
             and (share is None or share >= 1.0 - 1e-9))

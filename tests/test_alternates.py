@@ -33,6 +33,8 @@ def test_a_try_qualifies_only_where_it_passes_every_check_an_entry_passes():
     assert not alternates.qualifies(_try(kept, seat_offset_x_m=0.03), kept)  # another placement
     assert not alternates.qualifies(_try(kept, height_cm=16.25), kept)
     assert not alternates.qualifies(_try(kept), None)
+    assert not alternates.qualifies(_try(kept, limb_overlap_mm=4.874), kept)  # heels inside
+    assert not alternates.qualifies(_try(kept, limb_overlap_mm=None), kept)  # not measured
 
 
 def test_alternates_rank_by_the_atlas_ranking_each_pose_once_at_most_per_height():

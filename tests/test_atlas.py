@@ -75,6 +75,27 @@ def test_a_level_held_in_fewer_than_nine_worlds_in_ten_ranks_behind_every_other_
     assert "41 of 49 single worlds" in shares.floor_words(weak)
 
 
+def test_a_pose_with_limbs_inside_each_other_ranks_behind_and_none_is_shipped():
+    """``atlas_entry.limb_overlap_mm``: the placement check lets a pose through with limbs up
+    to 5 mm inside each other, and the simulation has no self-collision; such a pose (the
+    forty-second session's ball 12 cm try: heels 4.9 mm inside each other) ranks behind any
+    whose limbs are apart, and no shipped pose, entry or alternate, has any."""
+    over = {**_entry(load=0.1, share=[49, 49]), "limb_overlap_mm": 4.874}
+    apart = {**_entry(load=0.9, share=[45, 49]), "limb_overlap_mm": 0.0}
+    assert atlas.better(over, apart) and not atlas.better(apart, over)
+    assert atlas.better(over, _entry(levels=0))  # like a level below the floor
+    assert atlas_entry.improvable(over, 0.8) and not atlas.settled(over)
+    data = json.loads(atlas.SHIPPED.read_text())
+    records = data["entries"] + data["alternates"]
+    assert all(r["limb_overlap_mm"] == 0.0 for r in records)
+    cfg = config_lib.load_preset("cpu")
+    box = _shipped("box", 15.0)
+    assert atlas_entry.limb_overlap_mm(box, cfg) == 0.0
+    crossed = {k: dict(v) for k, v in box["pose"].items()}  # thighs rolled into each other
+    crossed["LHipRoll"]["rad"], crossed["RHipRoll"]["rad"] = -0.3, 0.3
+    assert atlas_entry.limb_overlap_mm({**box, "pose": crossed}, cfg) > 5.0
+
+
 def test_no_shipped_entry_is_below_the_share_floor():
     entries = atlas.load_atlas(atlas.SHIPPED)
     assert all(not shares.below_floor(e) for e in entries)
