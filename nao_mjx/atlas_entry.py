@@ -201,22 +201,15 @@ def reverify(entry: dict, config) -> dict:
 
 
 def limb_overlap_mm(entry: dict, config) -> float:
-    """How deep [mm] two limbs of ``entry``'s pose (the pairs of ``nao.self_check_pairs``)
-    lie inside each other beyond what they do at the zero pose: ``geometry.self_penetration``
-    of the commanded pose, as the placement check measures it. That check lets a search pose
-    through up to ``fitness.self_penetration_max_m`` (5 mm), and self-collision is off in the
-    simulation, so two heels 5 mm inside each other sit there as if apart; on a robot they
-    would press on each other. Kinematics only (milliseconds)."""
-    from nao_mjx import protocol
+    """``c_placement.limb_overlap_mm`` of ``entry``'s pose at its height and seat [mm]."""
+    from nao_mjx import c_placement
     from nao_mjx import scene as scene_lib
-    from nao_mjx.c_placement import CPlacement
 
     config = config_for(entry, config)
     scene = scene_lib.build_scene(entry["object"], entry["height_cm"], physics=config.physics,
                                   config=config.scene)
-    p = protocol.params_from_config(entry["object"], config.fitness,
-                                    entry["discovered_height_cm"] / 100.0)
-    return round(1000.0 * CPlacement(scene).self_penetration(start_pose(entry), p), 3)
+    return c_placement.limb_overlap_mm(scene, start_pose(entry), config.fitness,
+                                       entry["discovered_height_cm"])
 
 
 def limbs_overlap(entry: dict) -> bool:

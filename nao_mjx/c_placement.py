@@ -110,3 +110,16 @@ class CPlacement:
 def as_f64(params: ProtocolParams) -> ProtocolParams:
     """``params`` as float64 numpy arrays (what plain MuJoCo runs on)."""
     return ProtocolParams(*(np.asarray(v, np.float64) for v in params))
+
+
+def limb_overlap_mm(scene, genome, fitness_cfg, seat_height_cm: float) -> float:
+    """How deep [mm] two limbs of ``genome``'s pose (the pairs of ``nao.self_check_pairs``)
+    lie inside each other beyond what they do at the zero pose: the placement check's
+    ``geometry.self_penetration`` of the commanded pose. That check passes a pose up to
+    ``fitness.self_penetration_max_m`` (5 mm), and self-collision is off in the simulation,
+    so two heels 5 mm inside each other sit there as if apart; on a robot they would press on
+    each other (``atlas_entry.limbs_overlap``, ``summary.limbs_line``). Kinematics only."""
+    from nao_mjx import protocol
+
+    p = protocol.params_from_config(scene.object, fitness_cfg, seat_height_cm / 100.0)
+    return round(1000.0 * CPlacement(scene).self_penetration(genome, p), 3)

@@ -278,10 +278,13 @@ def run_result(spec: dict, obj: str, found, state, record, reason: str, config,
         ``GAState`` (host numpy; None where no search ran); record: the ``loop.Record``
         (``record.best`` is the result); reason: why it stopped (``loop.STOP_REASONS``).
     """
-    from nao_mjx import placement, protocol
+    from nao_mjx import c_placement, placement, protocol
+    from nao_mjx import scene as scene_lib
 
     best = record.best
     genome = np.asarray(best["genome"], np.float32)
+    scene = scene_lib.build_scene(obj, spec["height_cm"], physics=config.physics,
+                                  config=config.scene)
     joints = best_pose_result(genome, (config.fitness.head_yaw_rad,
                                        config.fitness.head_pitch_rad))
     verification = {k: v for k, v in best["verification"].items() if k != "picture_qpos"}
@@ -306,6 +309,9 @@ def run_result(spec: dict, obj: str, found, state, record, reason: str, config,
         # Checked poses that held less than they claimed (the search kept them at what held).
         "rejected_by_verification": record.rejected,
         "best_pose": pose_table(joints),
+        # Two limbs inside each other [mm] (0: apart), where no self-collision sees them.
+        "limb_overlap_mm": c_placement.limb_overlap_mm(scene, genome, config.fitness,
+                                                       found.height_cm),
         **_search_counts(state),
         "config_generations": config.ga.generations, "time_budget_min": config.ga.time_budget_min,
         "reached_target": bool(verification["verified_fitness"]

@@ -109,6 +109,17 @@ def real_nao_line(result: dict) -> str:
     return JOINT_TOLERANCE[result["object"]]
 
 
+def limbs_line(result: dict) -> str | None:
+    """Where two limbs of the result's pose lie inside each other (``limb_overlap_mm``), what
+    that means on a robot; None where they are apart (or it was not measured)."""
+    mm = result.get("limb_overlap_mm") or 0.0
+    if mm <= 0:
+        return None
+    return (f"two limbs of this pose lie {mm:.1f} mm inside each other (the placement check "
+            "allows 5 mm; the simulation has no self-collision): on a robot they would press "
+            "on each other, which no check here saw")
+
+
 def summary_table(result: dict, names: list[str], out: Path):
     """The rich summary table printed at the end of a run."""
     from rich.table import Table
@@ -129,6 +140,8 @@ def summary_table(result: dict, names: list[str], out: Path):
                                            f"({independent.describe(result['object'])})")
     if v["verified_fitness"] > 0 and result["object"] in JOINT_TOLERANCE:
         table.add_row("on a real NAO", real_nao_line(result))
+    if limbs_line(result):
+        table.add_row("limbs", limbs_line(result))
     if result.get("result_is_start_pose"):
         table.add_row("in the search", "the starting pose itself, checked before the search "
                                        "drew any pose")

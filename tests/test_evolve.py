@@ -78,6 +78,13 @@ def test_end_to_end_writes_every_output_consistently(full_run):
     scene = scene_lib.build_scene("box", 15.0, physics=cfg.physics, config=cfg.scene)
     # The seat its checks ran at, unrounded: a world at a pose's edge can turn on 1e-6 cm.
     assert result["discovered_height_cm"] == discover.discover_c(scene, cfg.discovery)[0].height_cm
+    from nao_mjx import c_placement
+    from nao_mjx import results as results_lib
+
+    # How deep its limbs lie inside each other, measured on the pose it writes (0: apart).
+    genome = results_lib.genome_of_pose_table(result["best_pose"])
+    assert result["limb_overlap_mm"] == c_placement.limb_overlap_mm(
+        scene, genome, cfg.fitness, result["discovered_height_cm"]) >= 0.0
     assert result["preset"] == "cpu" and result["seed"] == 0
     assert result["device"].startswith("cpu") and result["versions"]["mujoco"] == "3.17.0"
     assert result["engine"] == "c" and result["worlds_per_pose"] == 2  # auto on a CPU

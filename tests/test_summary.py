@@ -62,3 +62,6 @@ def test_the_summary_says_how_near_a_real_robot_must_hold_the_angles():
     assert "on a real NAO" not in table_text("ball", 0.0)
     offset = table_text("ball", 1.0, joint_offset_max_deg=0.5)  # its worlds moved the joints
     assert "within 0.5°" in offset and "0.25°" not in offset
+    assert "inside each other" not in table_text("ball", 1.0, limb_overlap_mm=0.0)
+    heels = table_text("ball", 1.0, limb_overlap_mm=4.874)  # press on each other on a robot
+    assert "4.9 mm inside each other" in heels and "press on each other" in heels
