@@ -267,6 +267,20 @@ def _search_counts(state) -> dict:
             "placement_checks": 0 if none else int(state.placement_checks)}
 
 
+def _pose_of_run(obj: str, height_cm: float, genome, joints, config,
+                 seat_height_cm: float) -> dict:
+    """The result's pose (``best_pose``) and how deep two of its limbs lie inside each other
+    (``limb_overlap_mm`` [mm], 0: apart; ``c_placement.limb_overlap_mm``: the simulation has
+    no self-collision to see it)."""
+    from nao_mjx import c_placement
+    from nao_mjx import scene as scene_lib
+
+    scene = scene_lib.build_scene(obj, height_cm, physics=config.physics, config=config.scene)
+    return {"best_pose": pose_table(joints),
+            "limb_overlap_mm": c_placement.limb_overlap_mm(scene, genome, config.fitness,
+                                                           seat_height_cm)}
+
+
 def run_result(spec: dict, obj: str, found, state, record, reason: str, config,
                timings: dict, *, wall_s: float, device: str, engine_detail: str,
                device_count: int, process_count: int, resumed: bool,
@@ -278,13 +292,10 @@ def run_result(spec: dict, obj: str, found, state, record, reason: str, config,
         ``GAState`` (host numpy; None where no search ran); record: the ``loop.Record``
         (``record.best`` is the result); reason: why it stopped (``loop.STOP_REASONS``).
     """
-    from nao_mjx import c_placement, placement, protocol
-    from nao_mjx import scene as scene_lib
+    from nao_mjx import placement, protocol
 
     best = record.best
     genome = np.asarray(best["genome"], np.float32)
-    scene = scene_lib.build_scene(obj, spec["height_cm"], physics=config.physics,
-                                  config=config.scene)
     joints = best_pose_result(genome, (config.fitness.head_yaw_rad,
                                        config.fitness.head_pitch_rad))
     verification = {k: v for k, v in best["verification"].items() if k != "picture_qpos"}
@@ -308,10 +319,7 @@ def run_result(spec: dict, obj: str, found, state, record, reason: str, config,
         "checks": record.checks,
         # Checked poses that held less than they claimed (the search kept them at what held).
         "rejected_by_verification": record.rejected,
-        "best_pose": pose_table(joints),
-        # Two limbs inside each other [mm] (0: apart), where no self-collision sees them.
-        "limb_overlap_mm": c_placement.limb_overlap_mm(scene, genome, config.fitness,
-                                                       found.height_cm),
+        **_pose_of_run(obj, spec["height_cm"], genome, joints, config, found.height_cm),
         **_search_counts(state),
         "config_generations": config.ga.generations, "time_budget_min": config.ga.time_budget_min,
         "reached_target": bool(verification["verified_fitness"]
