@@ -45,11 +45,12 @@ def same_height(a: dict, b: dict) -> bool:
 def qualifies(entry: dict, kept: dict | None) -> bool:
     """May ``entry`` (a try at ``kept``'s height) be kept as ``kept``'s second: F = 1 in both
     its checks, its own world share measured and not ``below_floor``, seated in the
-    independent check, its limbs measured apart (``limb_overlap_mm`` 0), set down where
+    independent check, its limbs apart (``limbs_overlap``: the atlas and ``merge_tries.py``
+    measure every try; an atlas written before they did has none measured), set down where
     ``kept`` is, and not ``kept``'s pose?"""
     if kept is None or not same_height(entry, kept) or not holds_every_level(entry):
         return False
-    if entry.get("limb_overlap_mm") is None or limbs_overlap(entry):
+    if limbs_overlap(entry):
         return False
     if not entry.get("worlds_holding") or below_floor(entry):
         return False

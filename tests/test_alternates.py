@@ -34,7 +34,8 @@ def test_a_try_qualifies_only_where_it_passes_every_check_an_entry_passes():
     assert not alternates.qualifies(_try(kept, height_cm=16.25), kept)
     assert not alternates.qualifies(_try(kept), None)
     assert not alternates.qualifies(_try(kept, limb_overlap_mm=4.874), kept)  # heels inside
-    assert not alternates.qualifies(_try(kept, limb_overlap_mm=None), kept)  # not measured
+    # Unmeasured (an atlas written before limbs were measured): as it was, apart.
+    assert alternates.qualifies(_try(kept, limb_overlap_mm=None), kept)
 
 
 def test_alternates_rank_by_the_atlas_ranking_each_pose_once_at_most_per_height():
