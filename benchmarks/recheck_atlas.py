@@ -142,9 +142,9 @@ def main(argv=None) -> int:
               f" {scoring.fitness_of_levels(levels, cfg.fitness.num_levels):.1f}), "
               f"independent: {independent}",
               file=sys.stderr, flush=True)
-    if args.annotate:
-        atlas_files.write_atlas(Path(args.atlas).parent, data["entries"],
-                          {k: v for k, v in data.items() if k != "entries"})
+    if args.annotate:  # the --atlas file itself (a copy's folder may hold another atlas.json)
+        atlas_files.write_json(Path(args.atlas), data["entries"],
+                               {k: v for k, v in data.items() if k != "entries"})
     if rows:
         print_markdown(rows)
     write_csv(rows, args.csv)

@@ -307,16 +307,16 @@ def _shipped(obj, height_cm):
 def test_the_shipped_atlas_covers_box_and_ball_over_12_to_20_cm():
     """Every centimetre 12-20 for both objects, every half centimetre between where a
     neighbour holds something to start from (box 12.5-19.5, ball 12.5-17.5), the ball's
-    quarter centimetres where it holds (12.25-17.25), 17.375 (where the neighbours carried
-    held less: 2026-12-24) and its eighths 17.625-18.75."""
+    quarter centimetres where it holds (12.25-17.25), 16.625 and 17.375 (where the neighbours
+    carried held less: 2026-12-25, 2026-12-24) and its eighths 17.625-18.75."""
     data = json.loads(atlas.SHIPPED.read_text())
     entries = data["entries"]
     whole = [(obj, float(h)) for obj in ("box", "ball") for h in range(12, 21)]
     half = ([("box", h + 0.5) for h in range(12, 20)]
             + [("ball", h + 0.5) for h in range(12, 18)])
     quarter = [("ball", h + q) for h in range(12, 18) for q in (0.25, 0.75) if h + q < 17.5]
-    eighth = [("ball", h) for h in (17.375, 17.625, 17.75, 17.875, 18.125, 18.25, 18.375, 18.5,
-                                      18.625, 18.75)]  # 17.625 cm and up: 3 cm ahead
+    eighth = [("ball", h) for h in (16.625, 17.375, 17.625, 17.75, 17.875, 18.125, 18.25,
+                                      18.375, 18.5, 18.625, 18.75)]  # 17.625 up: 3 cm ahead
     assert sorted((e["object"], e["height_cm"]) for e in entries) == sorted(
         whole + half + quarter + eighth)
     for e in entries:

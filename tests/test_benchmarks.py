@@ -357,6 +357,25 @@ def test_recheck_atlas_joint_offsets_reach_every_check(tmp_path, monkeypatch, ca
     assert "box 15 cm" in capsys.readouterr().err
 
 
+def test_recheck_atlas_annotates_the_file_it_was_given(tmp_path):
+    """``--annotate`` writes the ``--atlas`` file itself, whatever its name; an atlas.json
+    beside it (a copy kept next to another atlas) is left as it was."""
+    import json
+
+    import recheck_atlas
+    from nao_mjx import atlas
+
+    data = json.loads(atlas.SHIPPED.read_text())
+    entry = atlas.nearest(data["entries"], "box", 15.0, atlas.SAME_HEIGHT_CM)
+    data["entries"] = [{k: v for k, v in entry.items() if not k.startswith("third_check")}]
+    copy, beside = tmp_path / "candidate.json", tmp_path / "atlas.json"
+    copy.write_text(json.dumps(data, indent=1) + "\n")
+    beside.write_text("{}\n")
+    assert recheck_atlas.main(["--atlas", str(copy), "--fresh-worlds", "1", "--annotate"]) == 0
+    written = json.loads(copy.read_text())["entries"][0]
+    assert written["third_check_worlds"] == [2, 2] and beside.read_text() == "{}\n"
+
+
 def test_share_of_results_screens_f1_results_and_skips_the_rest(tmp_path, monkeypatch, capsys):
     """A run that verified F = 1 gets a row (here the main command's ball 18.5 cm seed 5
     result, and the atlas's F = 1 entry at 18.375 cm, set down 3 cm ahead too: both hold
