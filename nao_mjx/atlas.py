@@ -74,8 +74,8 @@ def build_entry(obj: str, height_cm: float, config, *, seed: int, engine: str = 
     shares too (own and ``side_shares``: about a minute of MuJoCo C on 2 cores), with
     ``other_models`` what its run's check holds under the other contact models
     (``contact_models.annotate``: 5-30 s)."""
+    from nao_mjx import c_placement, loop
     from nao_mjx import discover as discover_lib
-    from nao_mjx import loop
     from nao_mjx import scene as scene_lib
 
     scene = scene_lib.build_scene(obj, height_cm, physics=config.physics, config=config.scene)
@@ -89,7 +89,8 @@ def build_entry(obj: str, height_cm: float, config, *, seed: int, engine: str = 
     # can turn on 1e-6 cm (ball 17.25 cm's second check, thirty-ninth session), so what the
     # entry states must be re-run at the seat it was found at.
     entry["discovered_height_cm"] = float(found.height_cm)
-    entry["limb_overlap_mm"] = limb_overlap_mm(entry, config)
+    entry["limb_overlap_mm"] = c_placement.limb_overlap_mm(scene, start_pose(entry),
+                                                          config.fitness, found.height_cm)
     # The start the search went on from (or that held), by the height it was found for.
     entry["started_from_cm"] = None if outcome.start is None else outcome.start.height_cm
     entry["started_from"] = None if outcome.start is None else outcome.start.source

@@ -235,7 +235,7 @@ def _finish(args, spec: RunSpec, scene, found, outcome, timings: dict, names, n_
         return 0 if reached else EXIT_BELOW_TARGET
     result = results_lib.run_result(
         spec._asdict(), args.object, found, state, outcome.record, outcome.reason,
-        spec.config, timings, wall_s=sum(timings.values()), device=names[0],
+        spec.config, timings, scene=scene, wall_s=sum(timings.values()), device=names[0],
         engine_detail=names[1], device_count=n_devices, process_count=jax.process_count(),
         resumed=bool(args.resume),
         started_from=getattr(loop.search_start(outcome.record, spec.starts), "source", None))

@@ -267,30 +267,27 @@ def _search_counts(state) -> dict:
             "placement_checks": 0 if none else int(state.placement_checks)}
 
 
-def _pose_of_run(obj: str, height_cm: float, genome, joints, config,
-                 seat_height_cm: float) -> dict:
+def _pose_of_run(scene, genome, joints, config, seat_height_cm: float) -> dict:
     """The result's pose (``best_pose``) and how deep two of its limbs lie inside each other
     (``limb_overlap_mm`` [mm], 0: apart; ``c_placement.limb_overlap_mm``: the simulation has
-    no self-collision to see it)."""
+    no self-collision to see it), on the run's ``scene``."""
     from nao_mjx import c_placement
-    from nao_mjx import scene as scene_lib
 
-    scene = scene_lib.build_scene(obj, height_cm, physics=config.physics, config=config.scene)
     return {"best_pose": pose_table(joints),
             "limb_overlap_mm": c_placement.limb_overlap_mm(scene, genome, config.fitness,
                                                            seat_height_cm)}
 
 
 def run_result(spec: dict, obj: str, found, state, record, reason: str, config,
-               timings: dict, *, wall_s: float, device: str, engine_detail: str,
+               timings: dict, *, scene, wall_s: float, device: str, engine_detail: str,
                device_count: int, process_count: int, resumed: bool,
                started_from: str | None = None) -> dict:
     """The ``result.json`` content of a finished run: the best checked pose.
 
     Args:
-      spec: ``evolve.RunSpec._asdict()``; found: the ``Discovery``; state: the final
-        ``GAState`` (host numpy; None where no search ran); record: the ``loop.Record``
-        (``record.best`` is the result); reason: why it stopped (``loop.STOP_REASONS``).
+      spec: ``evolve.RunSpec._asdict()``; scene, found: the run's ``Scene``, ``Discovery``;
+        state: the final ``GAState`` (host numpy; None where no search ran); record: the
+        ``loop.Record`` (``record.best`` is the result); reason: one of ``loop.STOP_REASONS``.
     """
     from nao_mjx import placement, protocol
 
@@ -319,7 +316,7 @@ def run_result(spec: dict, obj: str, found, state, record, reason: str, config,
         "checks": record.checks,
         # Checked poses that held less than they claimed (the search kept them at what held).
         "rejected_by_verification": record.rejected,
-        **_pose_of_run(obj, spec["height_cm"], genome, joints, config, found.height_cm),
+        **_pose_of_run(scene, genome, joints, config, found.height_cm),
         **_search_counts(state),
         "config_generations": config.ga.generations, "time_budget_min": config.ga.time_budget_min,
         "reached_target": bool(verification["verified_fitness"]
