@@ -116,8 +116,8 @@ def limbs_line(result: dict) -> str | None:
     if mm <= 0:
         return None
     return (f"two limbs of this pose lie {mm:.1f} mm inside each other (the placement check "
-            "allows 5 mm; the simulation has no self-collision): on a robot they would press "
-            "on each other, which no check here saw")
+            "lets that much through, and the simulation has no self-collision): on a robot "
+            "they would press on each other, which no check here saw")
 
 
 def summary_table(result: dict, names: list[str], out: Path):
